@@ -1,0 +1,1 @@
+//! biax-protocols: the test-protocol language and its executor (filled by the protocols issue).
