@@ -1,1 +1,35 @@
-//! biax-dem: contact dynamics for cohesive rigid discs (see `shared/docs/DEM.md`).
+//! biax-dem: contact dynamics (Moreau–Jean, non-smooth DEM) for cohesive rigid discs, the physics
+//! core of the biax digital twin. The specification is `shared/docs/DEM.md`.
+//!
+//! * [`World`] holds the state (discs as a structure of arrays, axis-aligned [`Wall`]s, optional
+//!   x periodicity, parameters, warm-start impulses); [`World::step`] runs one implicit step:
+//!   neighbour search → contact update (warm start) → nonlinear Gauss–Seidel → integration.
+//! * [`generators`] build initial configurations (ballistic deposition with a capture radius,
+//!   lateral precompaction, hierarchical fractals).
+//! * [`measure`] reads solid fraction, coordination, sliding/rolling fractions, stresses and
+//!   decides when a packing is static.
+//! * [`experiment`] runs the compaction experiment of Fig. 4 of the paper and writes CSV / SVG.
+//!
+//! Units: DEM units, i.e. lengths in disc radii `r`, forces in units of the cohesion force scale,
+//! masses in disc masses (a disc of radius 1 has mass 1 in the generators). In 2D a stress is a
+//! force per length, so the control parameter `x = F_C / (σ r)` is dimensionless.
+//! The crate is pure and deterministic for a given seed, whatever the number of threads.
+
+pub(crate) mod broadphase;
+pub(crate) mod contact;
+pub mod error;
+pub mod experiment;
+pub mod generators;
+pub mod measure;
+pub mod params;
+pub mod wall;
+pub mod world;
+
+pub use contact::StoredImpulse;
+pub use error::{DemError, Result};
+pub use params::{
+    ContactLaw, Convergence, RollingLever, RollingLoad, SolverParams, SweepOrder, VelocityNorm,
+    WallLaw,
+};
+pub use wall::{Side, Wall, WallContactForce, WallForces, WallKind};
+pub use world::{ContactRecord, Discs, PeriodicX, RunReport, StepStats, World};

@@ -1,0 +1,386 @@
+//! The local contact laws: one function per shape pair, each one exact local solve of one
+//! contact with all others frozen (DEM.md section 3).
+
+use serde::{Deserialize, Serialize};
+
+/// Solver-side copy of one body's velocity and inverse inertia, packed in one cache line.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(64))]
+pub(crate) struct SolverBody {
+    pub vx: f64,
+    pub vy: f64,
+    pub w: f64,
+    pub inv_m: f64,
+    pub inv_i: f64,
+}
+
+/// A disc–disc candidate contact as the solver sees it (hot data, streamed in sweep order).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct PairContact {
+    /// Solver indices of the two bodies (local to the strip for strip contacts).
+    pub a: u32,
+    pub b: u32,
+    /// Unit normal from a to b.
+    pub nx: f64,
+    pub ny: f64,
+    /// Radii of a and b.
+    pub ra: f64,
+    pub rb: f64,
+    /// `max(g, 0) / Δt`.
+    pub rhs_n: f64,
+    /// `χ F_C Δt`: the shift between the true normal impulse and P'.
+    pub shift: f64,
+    pub inv_wnn: f64,
+    pub inv_wtt: f64,
+    pub inv_wrr: f64,
+    pub wnn: f64,
+    pub wtt: f64,
+    pub wrr: f64,
+    pub wtr: f64,
+    /// Coulomb coefficient μ.
+    pub mu: f64,
+    /// μ_r × lever arm (length).
+    pub roll: f64,
+    /// Subtract the shift from the rolling load (the `NormalOnly` convention).
+    pub roll_normal_only: bool,
+    /// Shifted normal impulse P' ≥ 0, tangential impulse, rolling torque impulse.
+    pub pn: f64,
+    pub pt: f64,
+    pub mr: f64,
+    /// Persistent key (disc indices) and gap at the step start.
+    pub key: u64,
+    pub gap: f64,
+}
+
+/// Per-sweep convergence accumulators.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct SweepNorms {
+    pub sum_dp: f64,
+    pub sum_p: f64,
+    pub sum_overlap: f64,
+    pub sum_du2: f64,
+    pub sum_u2: f64,
+    pub max_du2: f64,
+    pub count: usize,
+}
+
+impl SweepNorms {
+    pub fn merge(&mut self, o: &SweepNorms) {
+        self.sum_dp += o.sum_dp;
+        self.sum_p += o.sum_p;
+        self.sum_overlap += o.sum_overlap;
+        self.sum_du2 += o.sum_du2;
+        self.sum_u2 += o.sum_u2;
+        self.max_du2 = self.max_du2.max(o.max_du2);
+        self.count += o.count;
+    }
+}
+
+/// Exact solve of the 2×2 box-constrained tangential/rolling block.
+///
+/// Finds `x` in `[-bt, bt] × [-br, br]` with `u = q + W x` such that each component is either
+/// interior with zero velocity, or at its upper bound with `u ≤ 0`, or at its lower bound with
+/// `u ≥ 0` (W symmetric positive definite, so the solution is unique), by enumerating the nine
+/// stick/slide cases.
+pub(crate) fn solve_tangent_rolling_block(
+    q: [f64; 2],
+    wtt: f64,
+    wtr: f64,
+    wrr: f64,
+    bt: f64,
+    br: f64,
+) -> [f64; 2] {
+    const TOL: f64 = 1e-12;
+    let det = wtt * wrr - wtr * wtr;
+    let ok_free = |x: f64, b: f64| x.abs() <= b * (1.0 + TOL) + 1e-300;
+    let ok_fixed = |u: f64, x: f64, b: f64| {
+        if b == 0.0 {
+            true
+        } else if x > 0.0 {
+            u <= TOL * u.abs().max(1e-300) + 1e-15
+        } else {
+            u >= -(TOL * u.abs().max(1e-300) + 1e-15)
+        }
+    };
+    // Both free (stick, no rolling).
+    if det > 0.0 {
+        let xt = (-q[0] * wrr + q[1] * wtr) / det;
+        let xr = (q[0] * wtr - q[1] * wtt) / det;
+        if ok_free(xt, bt) && ok_free(xr, br) {
+            return [xt, xr];
+        }
+    }
+    for &sr in &[1.0, -1.0] {
+        // Rolling at a bound, tangential free.
+        let xr = sr * br;
+        let xt = -(q[0] + wtr * xr) / wtt;
+        let ur = q[1] + wtr * xt + wrr * xr;
+        if ok_free(xt, bt) && ok_fixed(ur, xr, br) {
+            return [xt, xr];
+        }
+    }
+    for &st in &[1.0, -1.0] {
+        // Sliding, rolling free.
+        let xt = st * bt;
+        let xr = -(q[1] + wtr * xt) / wrr;
+        let ut = q[0] + wtt * xt + wtr * xr;
+        if ok_free(xr, br) && ok_fixed(ut, xt, bt) {
+            return [xt, xr];
+        }
+    }
+    for &st in &[1.0, -1.0] {
+        for &sr in &[1.0, -1.0] {
+            let xt = st * bt;
+            let xr = sr * br;
+            let ut = q[0] + wtt * xt + wtr * xr;
+            let ur = q[1] + wtr * xt + wrr * xr;
+            if ok_fixed(ut, xt, bt) && ok_fixed(ur, xr, br) {
+                return [xt, xr];
+            }
+        }
+    }
+    // Numerically degenerate: fall back to one projected Gauss–Seidel pass.
+    let xt = (-(q[0]) / wtt).clamp(-bt, bt);
+    let xr = (-(q[1] + wtr * xt) / wrr).clamp(-br, br);
+    [xt, xr]
+}
+
+/// One local solve of a disc–disc contact: update its impulses and both bodies.
+#[inline(always)]
+pub(crate) fn contact_disc_disc(
+    c: &mut PairContact,
+    bodies: &mut [SolverBody],
+    dt: f64,
+    norms: &mut SweepNorms,
+) {
+    let ia = c.a as usize;
+    let ib = c.b as usize;
+    let ba = bodies[ia];
+    let bb = bodies[ib];
+    let dvx = bb.vx - ba.vx;
+    let dvy = bb.vy - ba.vy;
+    let un = dvx * c.nx + dvy * c.ny;
+    let ut = -dvx * c.ny + dvy * c.nx - (c.ra * ba.w + c.rb * bb.w);
+    let wrel = bb.w - ba.w;
+
+    let viol = un + c.rhs_n;
+    norms.sum_overlap += (-viol).max(0.0) * dt;
+    let pn_new = (c.pn - viol * c.inv_wnn).max(0.0);
+    let dpn = pn_new - c.pn;
+
+    let bt = c.mu * pn_new;
+    let load = if c.roll_normal_only { (pn_new - c.shift).max(0.0) } else { pn_new };
+    let br = c.roll * load;
+    let (pt_new, mr_new) = if c.wtr == 0.0 {
+        (
+            (c.pt - ut * c.inv_wtt).clamp(-bt, bt),
+            (c.mr - wrel * c.inv_wrr).clamp(-br, br),
+        )
+    } else {
+        let q = [
+            ut - c.wtt * c.pt - c.wtr * c.mr,
+            wrel - c.wtr * c.pt - c.wrr * c.mr,
+        ];
+        let x = solve_tangent_rolling_block(q, c.wtt, c.wtr, c.wrr, bt, br);
+        (x[0], x[1])
+    };
+    let dpt = pt_new - c.pt;
+    let dmr = mr_new - c.mr;
+    c.pn = pn_new;
+    c.pt = pt_new;
+    c.mr = mr_new;
+
+    let jx = dpn * c.nx - dpt * c.ny;
+    let jy = dpn * c.ny + dpt * c.nx;
+    {
+        let a = &mut bodies[ia];
+        a.vx -= jx * a.inv_m;
+        a.vy -= jy * a.inv_m;
+        a.w += (-c.ra * dpt - dmr) * a.inv_i;
+    }
+    {
+        let b = &mut bodies[ib];
+        b.vx += jx * b.inv_m;
+        b.vy += jy * b.inv_m;
+        b.w += (-c.rb * dpt + dmr) * b.inv_i;
+    }
+
+    let rm = 0.5 * (c.ra + c.rb);
+    norms.sum_dp += dpn.abs() + dpt.abs() + dmr.abs() / rm;
+    norms.sum_p += pn_new + pt_new.abs() + mr_new.abs() / rm;
+    let du2 = {
+        let a = c.wnn * dpn;
+        let b = c.wtt * dpt;
+        let d = c.wrr * dmr * rm;
+        a * a + b * b + d * d
+    };
+    norms.sum_du2 += du2;
+    norms.max_du2 = norms.max_du2.max(du2);
+    let un_new = un + c.wnn * dpn;
+    let ut_new = ut + c.wtt * dpt + c.wtr * dmr;
+    norms.sum_u2 += un_new * un_new + ut_new * ut_new;
+    norms.count += 1;
+}
+
+/// A disc–wall candidate contact. The wall is body "i" (no rotation), the disc body "j".
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct WallContact {
+    pub disc: u32,
+    pub wall: u32,
+    pub nx: f64,
+    pub ny: f64,
+    /// Component of the inward normal along the wall's coordinate axis (±1).
+    pub n_axis: f64,
+    pub r: f64,
+    pub rhs_n: f64,
+    pub shift: f64,
+    pub wnn: f64,
+    pub wtt: f64,
+    pub wrr: f64,
+    pub wtr: f64,
+    pub mu: f64,
+    pub roll: f64,
+    pub roll_normal_only: bool,
+    pub pn: f64,
+    pub pt: f64,
+    pub mr: f64,
+    pub key: u64,
+    pub gap: f64,
+    /// Contact point on the wall plane.
+    pub point: [f64; 2],
+}
+
+/// Solver-side state of a wall: its velocity along its axis and inverse mass along it.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct SolverWall {
+    pub velocity: f64,
+    pub inv_m: f64,
+    pub vertical: bool,
+}
+
+/// One local solve of a disc–wall contact.
+#[inline]
+pub(crate) fn contact_disc_wall(
+    c: &mut WallContact,
+    bodies: &mut [SolverBody],
+    walls: &mut [SolverWall],
+    dt: f64,
+    norms: &mut SweepNorms,
+) {
+    let d = bodies[c.disc as usize];
+    let w = walls[c.wall as usize];
+    let (wvx, wvy) = if w.vertical { (w.velocity, 0.0) } else { (0.0, w.velocity) };
+    let dvx = d.vx - wvx;
+    let dvy = d.vy - wvy;
+    let un = dvx * c.nx + dvy * c.ny;
+    let ut = -dvx * c.ny + dvy * c.nx - c.r * d.w;
+    let wrel = d.w;
+
+    let viol = un + c.rhs_n;
+    norms.sum_overlap += (-viol).max(0.0) * dt;
+    let pn_new = (c.pn - viol / c.wnn).max(0.0);
+    let dpn = pn_new - c.pn;
+    let bt = c.mu * pn_new;
+    let load = if c.roll_normal_only { (pn_new - c.shift).max(0.0) } else { pn_new };
+    let br = c.roll * load;
+    let (pt_new, mr_new) = if bt == 0.0 && br == 0.0 {
+        (0.0, 0.0)
+    } else {
+        let q = [
+            ut - c.wtt * c.pt - c.wtr * c.mr,
+            wrel - c.wtr * c.pt - c.wrr * c.mr,
+        ];
+        let x = solve_tangent_rolling_block(q, c.wtt, c.wtr, c.wrr, bt, br);
+        (x[0], x[1])
+    };
+    let dpt = pt_new - c.pt;
+    let dmr = mr_new - c.mr;
+    c.pn = pn_new;
+    c.pt = pt_new;
+    c.mr = mr_new;
+
+    let jx = dpn * c.nx - dpt * c.ny;
+    let jy = dpn * c.ny + dpt * c.nx;
+    {
+        let b = &mut bodies[c.disc as usize];
+        b.vx += jx * b.inv_m;
+        b.vy += jy * b.inv_m;
+        b.w += (-c.r * dpt + dmr) * b.inv_i;
+    }
+    walls[c.wall as usize].velocity -= dpn * c.n_axis * w.inv_m;
+
+    norms.sum_dp += dpn.abs() + dpt.abs() + dmr.abs() / c.r;
+    norms.sum_p += pn_new + pt_new.abs() + mr_new.abs() / c.r;
+    let du2 = {
+        let a = c.wnn * dpn;
+        let b = c.wtt * dpt;
+        let e = c.wrr * dmr * c.r;
+        a * a + b * b + e * e
+    };
+    norms.sum_du2 += du2;
+    norms.max_du2 = norms.max_du2.max(du2);
+    let un_new = un + c.wnn * dpn;
+    let ut_new = ut + c.wtt * dpt + c.wtr * dmr;
+    norms.sum_u2 += un_new * un_new + ut_new * ut_new;
+    norms.count += 1;
+}
+
+/// Impulses of one contact kept from one step to the next (warm start), keyed by disc indices.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StoredImpulse {
+    /// `(i << 32) | j` with `i < j` for disc pairs; `(WALL_TAG - wall) << 32 | disc` for walls.
+    pub key: u64,
+    /// True normal impulse `P_n` (impulse; negative = cohesive pull).
+    pub normal: f64,
+    /// Tangential impulse `P_t` (impulse).
+    pub tangential: f64,
+    /// Rolling torque impulse `M_r` (impulse × length).
+    pub rolling: f64,
+}
+
+/// The high half of a wall contact's key starts here (counting down per wall).
+pub(crate) const WALL_TAG: u64 = 0xFFFF_FFFF;
+
+/// Key of a disc pair (order-independent).
+pub(crate) fn pair_key(i: usize, j: usize) -> u64 {
+    let (lo, hi) = if i < j { (i, j) } else { (j, i) };
+    ((lo as u64) << 32) | hi as u64
+}
+
+/// Key of a disc–wall contact.
+pub(crate) fn wall_key(wall: usize, disc: usize) -> u64 {
+    ((WALL_TAG - wall as u64) << 32) | disc as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn residual_ok(q: [f64; 2], w: [f64; 3], b: [f64; 2], x: [f64; 2]) -> bool {
+        let u = [q[0] + w[0] * x[0] + w[1] * x[1], q[1] + w[1] * x[0] + w[2] * x[1]];
+        (0..2).all(|k| {
+            let interior = x[k].abs() < b[k] * (1.0 - 1e-9);
+            if interior {
+                u[k].abs() < 1e-9
+            } else if x[k] > 0.0 {
+                u[k] <= 1e-9
+            } else {
+                u[k] >= -1e-9
+            }
+        })
+    }
+
+    #[test]
+    fn block_solve_satisfies_complementarity() {
+        let w = [3.0, -2.0, 2.0];
+        for &q0 in &[-5.0, -0.1, 0.0, 0.3, 4.0] {
+            for &q1 in &[-3.0, -0.05, 0.2, 6.0] {
+                for &b in &[[0.5, 0.2], [10.0, 10.0], [0.0, 1.0], [1.0, 0.0]] {
+                    let x = solve_tangent_rolling_block([q0, q1], w[0], w[1], w[2], b[0], b[1]);
+                    assert!(x[0].abs() <= b[0] + 1e-12 && x[1].abs() <= b[1] + 1e-12);
+                    assert!(residual_ok([q0, q1], w, b, x), "q={q0},{q1} b={b:?} x={x:?}");
+                }
+            }
+        }
+    }
+}

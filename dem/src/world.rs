@@ -1,0 +1,928 @@
+//! The world: discs (structure of arrays), walls, periodicity, material and solver parameters,
+//! plus the persistent contact impulses. The caller owns it; [`World::step`] runs the pipeline
+//! (neighbour search → contact update → solve → integrate) and returns its counters.
+
+use std::time::Instant;
+
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::broadphase::{CellList, Period};
+use crate::contact::{
+    PairContact, SolverBody, SolverWall, StoredImpulse, SweepNorms, WallContact,
+    contact_disc_disc, contact_disc_wall, pair_key, wall_key,
+};
+use crate::error::{DemError, Result, finite, positive};
+use crate::measure::StaticCriteria;
+use crate::params::{
+    ContactLaw, RollingLever, RollingLoad, SolverParams, SweepOrder, VelocityNorm, WallLaw,
+};
+use crate::wall::{Side, Wall, WallContactForce, WallForces, WallKind};
+
+/// Periodic boundary in x: the box is `[x_min, x_min + length)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PeriodicX {
+    /// Left edge of the periodic cell (length).
+    pub x_min: f64,
+    /// Period (length).
+    pub length: f64,
+}
+
+/// The discs, as a structure of arrays (one entry per disc in every vector).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Discs {
+    /// Centre x (length).
+    pub x: Vec<f64>,
+    /// Centre y (length).
+    pub y: Vec<f64>,
+    /// Velocity x (velocity).
+    pub vx: Vec<f64>,
+    /// Velocity y (velocity).
+    pub vy: Vec<f64>,
+    /// Rotation angle (radian).
+    pub angle: Vec<f64>,
+    /// Angular velocity (radian per time).
+    pub omega: Vec<f64>,
+    /// Radius (length).
+    pub radius: Vec<f64>,
+    /// Mass (mass); the moment of inertia is `m r² / 2`.
+    pub mass: Vec<f64>,
+    /// External force x applied every step (force), e.g. for unit tests. Usually 0.
+    pub force_x: Vec<f64>,
+    /// External force y applied every step (force).
+    pub force_y: Vec<f64>,
+    /// External torque applied every step (force × length).
+    pub torque: Vec<f64>,
+}
+
+impl Discs {
+    /// Number of discs.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Whether there are no discs.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// Append a disc at rest. Checks radius and mass (> 0) and position (finite).
+    pub fn push(&mut self, x: f64, y: f64, radius: f64, mass: f64) -> Result<usize> {
+        finite("disc.x", x)?;
+        finite("disc.y", y)?;
+        positive("disc.radius", radius)?;
+        positive("disc.mass", mass)?;
+        self.x.push(x);
+        self.y.push(y);
+        self.vx.push(0.0);
+        self.vy.push(0.0);
+        self.angle.push(0.0);
+        self.omega.push(0.0);
+        self.radius.push(radius);
+        self.mass.push(mass);
+        self.force_x.push(0.0);
+        self.force_y.push(0.0);
+        self.torque.push(0.0);
+        Ok(self.x.len() - 1)
+    }
+
+    /// Moment of inertia of disc `i` (mass × length²).
+    pub fn inertia(&self, i: usize) -> f64 {
+        0.5 * self.mass[i] * self.radius[i] * self.radius[i]
+    }
+
+    fn validate(&self) -> Result<()> {
+        let n = self.x.len();
+        let lens = [
+            self.y.len(),
+            self.vx.len(),
+            self.vy.len(),
+            self.angle.len(),
+            self.omega.len(),
+            self.radius.len(),
+            self.mass.len(),
+            self.force_x.len(),
+            self.force_y.len(),
+            self.torque.len(),
+        ];
+        if lens.iter().any(|&l| l != n) {
+            return Err(DemError::InvalidConfiguration(
+                "disc arrays have different lengths".into(),
+            ));
+        }
+        for i in 0..n {
+            positive("disc.radius", self.radius[i])?;
+            positive("disc.mass", self.mass[i])?;
+            for (name, v) in [
+                ("disc.x", self.x[i]),
+                ("disc.y", self.y[i]),
+                ("disc.vx", self.vx[i]),
+                ("disc.vy", self.vy[i]),
+                ("disc.omega", self.omega[i]),
+                ("disc.force_x", self.force_x[i]),
+                ("disc.force_y", self.force_y[i]),
+                ("disc.torque", self.torque[i]),
+            ] {
+                finite(name, v)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One disc–disc contact of the last step, as measurements see it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ContactRecord {
+    /// First disc (lower index).
+    pub i: u32,
+    /// Second disc.
+    pub j: u32,
+    /// Gap at the start of the step (length; negative = overlap).
+    pub gap: f64,
+    /// Branch vector from i to j (minimal image; length).
+    pub branch: [f64; 2],
+    /// Force on j along the normal (force; negative = cohesive tension).
+    pub normal_force: f64,
+    /// Force on j along `t = (−n_y, n_x)` (force).
+    pub tangential_force: f64,
+    /// Rolling torque on j (force × length).
+    pub rolling_torque: f64,
+    /// Whether the tangential impulse sits at the Coulomb bound `μ P'` (and `P' > 0`).
+    pub sliding: bool,
+    /// Whether the rolling impulse sits at its bound (and the bound is > 0).
+    pub rolling: bool,
+    /// Whether cohesion was active (gap ≤ d_c at the step start).
+    pub cohesive: bool,
+}
+
+/// Counters of one step (names carry units where they have one).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepStats {
+    /// Candidate disc–disc contacts (gap below the alert distance).
+    pub pair_contacts: usize,
+    /// Candidate disc–wall contacts.
+    pub wall_contacts: usize,
+    /// Gauss–Seidel sweeps done.
+    pub iterations: u32,
+    /// Whether the convergence criteria were met before the cap.
+    pub converged: bool,
+    /// Local solves done (contacts × sweeps).
+    pub contact_updates: u64,
+    /// C1 relative impulse change of the last sweep (dimensionless).
+    pub impulse_change: f64,
+    /// C1 mean newly predicted overlap of the last sweep, over the mean radius (dimensionless).
+    pub mean_overlap: f64,
+    /// C2 Quad norm of the last sweep (dimensionless).
+    pub quad_norm: f64,
+    /// C2 Maxm norm of the last sweep (dimensionless).
+    pub max_norm: f64,
+    /// Alert distance used (length).
+    pub alert_distance: f64,
+    /// Wall time of the neighbour search (s).
+    pub time_neighbour_s: f64,
+    /// Wall time of the contact update and warm start (s).
+    pub time_contacts_s: f64,
+    /// Wall time of the Gauss–Seidel solve (s).
+    pub time_solve_s: f64,
+    /// Wall time of the integration and bookkeeping (s).
+    pub time_integrate_s: f64,
+}
+
+/// Outcome of [`World::run_until_static`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    /// Steps done.
+    pub steps: u64,
+    /// Whether the static criteria were met (else the step budget ran out).
+    pub reached_static: bool,
+    /// Total Gauss–Seidel sweeps.
+    pub iterations: u64,
+    /// Total local solves.
+    pub contact_updates: u64,
+    /// Wall time (s).
+    pub wall_time_s: f64,
+}
+
+#[derive(Debug, Default, Clone)]
+struct Scratch {
+    cells: CellList,
+    bodies: Vec<SolverBody>,
+    pairs: Vec<PairContact>,
+    wall_contacts: Vec<WallContact>,
+    group_bounds: Vec<usize>,
+    strip_bodies: Vec<usize>,
+    group_of: Vec<Vec<PairContact>>,
+    solver_walls: Vec<SolverWall>,
+}
+
+/// A 2D contact-dynamics world.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct World {
+    /// The discs.
+    pub discs: Discs,
+    /// The walls (axis-aligned planes).
+    pub walls: Vec<Wall>,
+    /// Periodicity in x (None: the sides must be walls or open).
+    pub periodic: Option<PeriodicX>,
+    /// Disc–disc contact law.
+    pub contact_law: ContactLaw,
+    /// Disc–wall contact law.
+    pub wall_law: WallLaw,
+    /// Solver parameters.
+    pub solver: SolverParams,
+    /// Simulated time (time).
+    pub time: f64,
+    /// Steps done.
+    pub steps: u64,
+    /// Impulses of the last step's contacts (warm start), sorted by key.
+    impulses: Vec<StoredImpulse>,
+    /// Reaction on each wall in the last step.
+    wall_forces: Vec<WallForces>,
+    #[serde(skip)]
+    wall_contact_forces: Vec<WallContactForce>,
+    #[serde(skip)]
+    contact_records: Vec<ContactRecord>,
+    #[serde(skip)]
+    last_stats: StepStats,
+    #[serde(skip)]
+    scratch: Scratch,
+}
+
+impl PartialEq for World {
+    fn eq(&self, o: &Self) -> bool {
+        self.discs == o.discs
+            && self.walls == o.walls
+            && self.periodic == o.periodic
+            && self.contact_law == o.contact_law
+            && self.wall_law == o.wall_law
+            && self.solver == o.solver
+            && self.time.to_bits() == o.time.to_bits()
+            && self.steps == o.steps
+            && self.impulses == o.impulses
+    }
+}
+
+impl World {
+    /// An empty world with the given boundaries and parameters (checked).
+    pub fn new(
+        periodic: Option<PeriodicX>,
+        walls: Vec<Wall>,
+        contact_law: ContactLaw,
+        wall_law: WallLaw,
+        solver: SolverParams,
+    ) -> Result<Self> {
+        let w = Self {
+            discs: Discs::default(),
+            walls,
+            periodic,
+            contact_law,
+            wall_law,
+            solver,
+            time: 0.0,
+            steps: 0,
+            impulses: Vec::new(),
+            wall_forces: Vec::new(),
+            wall_contact_forces: Vec::new(),
+            contact_records: Vec::new(),
+            last_stats: StepStats::default(),
+            scratch: Scratch::default(),
+        };
+        w.validate_parameters()?;
+        Ok(w)
+    }
+
+    /// Add a disc at rest; returns its index.
+    pub fn add_disc(&mut self, x: f64, y: f64, radius: f64, mass: f64) -> Result<usize> {
+        self.discs.push(x, y, radius, mass)
+    }
+
+    fn validate_parameters(&self) -> Result<()> {
+        self.contact_law.validate()?;
+        self.wall_law.validate()?;
+        self.solver.validate()?;
+        if let Some(p) = self.periodic {
+            finite("periodic.x_min", p.x_min)?;
+            positive("periodic.length", p.length)?;
+            if self.walls.iter().any(|w| w.side.is_vertical()) {
+                return Err(DemError::InvalidConfiguration(
+                    "a periodic x direction cannot also have left/right walls".into(),
+                ));
+            }
+        }
+        for w in &self.walls {
+            finite("wall.position", w.position)?;
+            finite("wall.velocity", w.velocity)?;
+            if let WallKind::Piston { mass, stress } = w.kind {
+                positive("wall.piston.mass", mass)?;
+                finite("wall.piston.stress", stress)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Check parameters and every disc (finite, positive radius and mass).
+    pub fn validate(&self) -> Result<()> {
+        self.validate_parameters()?;
+        self.discs.validate()
+    }
+
+    /// Counters of the last step.
+    pub fn last_stats(&self) -> &StepStats {
+        &self.last_stats
+    }
+
+    /// Reaction on wall `index` in the last step (zero before the first step).
+    pub fn wall_forces(&self, index: usize) -> WallForces {
+        self.wall_forces.get(index).copied().unwrap_or_default()
+    }
+
+    /// Per-contact forces on the walls in the last step, with the contact points.
+    pub fn wall_contact_forces(&self) -> &[WallContactForce] {
+        &self.wall_contact_forces
+    }
+
+    /// Disc–disc contacts of the last step (all candidates, with their forces).
+    pub fn contacts(&self) -> &[ContactRecord] {
+        &self.contact_records
+    }
+
+    /// Set the velocity (along +x/+y) of a kinematic wall, to take effect from the next step.
+    pub fn set_wall_velocity(&mut self, index: usize, velocity: f64) -> Result<()> {
+        finite("wall.velocity", velocity)?;
+        let n = self.walls.len();
+        let w = self.walls.get_mut(index).ok_or_else(|| {
+            DemError::InvalidConfiguration(format!("no wall {index} (there are {n})"))
+        })?;
+        if !matches!(w.kind, WallKind::Kinematic) {
+            return Err(DemError::InvalidConfiguration(format!(
+                "wall {index} is not kinematic, its velocity cannot be prescribed"
+            )));
+        }
+        w.velocity = velocity;
+        Ok(())
+    }
+
+    /// Index of the first wall on `side`.
+    pub fn wall_on(&self, side: Side) -> Option<usize> {
+        self.walls.iter().position(|w| w.side == side)
+    }
+
+    /// Width of the box (length): the period, or the distance between left and right walls.
+    pub fn box_width(&self) -> Option<f64> {
+        if let Some(p) = self.periodic {
+            return Some(p.length);
+        }
+        let l = self.walls[self.wall_on(Side::Left)?].position;
+        let r = self.walls[self.wall_on(Side::Right)?].position;
+        Some(r - l)
+    }
+
+    /// Height of the box (length): the distance between bottom and top walls.
+    pub fn box_height(&self) -> Option<f64> {
+        let b = self.walls[self.wall_on(Side::Bottom)?].position;
+        let t = self.walls[self.wall_on(Side::Top)?].position;
+        Some(t - b)
+    }
+
+    /// Total kinetic energy (energy), translational plus rotational.
+    pub fn kinetic_energy(&self) -> f64 {
+        let d = &self.discs;
+        (0..d.len())
+            .map(|i| {
+                0.5 * d.mass[i] * (d.vx[i] * d.vx[i] + d.vy[i] * d.vy[i])
+                    + 0.5 * d.inertia(i) * d.omega[i] * d.omega[i]
+            })
+            .sum()
+    }
+
+    /// SHA-256 of the bit patterns of all disc positions, velocities and angles, the walls and
+    /// the time: the golden hash of the determinism test.
+    pub fn state_hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        let d = &self.discs;
+        for v in [&d.x, &d.y, &d.vx, &d.vy, &d.angle, &d.omega] {
+            for x in v.iter() {
+                h.update(x.to_bits().to_le_bytes());
+            }
+        }
+        for w in &self.walls {
+            h.update(w.position.to_bits().to_le_bytes());
+            h.update(w.velocity.to_bits().to_le_bytes());
+        }
+        h.update(self.time.to_bits().to_le_bytes());
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// Serialise the whole state (JSON, exact f64 round trip).
+    pub fn to_json(&self) -> Result<String> {
+        Ok(serde_json::to_string(self)?)
+    }
+
+    /// Restore a state written by [`Self::to_json`]; continues bit-identically.
+    pub fn from_json(text: &str) -> Result<Self> {
+        let w: World = serde_json::from_str(text)?;
+        w.validate()?;
+        Ok(w)
+    }
+
+    /// Load length of a piston wall: the box extent along the wall.
+    fn load_length(&self, side: Side) -> Result<f64> {
+        let l = if side.is_vertical() { self.box_height() } else { self.box_width() };
+        l.ok_or_else(|| {
+            DemError::InvalidConfiguration(format!(
+                "the {side:?} piston needs the box extent along it (periodic x or two opposite walls)"
+            ))
+        })
+    }
+
+    /// Advance by one time step.
+    pub fn step(&mut self) -> Result<StepStats> {
+        self.validate_parameters()?;
+        let t0 = Instant::now();
+        let n = self.discs.len();
+        let dt = self.solver.time_step;
+        let law = self.contact_law;
+        let wl = self.wall_law;
+        let period = self.periodic.map(|p| Period { x_min: p.x_min, length: p.length });
+        let mut stats = StepStats::default();
+
+        // Stage 1: neighbour search.
+        let mut vmax: f64 = 0.0;
+        let mut rmax: f64 = 0.0;
+        let mut rsum = 0.0;
+        for i in 0..n {
+            let v2 = self.discs.vx[i].powi(2) + self.discs.vy[i].powi(2);
+            vmax = vmax.max(v2);
+            rmax = rmax.max(self.discs.radius[i]);
+            rsum += self.discs.radius[i];
+        }
+        let mut vmax = vmax.sqrt();
+        for w in &self.walls {
+            vmax = vmax.max(w.velocity.abs());
+        }
+        let rmean = if n > 0 { rsum / n as f64 } else { 1.0 };
+        let alert = self
+            .solver
+            .alert_distance
+            .max(law.cohesion_range + 4.0 * vmax * dt + 1e-9 * rmax);
+        stats.alert_distance = alert;
+        let strips_wanted = self.solver.strips as usize;
+        let mut load_lengths = Vec::with_capacity(self.walls.len());
+        for w in &self.walls {
+            load_lengths.push(match w.kind {
+                WallKind::Piston { .. } => self.load_length(w.side)?,
+                _ => 0.0,
+            });
+        }
+        let sc = &mut self.scratch;
+        sc.cells.build(&self.discs.x, &self.discs.y, 2.0 * rmax + alert, period);
+        let nx = sc.cells.nx;
+        let strips = strips_wanted.min(nx).max(1);
+        sc.strip_bodies.clear();
+        for k in 0..=strips {
+            let col = k * nx / strips;
+            sc.strip_bodies.push(sc.cells.column_range(col, col).0);
+        }
+        let t1 = Instant::now();
+
+        // Stage 2: contact update (candidates, local frames, warm start).
+        sc.bodies.clear();
+        let d = &self.discs;
+        for s in 0..n {
+            let i = sc.cells.order[s] as usize;
+            let m = d.mass[i];
+            let inertia = d.inertia(i);
+            sc.bodies.push(SolverBody {
+                vx: d.vx[i] + dt * (d.force_x[i] / m),
+                vy: d.vy[i] + dt * (d.force_y[i] / m - self.solver.gravity),
+                w: d.omega[i] + dt * d.torque[i] / inertia,
+                inv_m: 1.0 / m,
+                inv_i: 1.0 / inertia,
+            });
+        }
+        sc.group_of.resize_with(strips + 1, Vec::new);
+        for g in sc.group_of.iter_mut() {
+            g.clear();
+        }
+        let strip_of = |s: usize, bounds: &[usize]| -> usize {
+            // bounds is sorted; strips are few.
+            let mut k = 0;
+            while s >= bounds[k + 1] {
+                k += 1;
+            }
+            k
+        };
+        let impulses = &self.impulses;
+        let lookup = |key: u64| -> Option<&StoredImpulse> {
+            impulses.binary_search_by_key(&key, |p| p.key).ok().map(|k| &impulses[k])
+        };
+        {
+            let bounds = sc.strip_bodies.clone();
+            let cells = &sc.cells;
+            let bodies = &sc.bodies;
+            let groups = &mut sc.group_of;
+            cells.for_each_pair(&d.x, &d.y, 2.0 * rmax + alert, period, |cand| {
+                let (sa, sb) = (cand.a as usize, cand.b as usize);
+                let (ia, ib) = (cells.order[sa] as usize, cells.order[sb] as usize);
+                let (ra, rb) = (d.radius[ia], d.radius[ib]);
+                let gap = cand.dist - ra - rb;
+                if gap >= alert || cand.dist <= 0.0 {
+                    return;
+                }
+                // Orient from the lower disc index to the higher one.
+                let (sa, sb, ia, ib, ra, rb, sign) =
+                    if ia < ib { (sa, sb, ia, ib, ra, rb, 1.0) } else { (sb, sa, ib, ia, rb, ra, -1.0) };
+                let nx = sign * cand.dx / cand.dist;
+                let ny = sign * cand.dy / cand.dist;
+                let (ba, bb) = (&bodies[sa], &bodies[sb]);
+                let wnn = ba.inv_m + bb.inv_m;
+                let wtt = wnn + ra * ra * ba.inv_i + rb * rb * bb.inv_i;
+                let wrr = ba.inv_i + bb.inv_i;
+                let wtr = ra * ba.inv_i - rb * bb.inv_i;
+                let chi = gap <= law.cohesion_range && law.cohesion_force > 0.0;
+                let shift = if chi { law.cohesion_force * dt } else { 0.0 };
+                let lever = match law.rolling_lever {
+                    RollingLever::Radius => 0.5 * (ra + rb),
+                    RollingLever::ReducedRadius => ra * rb / (ra + rb),
+                };
+                let key = pair_key(ia, ib);
+                let mut c = PairContact {
+                    a: sa as u32,
+                    b: sb as u32,
+                    nx,
+                    ny,
+                    ra,
+                    rb,
+                    rhs_n: gap.max(0.0) / dt,
+                    shift,
+                    inv_wnn: 1.0 / wnn,
+                    inv_wtt: 1.0 / wtt,
+                    inv_wrr: 1.0 / wrr,
+                    wnn,
+                    wtt,
+                    wrr,
+                    wtr,
+                    mu: law.friction,
+                    roll: law.rolling_friction * lever,
+                    roll_normal_only: law.rolling_load == RollingLoad::NormalOnly,
+                    pn: 0.0,
+                    pt: 0.0,
+                    mr: 0.0,
+                    key,
+                    gap,
+                };
+                if let Some(p) = lookup(key) {
+                    c.pn = (p.normal + shift).max(0.0);
+                    let bt = c.mu * c.pn;
+                    let load = if c.roll_normal_only { (c.pn - shift).max(0.0) } else { c.pn };
+                    c.pt = p.tangential.clamp(-bt, bt);
+                    c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
+                }
+                let (ka, kb) = (strip_of(sa, &bounds), strip_of(sb, &bounds));
+                if ka == kb {
+                    let off = bounds[ka] as u32;
+                    c.a -= off;
+                    c.b -= off;
+                    groups[ka].push(c);
+                } else {
+                    groups[strips].push(c);
+                }
+            });
+        }
+        sc.pairs.clear();
+        sc.group_bounds.clear();
+        sc.group_bounds.push(0);
+        for g in 0..=strips {
+            sc.pairs.extend_from_slice(&sc.group_of[g]);
+            sc.group_bounds.push(sc.pairs.len());
+        }
+
+        // Disc–wall candidates.
+        sc.solver_walls.clear();
+        for (k, w) in self.walls.iter().enumerate() {
+            let mut velocity = w.velocity;
+            let mut inv_m = 0.0;
+            if let WallKind::Piston { mass, stress } = w.kind {
+                let len = load_lengths[k];
+                let n_axis = if w.side.is_vertical() { w.side.normal()[0] } else { w.side.normal()[1] };
+                velocity += dt * stress * len * n_axis / mass;
+                inv_m = 1.0 / mass;
+            }
+            sc.solver_walls.push(SolverWall { velocity, inv_m, vertical: w.side.is_vertical() });
+        }
+        sc.wall_contacts.clear();
+        for (k, w) in self.walls.iter().enumerate() {
+            let nrm = w.side.normal();
+            let n_axis = if w.side.is_vertical() { nrm[0] } else { nrm[1] };
+            for s in 0..n {
+                let i = sc.cells.order[s] as usize;
+                let (x, y, r) = (d.x[i], d.y[i], d.radius[i]);
+                let gap = w.side.gap(w.position, x, y, r);
+                if gap >= alert {
+                    continue;
+                }
+                let b = &sc.bodies[s];
+                let wnn = b.inv_m + sc.solver_walls[k].inv_m;
+                let chi = wl.cohesive && gap <= law.cohesion_range && law.cohesion_force > 0.0;
+                let shift = if chi { law.cohesion_force * dt } else { 0.0 };
+                let point = if w.side.is_vertical() { [w.position, y] } else { [x, w.position] };
+                let key = wall_key(k, i);
+                let mut c = WallContact {
+                    disc: s as u32,
+                    wall: k as u32,
+                    nx: nrm[0],
+                    ny: nrm[1],
+                    n_axis,
+                    r,
+                    rhs_n: gap.max(0.0) / dt,
+                    shift,
+                    wnn,
+                    wtt: b.inv_m + r * r * b.inv_i,
+                    wrr: b.inv_i,
+                    wtr: -r * b.inv_i,
+                    mu: wl.friction,
+                    roll: wl.rolling_friction * r,
+                    roll_normal_only: law.rolling_load == RollingLoad::NormalOnly,
+                    pn: 0.0,
+                    pt: 0.0,
+                    mr: 0.0,
+                    key,
+                    gap,
+                    point,
+                };
+                if let Some(p) = lookup(key) {
+                    c.pn = (p.normal + shift).max(0.0);
+                    let bt = c.mu * c.pn;
+                    let load = if c.roll_normal_only { (c.pn - shift).max(0.0) } else { c.pn };
+                    c.pt = p.tangential.clamp(-bt, bt);
+                    c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
+                }
+                sc.wall_contacts.push(c);
+            }
+        }
+        stats.pair_contacts = sc.pairs.len();
+        stats.wall_contacts = sc.wall_contacts.len();
+
+        // Warm start: apply the starting impulses (including the cohesive pull −χ F_C Δt).
+        for g in 0..=strips {
+            let off = if g < strips { sc.strip_bodies[g] } else { 0 };
+            for c in &sc.pairs[sc.group_bounds[g]..sc.group_bounds[g + 1]] {
+                let pn = c.pn - c.shift;
+                let jx = pn * c.nx - c.pt * c.ny;
+                let jy = pn * c.ny + c.pt * c.nx;
+                let a = &mut sc.bodies[c.a as usize + off];
+                a.vx -= jx * a.inv_m;
+                a.vy -= jy * a.inv_m;
+                a.w += (-c.ra * c.pt - c.mr) * a.inv_i;
+                let b = &mut sc.bodies[c.b as usize + off];
+                b.vx += jx * b.inv_m;
+                b.vy += jy * b.inv_m;
+                b.w += (-c.rb * c.pt + c.mr) * b.inv_i;
+            }
+        }
+        for c in &sc.wall_contacts {
+            let pn = c.pn - c.shift;
+            let jx = pn * c.nx - c.pt * c.ny;
+            let jy = pn * c.ny + c.pt * c.nx;
+            let b = &mut sc.bodies[c.disc as usize];
+            b.vx += jx * b.inv_m;
+            b.vy += jy * b.inv_m;
+            b.w += (-c.r * c.pt + c.mr) * b.inv_i;
+            let sw = &mut sc.solver_walls[c.wall as usize];
+            sw.velocity -= pn * c.n_axis * sw.inv_m;
+        }
+
+        // Sweep order.
+        let seed = self.solver.seed;
+        let step_index = self.steps;
+        let mut rngs: Vec<ChaCha8Rng> = (0..=strips + 1)
+            .map(|g| {
+                let mut r = ChaCha8Rng::seed_from_u64(
+                    seed ^ (g as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                );
+                r.set_stream(step_index);
+                r
+            })
+            .collect();
+        let order = self.solver.sweep_order;
+        let shuffle = |sc: &mut Scratch, rngs: &mut [ChaCha8Rng]| {
+            for g in 0..=strips {
+                let (s0, s1) = (sc.group_bounds[g], sc.group_bounds[g + 1]);
+                sc.pairs[s0..s1].shuffle(&mut rngs[g]);
+            }
+            sc.wall_contacts.shuffle(&mut rngs[strips + 1]);
+        };
+        if order != SweepOrder::Spatial {
+            shuffle(sc, &mut rngs);
+        }
+        let t2 = Instant::now();
+
+        // Stage 3: nonlinear Gauss–Seidel.
+        let conv = self.solver.convergence;
+        let total_contacts = sc.pairs.len() + sc.wall_contacts.len();
+        let mut iterations = 0u32;
+        let mut converged = total_contacts == 0;
+        while !converged && iterations < self.solver.max_iterations {
+            if order == SweepOrder::ShuffledPerIteration && iterations > 0 {
+                shuffle(sc, &mut rngs);
+            }
+            let mut norms = SweepNorms::default();
+            let (strip_pairs, serial_pairs) = sc.pairs.split_at_mut(sc.group_bounds[strips]);
+            if strips == 1 {
+                let b = &mut sc.bodies[sc.strip_bodies[0]..sc.strip_bodies[1]];
+                for c in strip_pairs.iter_mut() {
+                    contact_disc_disc(c, b, dt, &mut norms);
+                }
+            } else {
+                let mut jobs = Vec::with_capacity(strips);
+                let mut rest_b: &mut [SolverBody] = &mut sc.bodies[..];
+                let mut rest_c: &mut [PairContact] = strip_pairs;
+                for g in 0..strips {
+                    let nb = sc.strip_bodies[g + 1] - sc.strip_bodies[g];
+                    let nc = sc.group_bounds[g + 1] - sc.group_bounds[g];
+                    let (b, rb) = rest_b.split_at_mut(nb);
+                    let (c, rc) = rest_c.split_at_mut(nc);
+                    rest_b = rb;
+                    rest_c = rc;
+                    jobs.push((b, c));
+                }
+                let parts: Vec<SweepNorms> = jobs
+                    .into_par_iter()
+                    .map(|(b, cs)| {
+                        let mut nrm = SweepNorms::default();
+                        for c in cs.iter_mut() {
+                            contact_disc_disc(c, b, dt, &mut nrm);
+                        }
+                        nrm
+                    })
+                    .collect();
+                for p in &parts {
+                    norms.merge(p);
+                }
+            }
+            for c in serial_pairs.iter_mut() {
+                contact_disc_disc(c, &mut sc.bodies, dt, &mut norms);
+            }
+            for c in sc.wall_contacts.iter_mut() {
+                contact_disc_wall(c, &mut sc.bodies, &mut sc.solver_walls, dt, &mut norms);
+            }
+            iterations += 1;
+            let cnt = norms.count.max(1) as f64;
+            stats.impulse_change = if norms.sum_p > 0.0 { norms.sum_dp / norms.sum_p } else { 0.0 };
+            stats.mean_overlap = norms.sum_overlap / cnt / rmean;
+            let vf2 = conv.velocity_floor * conv.velocity_floor;
+            stats.quad_norm = (norms.sum_du2 / (norms.sum_u2 + cnt * vf2)).sqrt();
+            stats.max_norm = (norms.max_du2 / (norms.sum_u2 / cnt + vf2)).sqrt();
+            let c1 = stats.impulse_change < conv.impulse_tolerance
+                && stats.mean_overlap < conv.overlap_tolerance;
+            let c2 = match conv.velocity_norm {
+                VelocityNorm::Off => true,
+                VelocityNorm::Quad => stats.quad_norm < conv.velocity_tolerance,
+                VelocityNorm::Maxm => stats.max_norm < conv.velocity_tolerance,
+            };
+            converged = iterations >= conv.min_iterations && c1 && c2;
+        }
+        stats.iterations = iterations;
+        stats.converged = converged;
+        stats.contact_updates = iterations as u64 * total_contacts as u64;
+        let t3 = Instant::now();
+
+        // Stage 4: integrate and book-keep.
+        let mut stored = Vec::with_capacity(sc.pairs.len() + sc.wall_contacts.len());
+        self.contact_records.clear();
+        for g in 0..=strips {
+            let off = if g < strips { sc.strip_bodies[g] } else { 0 };
+            for c in &sc.pairs[sc.group_bounds[g]..sc.group_bounds[g + 1]] {
+                let pn = c.pn - c.shift;
+                if pn != 0.0 || c.pt != 0.0 || c.mr != 0.0 {
+                    stored.push(StoredImpulse { key: c.key, normal: pn, tangential: c.pt, rolling: c.mr });
+                }
+                let i = (c.key >> 32) as u32;
+                let j = (c.key & 0xFFFF_FFFF) as u32;
+                let _ = off;
+                let bt = c.mu * c.pn;
+                let load = if c.roll_normal_only { (c.pn - c.shift).max(0.0) } else { c.pn };
+                let br = c.roll * load;
+                let dist = c.gap + c.ra + c.rb;
+                self.contact_records.push(ContactRecord {
+                    i,
+                    j,
+                    gap: c.gap,
+                    branch: [c.nx * dist, c.ny * dist],
+                    normal_force: pn / dt,
+                    tangential_force: c.pt / dt,
+                    rolling_torque: c.mr / dt,
+                    sliding: bt > 0.0 && c.pt.abs() >= bt * (1.0 - 1e-6),
+                    rolling: br > 0.0 && c.mr.abs() >= br * (1.0 - 1e-6),
+                    cohesive: c.shift > 0.0,
+                });
+            }
+        }
+        self.wall_forces.clear();
+        self.wall_forces.resize(self.walls.len(), WallForces::default());
+        self.wall_contact_forces.clear();
+        for c in &sc.wall_contacts {
+            let pn = c.pn - c.shift;
+            if pn == 0.0 && c.pt == 0.0 && c.mr == 0.0 {
+                continue;
+            }
+            stored.push(StoredImpulse { key: c.key, normal: pn, tangential: c.pt, rolling: c.mr });
+            let fx = -(pn * c.nx - c.pt * c.ny) / dt;
+            let fy = -(pn * c.ny + c.pt * c.nx) / dt;
+            let torque = -c.mr / dt;
+            let wf = &mut self.wall_forces[c.wall as usize];
+            wf.force[0] += fx;
+            wf.force[1] += fy;
+            wf.moment_about_origin += c.point[0] * fy - c.point[1] * fx + torque;
+            wf.contacts += 1;
+            self.wall_contact_forces.push(WallContactForce {
+                wall: c.wall as usize,
+                disc: sc.cells.order[c.disc as usize] as usize,
+                point: c.point,
+                force: [fx, fy],
+                torque,
+            });
+        }
+        for (k, w) in self.walls.iter().enumerate() {
+            let nrm = w.side.normal();
+            let wf = &mut self.wall_forces[k];
+            wf.normal_force = -(wf.force[0] * nrm[0] + wf.force[1] * nrm[1]);
+            wf.tangential_force = -wf.force[0] * nrm[1] + wf.force[1] * nrm[0];
+        }
+        stored.sort_unstable_by_key(|p| p.key);
+        self.impulses = stored;
+
+        let dd = &mut self.discs;
+        for s in 0..n {
+            let i = sc.cells.order[s] as usize;
+            let b = &sc.bodies[s];
+            dd.vx[i] = b.vx;
+            dd.vy[i] = b.vy;
+            dd.omega[i] = b.w;
+            dd.x[i] += dt * b.vx;
+            dd.y[i] += dt * b.vy;
+            dd.angle[i] += dt * b.w;
+            if let Some(p) = period {
+                let u = dd.x[i] - p.x_min;
+                if !(0.0..p.length).contains(&u) {
+                    dd.x[i] = p.x_min + u.rem_euclid(p.length);
+                }
+            }
+        }
+        for (k, w) in self.walls.iter_mut().enumerate() {
+            match w.kind {
+                WallKind::Fixed => {}
+                WallKind::Kinematic => w.position += dt * w.velocity,
+                WallKind::Piston { .. } => {
+                    w.velocity = sc.solver_walls[k].velocity;
+                    w.position += dt * w.velocity;
+                }
+            }
+        }
+        self.time += dt;
+        self.steps += 1;
+        let t4 = Instant::now();
+        stats.time_neighbour_s = (t1 - t0).as_secs_f64();
+        stats.time_contacts_s = (t2 - t1).as_secs_f64();
+        stats.time_solve_s = (t3 - t2).as_secs_f64();
+        stats.time_integrate_s = (t4 - t3).as_secs_f64();
+        if !dd.x.iter().chain(dd.y.iter()).all(|v| v.is_finite()) {
+            return Err(DemError::InvalidConfiguration(format!(
+                "the state became non-finite at step {}: check the time step and loads",
+                self.steps
+            )));
+        }
+        self.last_stats = stats;
+        Ok(stats)
+    }
+
+    /// Step until `criteria` say the packing is static, or `max_steps` are done.
+    pub fn run_until_static(&mut self, criteria: &StaticCriteria, max_steps: u64) -> Result<RunReport> {
+        criteria.validate()?;
+        let start = Instant::now();
+        let mut report = RunReport {
+            steps: 0,
+            reached_static: false,
+            iterations: 0,
+            contact_updates: 0,
+            wall_time_s: 0.0,
+        };
+        let mut detector = criteria.detector();
+        while report.steps < max_steps {
+            let s = self.step()?;
+            report.steps += 1;
+            report.iterations += s.iterations as u64;
+            report.contact_updates += s.contact_updates;
+            if detector.update(self) {
+                report.reached_static = true;
+                break;
+            }
+        }
+        report.wall_time_s = start.elapsed().as_secs_f64();
+        Ok(report)
+    }
+}
