@@ -1,0 +1,299 @@
+//! A [`Rig`] assembled from four [`Axis`] drives and three [`LoadCell`]s: the one place that
+//! turns readbacks into coherent samples and checks every command against the limits before it
+//! reaches a drive. The simulators and the real backend are all built this way.
+
+use crate::calibration::TareRecord;
+use crate::clock::Clock;
+use crate::description::ValidRig;
+use crate::error::{Error, ErrorKind};
+use crate::geometry::BoxGeometry;
+use crate::limits::{self, Limits};
+use crate::motion::Trajectory;
+use crate::traits::{Axis, LoadCell, Rig};
+use crate::types::{
+    AxisCommand, AxisSetpoint, AxisState, AxisStatus, LoadCellId, LoadCellReading, PlateCommand,
+    PlateId, Sample, SpecimenMass,
+};
+
+/// How far a readback may be from the planned motion and still count as following it (m).
+const PLAN_MATCH_TOLERANCE_M: f64 = 50e-6;
+
+/// A rig made of separate drives and load cells.
+#[derive(Debug)]
+pub struct ComposedRig<A, L> {
+    rig: ValidRig,
+    limits: Limits,
+    clock: Clock,
+    /// In [`PlateId::ALL`] order.
+    axes: [A; 4],
+    /// In [`LoadCellId::ALL`] order.
+    cells: [L; 3],
+    /// What each plate was last commanded to follow: the checker needs the plates that are not
+    /// re-commanded to keep their predicted motion.
+    planned: [Trajectory; 4],
+    setpoints: [AxisSetpoint; 4],
+    specimen: Option<SpecimenMass>,
+    sequence: u64,
+    /// The latest readbacks, reused by `apply` when fresh so a command costs no extra bus reads.
+    last_status: Option<[AxisStatus; 4]>,
+    calibration_ids: [String; 3],
+    estopped: bool,
+}
+
+impl<A: Axis, L: LoadCell> ComposedRig<A, L> {
+    /// Assemble a rig. `axes` in [`PlateId::ALL`] order, `cells` in [`LoadCellId::ALL`] order;
+    /// the plates are assumed at rest at their current readback until the first sample.
+    pub fn new(rig: ValidRig, clock: Clock, axes: [A; 4], cells: [L; 3]) -> Result<Self, Error> {
+        for (i, a) in axes.iter().enumerate() {
+            if a.plate() != PlateId::ALL[i] {
+                return Err(Error::new(
+                    ErrorKind::Other,
+                    format!(
+                        "axis {i} drives plate {}, expected {}",
+                        a.plate(),
+                        PlateId::ALL[i]
+                    ),
+                ));
+            }
+        }
+        for (i, c) in cells.iter().enumerate() {
+            if c.id() != LoadCellId::ALL[i] {
+                return Err(Error::new(
+                    ErrorKind::Other,
+                    format!(
+                        "load cell {i} is {}, expected {}",
+                        c.id(),
+                        LoadCellId::ALL[i]
+                    ),
+                ));
+            }
+        }
+        let limits = Limits::from_rig(&rig);
+        let home = rig.home_positions_m();
+        let now = clock.now_s();
+        let calibration_ids = rig.load_cells.clone().map(|(c, _)| c.calibration.id);
+        Ok(ComposedRig {
+            limits,
+            planned: std::array::from_fn(|i| Trajectory::at_rest(now, home[i])),
+            setpoints: std::array::from_fn(|i| AxisSetpoint {
+                plate: PlateId::ALL[i],
+                target_position_m: home[i],
+                velocity_m_per_s: 0.0,
+            }),
+            rig,
+            clock,
+            axes,
+            cells,
+            specimen: None,
+            sequence: 0,
+            last_status: None,
+            calibration_ids,
+            estopped: false,
+        })
+    }
+
+    /// The rig's limits.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// The rig's clock.
+    pub fn clock(&self) -> &Clock {
+        &self.clock
+    }
+
+    /// True while emergency-stopped.
+    pub fn is_estopped(&self) -> bool {
+        self.estopped
+    }
+
+    /// The drives, for backend-specific access (fault injection in simulators).
+    pub fn axes_mut(&mut self) -> &mut [A; 4] {
+        &mut self.axes
+    }
+
+    async fn read_axes(&mut self) -> Result<[AxisStatus; 4], Error> {
+        let mut out = Vec::with_capacity(4);
+        for a in &mut self.axes {
+            out.push(a.status().await?);
+        }
+        let statuses: [AxisStatus; 4] = out
+            .try_into()
+            .map_err(|_| Error::new(ErrorKind::Other, "axis count changed"))?;
+        self.last_status = Some(statuses);
+        Ok(statuses)
+    }
+
+    async fn stop_all(&mut self) -> Result<(), Error> {
+        let now = self.clock.now_s();
+        let mut first_err = None;
+        let statuses = self.last_status;
+        for (i, a) in self.axes.iter_mut().enumerate() {
+            // Send to every axis even if one fails: stopping the others matters more.
+            if let Err(e) = a.command(AxisCommand::Stop).await {
+                first_err.get_or_insert(e);
+            }
+            let (p, v) = statuses.map_or((self.planned[i].state_at(now).0, 0.0), |s| {
+                (s[i].position_m, s[i].velocity_m_per_s)
+            });
+            let lim = self.limits.plates[i];
+            self.planned[i] = crate::motion::plan_stop(now, p, v, lim.max_acceleration_m_per_s2);
+            self.setpoints[i].target_position_m = self.planned[i].final_position_m();
+            self.setpoints[i].velocity_m_per_s = 0.0;
+        }
+        first_err.map_or(Ok(()), Err)
+    }
+}
+
+impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
+    fn description(&self) -> &ValidRig {
+        &self.rig
+    }
+
+    async fn sample(&mut self) -> Result<Sample, Error> {
+        let axes = self.read_axes().await?;
+        let mut readings: Vec<LoadCellReading> = Vec::with_capacity(3);
+        for c in &mut self.cells {
+            readings.push(c.read().await?);
+        }
+        let load_cells: [LoadCellReading; 3] = readings
+            .try_into()
+            .map_err(|_| Error::new(ErrorKind::Other, "load cell count changed"))?;
+        for (i, r) in load_cells.iter().enumerate() {
+            if r.calibration_id != self.calibration_ids[i] {
+                self.calibration_ids[i].clone_from(&r.calibration_id);
+            }
+        }
+        let geometry = BoxGeometry::new(axes.map(|a| a.position_m), self.rig.lz_m());
+        let wrenches = [
+            load_cells[0].wrench,
+            load_cells[1].wrench,
+            load_cells[2].wrench,
+        ];
+        let derived = geometry.derive(&wrenches, self.specimen);
+        let sample = Sample {
+            sequence: self.sequence,
+            time_s: self.clock.now_s(),
+            axes,
+            setpoints: self.setpoints,
+            load_cells,
+            derived,
+        };
+        self.sequence += 1;
+        Ok(sample)
+    }
+
+    async fn apply(&mut self, commands: &[PlateCommand]) -> Result<(), Error> {
+        let all_stops = commands
+            .iter()
+            .all(|c| matches!(c.command, AxisCommand::Stop));
+        if self.estopped && !all_stops {
+            return Err(Error::new(
+                ErrorKind::EmergencyStopped,
+                "the rig is emergency-stopped: reset it before commanding motion",
+            ));
+        }
+        let now = self.clock.now_s();
+        let max_age_s = 2.0 / self.rig.description.control.control_rate_hz;
+        let statuses = match self.last_status {
+            Some(s) if s.iter().all(|a| now - a.time_s <= max_age_s) => s,
+            _ => self.read_axes().await?,
+        };
+        for c in commands {
+            if matches!(c.command, AxisCommand::Stop) {
+                continue;
+            }
+            match statuses[c.plate.index()].state {
+                AxisState::Fault { code } => {
+                    return Err(Error::new(
+                        ErrorKind::Fault,
+                        format!(
+                            "plate {}: drive reports fault code {code}; reset it before moving",
+                            c.plate
+                        ),
+                    )
+                    .with_plate(c.plate));
+                }
+                AxisState::Disabled => {
+                    return Err(Error::new(
+                        ErrorKind::Fault,
+                        format!("plate {}: drive is disabled", c.plate),
+                    )
+                    .with_plate(c.plate));
+                }
+                AxisState::Idle | AxisState::Moving => {}
+            }
+        }
+        // Plan from where each plate is *now*: the planned motion when the readback agrees
+        // with it (exact for simulators, and free of readback noise), else the readback
+        // extrapolated to now.
+        let states: [(f64, f64); 4] = std::array::from_fn(|i| {
+            let s = statuses[i];
+            let (planned_p, _) = self.planned[i].state_at(s.time_s);
+            if (planned_p - s.position_m).abs() <= PLAN_MATCH_TOLERANCE_M {
+                self.planned[i].state_at(now)
+            } else {
+                (
+                    s.position_m + s.velocity_m_per_s * (now - s.time_s).max(0.0),
+                    s.velocity_m_per_s,
+                )
+            }
+        });
+        let accepted = limits::accept(&self.limits, now, &self.planned, &states, commands)?;
+        for c in commands {
+            self.axes[c.plate.index()].command(c.command).await?;
+        }
+        for (i, changed) in accepted.changed.iter().enumerate() {
+            if *changed {
+                let velocity = commands
+                    .iter()
+                    .find(|c| c.plate.index() == i)
+                    .map_or(0.0, |c| match c.command {
+                        AxisCommand::MoveTo {
+                            position_m,
+                            velocity_m_per_s,
+                            ..
+                        } => velocity_m_per_s.copysign(position_m - states[i].0),
+                        AxisCommand::Velocity {
+                            velocity_m_per_s, ..
+                        } => velocity_m_per_s,
+                        AxisCommand::Stop => 0.0,
+                    });
+                self.setpoints[i] = AxisSetpoint {
+                    plate: PlateId::ALL[i],
+                    target_position_m: accepted.trajectories[i].final_position_m(),
+                    velocity_m_per_s: velocity,
+                };
+            }
+        }
+        self.planned = accepted.trajectories;
+        Ok(())
+    }
+
+    async fn emergency_stop(&mut self) -> Result<(), Error> {
+        self.estopped = true;
+        self.stop_all().await
+    }
+
+    async fn reset(&mut self) -> Result<(), Error> {
+        self.estopped = false;
+        Ok(())
+    }
+
+    async fn tare(&mut self, cells: &[LoadCellId]) -> Result<Vec<(LoadCellId, TareRecord)>, Error> {
+        let mut out = Vec::new();
+        for &id in cells {
+            let record = self.cells[id.index()].tare().await?;
+            out.push((id, record));
+        }
+        Ok(out)
+    }
+
+    fn set_specimen(&mut self, specimen: Option<SpecimenMass>) {
+        self.specimen = specimen;
+    }
+
+    fn calibration_ids(&self) -> [String; 3] {
+        self.calibration_ids.clone()
+    }
+}

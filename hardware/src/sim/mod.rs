@@ -1,0 +1,7 @@
+//! Simulated rigs: the kinematic simulator (trapezoidal motion, an analytic powder) and, later,
+//! the DEM-backed twin.
+
+pub mod kinematic;
+pub mod powder;
+
+pub use kinematic::{KinematicRig, SimHandle, kinematic_rig};
