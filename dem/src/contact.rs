@@ -245,7 +245,6 @@ pub(crate) struct WallContact {
     pub pt: f64,
     pub mr: f64,
     pub key: u64,
-    pub gap: f64,
     /// Contact point on the wall plane.
     pub point: [f64; 2],
 }

@@ -651,7 +651,6 @@ impl World {
                     pt: 0.0,
                     mr: 0.0,
                     key,
-                    gap,
                     point,
                 };
                 if let Some(p) = lookup(key) {
