@@ -2,4 +2,7 @@
 //!
 //! `main.rs` is thin; everything it runs lives here so tests can drive it.
 
+pub mod api;
 pub mod cli;
+pub mod daemon;
+pub mod rig_task;

@@ -1,12 +1,18 @@
 //! The `biax` binary: parses the command line and hands over to the library.
 
+use std::process::ExitCode;
+
+use biax::cli::serve::ServeArgs;
+use biax_hardware::ValidRig;
 use clap::{Parser, Subcommand};
+use tracing_subscriber::EnvFilter;
 
 #[derive(Debug, Parser)]
 #[command(
     name = "biax",
     version,
-    about = "Control and acquisition for a true biaxial shear tester, with a DEM digital twin"
+    about = "Control and acquisition for a true biaxial shear tester, with a DEM digital twin",
+    long_about = "Control and acquisition for a true biaxial shear tester, with a DEM digital twin.\n\nLogging: set RUST_LOG (e.g. RUST_LOG=biax=debug); the default is info."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -15,14 +21,73 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the daemon: the rig task and the HTTP API.
+    Serve(ServeArgs),
+    /// Rig description files.
+    #[command(subcommand)]
+    Rig(biax::cli::rig::RigCommand),
     /// The DEM core: deposits, fractals, compaction, sweeps, benchmarks.
     #[command(subcommand)]
     Dem(biax::cli::dem::DemCommand),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .with_writer(std::io::stderr)
+        .init();
     let cli = Cli::parse();
-    match cli.command {
+    let result = match cli.command {
+        Command::Serve(args) => serve(args),
+        Command::Rig(command) => return ExitCode::from(biax::cli::rig::run(command) as u8),
         Command::Dem(command) => biax::cli::dem::run(command),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    let rig = match &args.rig_file {
+        Some(path) => ValidRig::from_file(path)?,
+        None => ValidRig::braunschweig(),
+    };
+    for w in &rig.warnings {
+        tracing::warn!(message = "Rig description warning.", warning = %w);
+    }
+    let backend = args.rig.map_or(rig.description.rig.backend, Into::into);
+    let runtime = tokio::runtime::Runtime::new()?;
+    runtime.block_on(async move {
+        let daemon = biax::daemon::start(rig, backend, args.listen).await?;
+        eprintln!("biax: serving the {backend:?} rig on http://{}/api/v1/rig", daemon.local_addr);
+        shutdown_signal().await;
+        tracing::info!(message = "Shutting down: stopping motion first.");
+        daemon.shutdown().await
+    })
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => {
+                let _ = ctrl_c.await;
+                return;
+            }
+        };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
     }
 }

@@ -166,6 +166,16 @@ pub enum LoadCellLocation {
     Plate(PlateId),
 }
 
+impl LoadCellLocation {
+    /// The key used in rig description files (`bottom`, `x_plus`, ...).
+    pub fn key(self) -> &'static str {
+        match self {
+            LoadCellLocation::Bottom => "bottom",
+            LoadCellLocation::Plate(p) => p.key(),
+        }
+    }
+}
+
 /// The five components a load cell measures, in its own frame: the normal force on the
 /// plate (compression positive), two in-plane shear forces and two moments about the
 /// in-plane axes through the cell centre (from which the centre of pressure follows).

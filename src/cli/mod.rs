@@ -1,3 +1,5 @@
 //! Command-line front end: one module per subcommand group.
 
 pub mod dem;
+pub mod rig;
+pub mod serve;
