@@ -6,3 +6,4 @@ pub mod api;
 pub mod cli;
 pub mod daemon;
 pub mod rig_task;
+pub mod store;

@@ -1,0 +1,1 @@
+//! The run store (embedded SQLite): run documents, events, samples, audit log, export.
