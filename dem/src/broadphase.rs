@@ -120,7 +120,13 @@ impl CellList {
             let dy = y[ib] - y[ia];
             let d2 = dx * dx + dy * dy;
             if d2 < reach2 {
-                f(Candidate { a: sa as u32, b: sb as u32, dx, dy, dist: d2.sqrt() });
+                f(Candidate {
+                    a: sa as u32,
+                    b: sb as u32,
+                    dx,
+                    dy,
+                    dist: d2.sqrt(),
+                });
             }
         };
         for cx in 0..nx {
@@ -155,7 +161,8 @@ impl CellList {
                         if o == usize::MAX {
                             continue;
                         }
-                        let (t0, t1) = (self.cell_start[o] as usize, self.cell_start[o + 1] as usize);
+                        let (t0, t1) =
+                            (self.cell_start[o] as usize, self.cell_start[o + 1] as usize);
                         for sb in t0..t1 {
                             test(sa, sb);
                         }
@@ -165,9 +172,17 @@ impl CellList {
         }
     }
 
+    /// Heap bytes of the private scratch.
+    pub fn scratch_bytes(&self) -> usize {
+        self.cell_of.capacity() * 4
+    }
+
     /// Solver-index range of the bodies in columns `[c0, c1)`.
     pub fn column_range(&self, c0: usize, c1: usize) -> (usize, usize) {
-        (self.cell_start[c0 * self.ny] as usize, self.cell_start[c1 * self.ny] as usize)
+        (
+            self.cell_start[c0 * self.ny] as usize,
+            self.cell_start[c1 * self.ny] as usize,
+        )
     }
 }
 
@@ -200,7 +215,10 @@ mod tests {
             let n = 300;
             let x: Vec<f64> = (0..n).map(|_| rng.random::<f64>() * l).collect();
             let y: Vec<f64> = (0..n).map(|_| rng.random::<f64>() * 30.0).collect();
-            let period = periodic.then_some(Period { x_min: 0.0, length: l });
+            let period = periodic.then_some(Period {
+                x_min: 0.0,
+                length: l,
+            });
             let mut cl = CellList::default();
             cl.build(&x, &y, 2.1, period);
             let mut got = Vec::new();
@@ -211,8 +229,16 @@ mod tests {
             got.sort_unstable();
             let before = got.len();
             got.dedup();
-            assert_eq!(before, got.len(), "duplicate pairs (l={l}, periodic={periodic})");
-            assert_eq!(got, brute(&x, &y, 2.1, period), "l={l}, periodic={periodic}");
+            assert_eq!(
+                before,
+                got.len(),
+                "duplicate pairs (l={l}, periodic={periodic})"
+            );
+            assert_eq!(
+                got,
+                brute(&x, &y, 2.1, period),
+                "l={l}, periodic={periodic}"
+            );
         }
     }
 }

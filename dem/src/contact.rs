@@ -169,7 +169,11 @@ pub(crate) fn contact_disc_disc(
     let dpn = pn_new - c.pn;
 
     let bt = c.mu * pn_new;
-    let load = if c.roll_normal_only { (pn_new - c.shift).max(0.0) } else { pn_new };
+    let load = if c.roll_normal_only {
+        (pn_new - c.shift).max(0.0)
+    } else {
+        pn_new
+    };
     let br = c.roll * load;
     let (pt_new, mr_new) = if c.wtr == 0.0 {
         (
@@ -268,7 +272,11 @@ pub(crate) fn contact_disc_wall(
 ) {
     let d = bodies[c.disc as usize];
     let w = walls[c.wall as usize];
-    let (wvx, wvy) = if w.vertical { (w.velocity, 0.0) } else { (0.0, w.velocity) };
+    let (wvx, wvy) = if w.vertical {
+        (w.velocity, 0.0)
+    } else {
+        (0.0, w.velocity)
+    };
     let dvx = d.vx - wvx;
     let dvy = d.vy - wvy;
     let un = dvx * c.nx + dvy * c.ny;
@@ -280,7 +288,11 @@ pub(crate) fn contact_disc_wall(
     let pn_new = (c.pn - viol / c.wnn).max(0.0);
     let dpn = pn_new - c.pn;
     let bt = c.mu * pn_new;
-    let load = if c.roll_normal_only { (pn_new - c.shift).max(0.0) } else { pn_new };
+    let load = if c.roll_normal_only {
+        (pn_new - c.shift).max(0.0)
+    } else {
+        pn_new
+    };
     let br = c.roll * load;
     let (pt_new, mr_new) = if bt == 0.0 && br == 0.0 {
         (0.0, 0.0)
@@ -356,7 +368,10 @@ mod tests {
     use super::*;
 
     fn residual_ok(q: [f64; 2], w: [f64; 3], b: [f64; 2], x: [f64; 2]) -> bool {
-        let u = [q[0] + w[0] * x[0] + w[1] * x[1], q[1] + w[1] * x[0] + w[2] * x[1]];
+        let u = [
+            q[0] + w[0] * x[0] + w[1] * x[1],
+            q[1] + w[1] * x[0] + w[2] * x[1],
+        ];
         (0..2).all(|k| {
             let interior = x[k].abs() < b[k] * (1.0 - 1e-9);
             if interior {
@@ -377,7 +392,10 @@ mod tests {
                 for &b in &[[0.5, 0.2], [10.0, 10.0], [0.0, 1.0], [1.0, 0.0]] {
                     let x = solve_tangent_rolling_block([q0, q1], w[0], w[1], w[2], b[0], b[1]);
                     assert!(x[0].abs() <= b[0] + 1e-12 && x[1].abs() <= b[1] + 1e-12);
-                    assert!(residual_ok([q0, q1], w, b, x), "q={q0},{q1} b={b:?} x={x:?}");
+                    assert!(
+                        residual_ok([q0, q1], w, b, x),
+                        "q={q0},{q1} b={b:?} x={x:?}"
+                    );
                 }
             }
         }

@@ -33,7 +33,11 @@ pub(crate) fn positive(name: &'static str, value: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 {
         Ok(value)
     } else {
-        Err(DemError::InvalidParameter { name, value, requirement: "must be finite and > 0" })
+        Err(DemError::InvalidParameter {
+            name,
+            value,
+            requirement: "must be finite and > 0",
+        })
     }
 }
 
@@ -42,7 +46,11 @@ pub(crate) fn non_negative(name: &'static str, value: f64) -> Result<f64> {
     if value.is_finite() && value >= 0.0 {
         Ok(value)
     } else {
-        Err(DemError::InvalidParameter { name, value, requirement: "must be finite and >= 0" })
+        Err(DemError::InvalidParameter {
+            name,
+            value,
+            requirement: "must be finite and >= 0",
+        })
     }
 }
 
@@ -51,6 +59,10 @@ pub(crate) fn finite(name: &'static str, value: f64) -> Result<f64> {
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(DemError::InvalidParameter { name, value, requirement: "must be finite" })
+        Err(DemError::InvalidParameter {
+            name,
+            value,
+            requirement: "must be finite",
+        })
     }
 }

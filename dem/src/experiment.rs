@@ -1,1 +1,394 @@
-//! Experiments.
+//! The compaction experiment of Fig. 4 of the paper (DEM.md section 7): a configuration under a
+//! pressure-controlled piston, run to static for each `x = F_C / (σ r)`, by independent runs or
+//! an incremental ramp; CSV and SVG output.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DemError, Result, positive};
+use crate::generators::{Configuration, disc_mass};
+use crate::measure::{StaticCriteria, box_packing, contact_stats};
+use crate::params::{ContactLaw, SolverParams, WallLaw};
+use crate::wall::{Side, Wall, WallKind};
+use crate::world::World;
+
+/// Parameters of one compaction run (everything except σ).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CompactionParams {
+    /// Disc–disc contact law; its `cohesion_force` is F_C.
+    pub contact_law: ContactLaw,
+    /// Disc–wall law (frictionless, non-cohesive by default).
+    pub wall_law: WallLaw,
+    /// Solver parameters; `time_step` is overwritten from [`Self::time_step_factor`].
+    pub solver: SolverParams,
+    /// Δt = factor × √(m r / F_ref) with F_ref = max(F_C, σ r) (dimensionless). Default 0.02;
+    /// halving it must not change ε (S5).
+    pub time_step_factor: f64,
+    /// Piston mass per box width, in disc masses per radius (dimensionless). Default 0.5, one
+    /// layer of discs.
+    pub piston_mass_per_width: f64,
+    /// Step budget per run (or per ramp stage).
+    pub max_steps: u64,
+    /// Multiplies the three thresholds of [`StaticCriteria::scaled`] (dimensionless). Default 1.
+    pub static_tolerance_factor: f64,
+    /// Static window in steps. Default 200.
+    pub static_window_steps: u32,
+}
+
+impl Default for CompactionParams {
+    fn default() -> Self {
+        Self {
+            contact_law: ContactLaw::default(),
+            wall_law: WallLaw::default(),
+            solver: SolverParams {
+                max_iterations: 100,
+                ..Default::default()
+            },
+            time_step_factor: 0.02,
+            piston_mass_per_width: 0.5,
+            max_steps: 200_000,
+            static_tolerance_factor: 1.0,
+            static_window_steps: 200,
+        }
+    }
+}
+
+impl CompactionParams {
+    /// Check the parameters.
+    pub fn validate(&self) -> Result<()> {
+        self.contact_law.validate()?;
+        self.wall_law.validate()?;
+        self.solver.validate()?;
+        positive("compaction.time_step_factor", self.time_step_factor)?;
+        positive(
+            "compaction.piston_mass_per_width",
+            self.piston_mass_per_width,
+        )?;
+        positive(
+            "compaction.static_tolerance_factor",
+            self.static_tolerance_factor,
+        )?;
+        if self.contact_law.cohesion_force <= 0.0 {
+            return Err(DemError::InvalidParameter {
+                name: "contact.cohesion_force",
+                value: self.contact_law.cohesion_force,
+                requirement: "must be > 0: the experiment is parametrised by x = F_C / (σ r)",
+            });
+        }
+        Ok(())
+    }
+
+    fn time_step(&self, stress: f64, radius: f64) -> f64 {
+        let f_ref = self.contact_law.cohesion_force.max(stress * radius);
+        self.time_step_factor * (disc_mass(radius) * radius / f_ref).sqrt()
+    }
+
+    fn criteria(&self, stress: f64, radius: f64) -> StaticCriteria {
+        let f_ref = self.contact_law.cohesion_force.max(stress * radius);
+        let mut c = StaticCriteria::scaled(f_ref, radius, disc_mass(radius));
+        c.kinetic_energy_per_disc *= self.static_tolerance_factor;
+        c.piston_speed *= self.static_tolerance_factor;
+        c.height_change *= self.static_tolerance_factor;
+        c.window_steps = self.static_window_steps;
+        c
+    }
+}
+
+/// One point of the curve.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CompactionResult {
+    /// x = F_C / (σ r) (dimensionless).
+    pub x: f64,
+    /// σ (force per length).
+    pub stress: f64,
+    /// F_C (force).
+    pub cohesion_force: f64,
+    /// Porosity ε = 1 − N π r² / (L H) (dimensionless).
+    pub porosity: f64,
+    /// Void ratio e (dimensionless).
+    pub void_ratio: f64,
+    /// Mean coordination number (contacts within d_c; wall contacts count once).
+    pub coordination: f64,
+    /// Fraction of contacts at the Coulomb bound.
+    pub sliding_fraction: f64,
+    /// Fraction of contacts at the rolling bound.
+    pub rolling_fraction: f64,
+    /// Piston height above the floor (length).
+    pub height: f64,
+    /// Steps of this run (or ramp stage).
+    pub steps: u64,
+    /// Mean Gauss–Seidel sweeps per step.
+    pub mean_iterations: f64,
+    /// Local solves done.
+    pub contact_updates: u64,
+    /// Whether the static criteria were met.
+    pub reached_static: bool,
+    /// Wall time (s).
+    pub wall_time_s: f64,
+}
+
+/// Mean radius of a configuration (length): the r of x = F_C / (σ r).
+pub fn mean_radius(config: &Configuration) -> f64 {
+    config.radius.iter().sum::<f64>() / config.len().max(1) as f64
+}
+
+/// The world of a compaction: the configuration plus a top piston resting on the highest disc.
+pub fn compaction_world(
+    config: &Configuration,
+    stress: f64,
+    params: &CompactionParams,
+) -> Result<World> {
+    params.validate()?;
+    positive("compaction.stress", stress)?;
+    config.validate()?;
+    let r = mean_radius(config);
+    let top = (0..config.len())
+        .map(|i| config.y[i] + config.radius[i])
+        .fold(config.floor, f64::max);
+    let mass = params.piston_mass_per_width * config.width * disc_mass(r) / r;
+    let piston = Wall::piston(Side::Top, top, mass, stress);
+    let mut solver = params.solver;
+    solver.time_step = params.time_step(stress, r);
+    config.to_world(params.contact_law, params.wall_law, solver, vec![piston])
+}
+
+/// Set σ on the world's piston and the matching time step, run to static, and measure.
+pub fn compact_world(
+    world: &mut World,
+    stress: f64,
+    params: &CompactionParams,
+) -> Result<CompactionResult> {
+    positive("compaction.stress", stress)?;
+    let k = world
+        .wall_on(Side::Top)
+        .ok_or_else(|| DemError::InvalidConfiguration("no top piston".into()))?;
+    let n = world.discs.len().max(1);
+    let r = world.discs.radius.iter().sum::<f64>() / n as f64;
+    if let WallKind::Piston { mass, .. } = world.walls[k].kind {
+        world.walls[k].kind = WallKind::Piston { mass, stress };
+    } else {
+        return Err(DemError::InvalidConfiguration(
+            "the top wall is not a piston".into(),
+        ));
+    }
+    world.solver.time_step = params.time_step(stress, r);
+    let start = Instant::now();
+    let rep = world.run_until_static(&params.criteria(stress, r), params.max_steps)?;
+    let packing = box_packing(world)?;
+    let cs = contact_stats(world);
+    let fc = world.contact_law.cohesion_force;
+    Ok(CompactionResult {
+        x: fc / (stress * r),
+        stress,
+        cohesion_force: fc,
+        porosity: packing.porosity,
+        void_ratio: packing.void_ratio,
+        coordination: cs.coordination,
+        sliding_fraction: cs.sliding_fraction,
+        rolling_fraction: cs.rolling_fraction,
+        height: world.box_height().unwrap_or(0.0),
+        steps: rep.steps,
+        mean_iterations: rep.iterations as f64 / rep.steps.max(1) as f64,
+        contact_updates: rep.contact_updates,
+        reached_static: rep.reached_static,
+        wall_time_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// One independent compaction of `config` under σ.
+pub fn compact(
+    config: &Configuration,
+    stress: f64,
+    params: &CompactionParams,
+) -> Result<(CompactionResult, World)> {
+    let mut w = compaction_world(config, stress, params)?;
+    let res = compact_world(&mut w, stress, params)?;
+    Ok((res, w))
+}
+
+/// How the sweep visits the x values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SweepMode {
+    /// Each x from the same as-built configuration (runs in parallel; deterministic).
+    Independent,
+    /// One world; σ raised stage by stage (x from large to small), each stage run to static.
+    Ramp,
+}
+
+/// `points_per_decade` log-spaced x values from `x_min` to `x_max` (both included), descending.
+pub fn log_spaced(x_min: f64, x_max: f64, points_per_decade: u32) -> Result<Vec<f64>> {
+    positive("sweep.x_min", x_min)?;
+    positive("sweep.x_max", x_max)?;
+    if x_max < x_min || points_per_decade == 0 {
+        return Err(DemError::InvalidConfiguration(format!(
+            "sweep range [{x_min}, {x_max}] with {points_per_decade} points per decade is empty"
+        )));
+    }
+    let decades = (x_max / x_min).log10();
+    let n = (decades * points_per_decade as f64).round() as usize;
+    Ok((0..=n)
+        .map(|k| x_max * 10f64.powf(-(k as f64) / points_per_decade as f64))
+        .collect())
+}
+
+/// Run the whole curve for `config`; `progress` is called once per finished point.
+pub fn sweep(
+    config: &Configuration,
+    xs: &[f64],
+    mode: SweepMode,
+    params: &CompactionParams,
+    progress: &(dyn Fn(&CompactionResult) + Sync),
+) -> Result<Vec<CompactionResult>> {
+    params.validate()?;
+    let r = mean_radius(config);
+    let fc = params.contact_law.cohesion_force;
+    for &x in xs {
+        positive("sweep.x", x)?;
+    }
+    match mode {
+        SweepMode::Independent => xs
+            .par_iter()
+            .map(|&x| {
+                let (res, _) = compact(config, fc / (x * r), params)?;
+                progress(&res);
+                Ok(res)
+            })
+            .collect(),
+        SweepMode::Ramp => {
+            let mut sorted = xs.to_vec();
+            sorted.sort_by(|a, b| b.total_cmp(a));
+            let mut out = Vec::with_capacity(sorted.len());
+            let Some(&first) = sorted.first() else {
+                return Ok(out);
+            };
+            let mut w = compaction_world(config, fc / (first * r), params)?;
+            for &x in &sorted {
+                let res = compact_world(&mut w, fc / (x * r), params)?;
+                progress(&res);
+                out.push(res);
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// Header of [`csv_rows`].
+pub const CSV_HEADER: &str = "series,x,stress,cohesion_force,porosity,void_ratio,coordination,sliding_fraction,rolling_fraction,height,steps,mean_iterations,contact_updates,reached_static,wall_time_s";
+
+/// CSV rows (no header) of one series.
+pub fn csv_rows(series: &str, results: &[CompactionResult]) -> String {
+    let mut s = String::new();
+    for r in results {
+        s.push_str(&format!(
+            "{series},{:.6e},{:.6e},{:.6e},{:.6},{:.6},{:.4},{:.4},{:.4},{:.4},{},{:.2},{},{},{:.3}\n",
+            r.x,
+            r.stress,
+            r.cohesion_force,
+            r.porosity,
+            r.void_ratio,
+            r.coordination,
+            r.sliding_fraction,
+            r.rolling_fraction,
+            r.height,
+            r.steps,
+            r.mean_iterations,
+            r.contact_updates,
+            r.reached_static,
+            r.wall_time_s
+        ));
+    }
+    s
+}
+
+/// One curve of the figure.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Series {
+    /// Legend label.
+    pub label: String,
+    /// Points `(x, ε)`.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Draw ε against F_C / (σ r) on a log axis, several series in one figure, as SVG text.
+pub fn plot_svg(series: &[Series], title: &str) -> Result<String> {
+    use plotters::prelude::*;
+    let pts = series.iter().flat_map(|s| s.points.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for &(x, y) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !(x0.is_finite() && x1.is_finite() && x0 > 0.0) {
+        return Err(DemError::Plot("no positive x values to plot".into()));
+    }
+    let (x0, x1) = (x0 / 1.5, x1 * 1.5);
+    let pad = 0.05 * (y1 - y0).max(0.05);
+    let (y0, y1) = ((y0 - pad).max(0.0), (y1 + pad).min(1.0));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 620)).into_drawing_area();
+        let err = |e: &dyn std::fmt::Display| DemError::Plot(e.to_string());
+        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(15)
+            .x_label_area_size(50)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("F_C / (σ r)")
+            .y_desc("porosity ε")
+            .x_label_formatter(&|v| format!("{v:.0e}"))
+            .draw()
+            .map_err(|e| err(&e))?;
+        let palette = [
+            RGBColor(31, 119, 180),
+            RGBColor(255, 127, 14),
+            RGBColor(44, 160, 44),
+            RGBColor(214, 39, 40),
+            RGBColor(148, 103, 189),
+            RGBColor(140, 86, 75),
+            RGBColor(227, 119, 194),
+            RGBColor(127, 127, 127),
+        ];
+        for (k, s) in series.iter().enumerate() {
+            let color = palette[k % palette.len()];
+            let mut p = s.points.clone();
+            p.sort_by(|a, b| a.0.total_cmp(&b.0));
+            chart
+                .draw_series(LineSeries::new(p.iter().copied(), color.stroke_width(2)))
+                .map_err(|e| err(&e))?
+                .label(s.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            chart
+                .draw_series(
+                    p.iter()
+                        .map(|&(x, y)| Circle::new((x, y), 4, color.filled())),
+                )
+                .map_err(|e| err(&e))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()
+            .map_err(|e| err(&e))?;
+        root.present().map_err(|e| err(&e))?;
+    }
+    Ok(svg)
+}

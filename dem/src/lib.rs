@@ -15,6 +15,7 @@
 //! force per length, so the control parameter `x = F_C / (σ r)` is dimensionless.
 //! The crate is pure and deterministic for a given seed, whatever the number of threads.
 
+pub mod bench;
 pub(crate) mod broadphase;
 pub(crate) mod contact;
 pub mod error;
@@ -32,4 +33,4 @@ pub use params::{
     WallLaw,
 };
 pub use wall::{Side, Wall, WallContactForce, WallForces, WallKind};
-pub use world::{ContactRecord, Discs, PeriodicX, RunReport, StepStats, World};
+pub use world::{ContactRecord, Discs, PeriodicX, RunReport, StepStats, StepTotals, World};

@@ -26,7 +26,11 @@ impl Packing {
     /// From a solid fraction.
     pub fn from_solid_fraction(phi: f64) -> Self {
         let eps = 1.0 - phi;
-        Self { solid_fraction: phi, porosity: eps, void_ratio: eps / phi }
+        Self {
+            solid_fraction: phi,
+            porosity: eps,
+            void_ratio: eps / phi,
+        }
     }
 }
 
@@ -67,7 +71,12 @@ pub struct SlabRules {
 
 impl Default for SlabRules {
     fn default() -> Self {
-        Self { bottom_margin: 10.0, top_margin: 10.0, roughness_factor: 2.0, column_width: 2.0 }
+        Self {
+            bottom_margin: 10.0,
+            top_margin: 10.0,
+            roughness_factor: 2.0,
+            column_width: 2.0,
+        }
     }
 }
 
@@ -118,11 +127,15 @@ pub fn box_packing(world: &World) -> Result<Packing> {
     let d = &world.discs;
     let top = match world.wall_on(Side::Top) {
         Some(k) => world.walls[k].position,
-        None => (0..d.len()).map(|i| d.y[i] + d.radius[i]).fold(bottom, f64::max),
+        None => (0..d.len())
+            .map(|i| d.y[i] + d.radius[i])
+            .fold(bottom, f64::max),
     };
     positive("box height", top - bottom)?;
     let area: f64 = d.radius.iter().map(|r| PI * r * r).sum();
-    Ok(Packing::from_solid_fraction(area / (width * (top - bottom))))
+    Ok(Packing::from_solid_fraction(
+        area / (width * (top - bottom)),
+    ))
 }
 
 /// Contact statistics of the last step.
@@ -168,13 +181,19 @@ pub fn contact_stats(world: &World) -> ContactStats {
 pub fn geometric_coordination(world: &World, tolerance: f64, y0: f64, y1: f64) -> f64 {
     let d = &world.discs;
     let n = d.len();
-    let period = world.periodic.map(|p| crate::broadphase::Period { x_min: p.x_min, length: p.length });
+    let period = world.periodic.map(|p| crate::broadphase::Period {
+        x_min: p.x_min,
+        length: p.length,
+    });
     let rmax = d.radius.iter().cloned().fold(0.0, f64::max);
     let mut cells = crate::broadphase::CellList::default();
     cells.build(&d.x, &d.y, 2.0 * rmax + tolerance, period);
     let mut count = vec![0u32; n];
     cells.for_each_pair(&d.x, &d.y, 2.0 * rmax + tolerance, period, |c| {
-        let (i, j) = (cells.order[c.a as usize] as usize, cells.order[c.b as usize] as usize);
+        let (i, j) = (
+            cells.order[c.a as usize] as usize,
+            cells.order[c.b as usize] as usize,
+        );
         if c.dist - d.radius[i] - d.radius[j] <= tolerance {
             count[i] += 1;
             count[j] += 1;
@@ -203,15 +222,18 @@ pub fn stress_tensor(world: &World) -> Result<[[f64; 2]; 2]> {
     let width = world
         .box_width()
         .ok_or_else(|| DemError::InvalidConfiguration("box width undefined".into()))?;
-    let height = world
-        .box_height()
-        .ok_or_else(|| DemError::InvalidConfiguration("box height undefined (no top wall)".into()))?;
+    let height = world.box_height().ok_or_else(|| {
+        DemError::InvalidConfiguration("box height undefined (no top wall)".into())
+    })?;
     positive("box area", width * height)?;
     let mut s = [[0.0; 2]; 2];
     for c in world.contacts() {
         let dist = (c.branch[0].powi(2) + c.branch[1].powi(2)).sqrt();
         let (nx, ny) = (c.branch[0] / dist, c.branch[1] / dist);
-        let f = [c.normal_force * nx - c.tangential_force * ny, c.normal_force * ny + c.tangential_force * nx];
+        let f = [
+            c.normal_force * nx - c.tangential_force * ny,
+            c.normal_force * ny + c.tangential_force * nx,
+        ];
         for a in 0..2 {
             for b in 0..2 {
                 s[a][b] += f[a] * c.branch[b];
@@ -257,7 +279,10 @@ impl StaticCriteria {
 
     /// Check the thresholds.
     pub fn validate(&self) -> Result<()> {
-        positive("static.kinetic_energy_per_disc", self.kinetic_energy_per_disc)?;
+        positive(
+            "static.kinetic_energy_per_disc",
+            self.kinetic_energy_per_disc,
+        )?;
         positive("static.piston_speed", self.piston_speed)?;
         positive("static.height_change", self.height_change)?;
         if self.window_steps == 0 {
@@ -272,7 +297,10 @@ impl StaticCriteria {
 
     /// A detector that tracks the height history.
     pub fn detector(&self) -> StaticDetector {
-        StaticDetector { criteria: *self, heights: VecDeque::new() }
+        StaticDetector {
+            criteria: *self,
+            heights: VecDeque::new(),
+        }
     }
 }
 
@@ -289,7 +317,9 @@ pub fn watched_height(world: &World) -> f64 {
         return h;
     }
     let d = &world.discs;
-    (0..d.len()).map(|i| d.y[i] + d.radius[i]).fold(f64::NEG_INFINITY, f64::max)
+    (0..d.len())
+        .map(|i| d.y[i] + d.radius[i])
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 impl StaticDetector {

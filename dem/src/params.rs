@@ -90,7 +90,11 @@ pub struct WallLaw {
 
 impl Default for WallLaw {
     fn default() -> Self {
-        Self { friction: 0.0, rolling_friction: 0.0, cohesive: false }
+        Self {
+            friction: 0.0,
+            rolling_friction: 0.0,
+            cohesive: false,
+        }
     }
 }
 
@@ -220,10 +224,22 @@ impl SolverParams {
                 requirement: "must be >= 1",
             });
         }
-        positive("solver.convergence.impulse_tolerance", self.convergence.impulse_tolerance)?;
-        positive("solver.convergence.overlap_tolerance", self.convergence.overlap_tolerance)?;
-        positive("solver.convergence.velocity_tolerance", self.convergence.velocity_tolerance)?;
-        positive("solver.convergence.velocity_floor", self.convergence.velocity_floor)?;
+        positive(
+            "solver.convergence.impulse_tolerance",
+            self.convergence.impulse_tolerance,
+        )?;
+        positive(
+            "solver.convergence.overlap_tolerance",
+            self.convergence.overlap_tolerance,
+        )?;
+        positive(
+            "solver.convergence.velocity_tolerance",
+            self.convergence.velocity_tolerance,
+        )?;
+        positive(
+            "solver.convergence.velocity_floor",
+            self.convergence.velocity_floor,
+        )?;
         non_negative("solver.alert_distance", self.alert_distance)?;
         finite("solver.gravity", self.gravity)?;
         Ok(())

@@ -76,17 +76,32 @@ pub struct Wall {
 impl Wall {
     /// A fixed wall.
     pub fn fixed(side: Side, position: f64) -> Self {
-        Self { side, kind: WallKind::Fixed, position, velocity: 0.0 }
+        Self {
+            side,
+            kind: WallKind::Fixed,
+            position,
+            velocity: 0.0,
+        }
     }
 
     /// A kinematic wall moving at `velocity` (along +x/+y).
     pub fn kinematic(side: Side, position: f64, velocity: f64) -> Self {
-        Self { side, kind: WallKind::Kinematic, position, velocity }
+        Self {
+            side,
+            kind: WallKind::Kinematic,
+            position,
+            velocity,
+        }
     }
 
     /// A pressure piston of `mass` pushed by `stress` (force per length).
     pub fn piston(side: Side, position: f64, mass: f64, stress: f64) -> Self {
-        Self { side, kind: WallKind::Piston { mass, stress }, position, velocity: 0.0 }
+        Self {
+            side,
+            kind: WallKind::Piston { mass, stress },
+            position,
+            velocity: 0.0,
+        }
     }
 
     /// Inverse mass along the normal (0 for fixed and kinematic walls).
@@ -99,7 +114,11 @@ impl Wall {
 
     /// Velocity vector of the wall.
     pub fn velocity_vector(&self) -> [f64; 2] {
-        if self.side.is_vertical() { [self.velocity, 0.0] } else { [0.0, self.velocity] }
+        if self.side.is_vertical() {
+            [self.velocity, 0.0]
+        } else {
+            [0.0, self.velocity]
+        }
     }
 }
 

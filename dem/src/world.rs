@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::broadphase::{CellList, Period};
 use crate::contact::{
-    PairContact, SolverBody, SolverWall, StoredImpulse, SweepNorms, WallContact,
-    contact_disc_disc, contact_disc_wall, pair_key, wall_key,
+    PairContact, SolverBody, SolverWall, StoredImpulse, SweepNorms, WallContact, contact_disc_disc,
+    contact_disc_wall, pair_key, wall_key,
 };
 use crate::error::{DemError, Result, finite, positive};
 use crate::measure::StaticCriteria;
@@ -191,6 +191,25 @@ pub struct StepStats {
     pub time_integrate_s: f64,
 }
 
+/// Counters summed over all steps since the world was built or loaded.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepTotals {
+    /// Steps.
+    pub steps: u64,
+    /// Gauss–Seidel sweeps.
+    pub iterations: u64,
+    /// Local contact solves.
+    pub contact_updates: u64,
+    /// Neighbour search time (s).
+    pub time_neighbour_s: f64,
+    /// Contact update time (s).
+    pub time_contacts_s: f64,
+    /// Solver time (s).
+    pub time_solve_s: f64,
+    /// Integration time (s).
+    pub time_integrate_s: f64,
+}
+
 /// Outcome of [`World::run_until_static`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RunReport {
@@ -248,6 +267,8 @@ pub struct World {
     #[serde(skip)]
     last_stats: StepStats,
     #[serde(skip)]
+    totals: StepTotals,
+    #[serde(skip)]
     scratch: Scratch,
 }
 
@@ -288,6 +309,7 @@ impl World {
             wall_contact_forces: Vec::new(),
             contact_records: Vec::new(),
             last_stats: StepStats::default(),
+            totals: StepTotals::default(),
             scratch: Scratch::default(),
         };
         w.validate_parameters()?;
@@ -332,6 +354,44 @@ impl World {
     /// Counters of the last step.
     pub fn last_stats(&self) -> &StepStats {
         &self.last_stats
+    }
+
+    /// Counters summed over all steps since this world was built or loaded.
+    pub fn totals(&self) -> &StepTotals {
+        &self.totals
+    }
+
+    /// Estimated heap memory of the world and its scratch (bytes), from vector capacities.
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let d = &self.discs;
+        let f = size_of::<f64>();
+        let discs = [
+            &d.x, &d.y, &d.vx, &d.vy, &d.angle, &d.omega, &d.radius, &d.mass, &d.force_x,
+            &d.force_y, &d.torque,
+        ]
+        .iter()
+        .map(|v| v.capacity() * f)
+        .sum::<usize>();
+        let sc = &self.scratch;
+        let cells =
+            (sc.cells.order.capacity() + sc.cells.rank.capacity() + sc.cells.cell_start.capacity())
+                * 4
+                + sc.cells.scratch_bytes();
+        let groups: usize = sc
+            .group_of
+            .iter()
+            .map(|g| g.capacity() * size_of::<PairContact>())
+            .sum();
+        discs
+            + cells
+            + sc.bodies.capacity() * size_of::<SolverBody>()
+            + sc.pairs.capacity() * size_of::<PairContact>()
+            + groups
+            + sc.wall_contacts.capacity() * size_of::<WallContact>()
+            + self.impulses.capacity() * size_of::<StoredImpulse>()
+            + self.contact_records.capacity() * size_of::<ContactRecord>()
+            + self.wall_contact_forces.capacity() * size_of::<WallContactForce>()
     }
 
     /// Reaction on wall `index` in the last step (zero before the first step).
@@ -431,7 +491,11 @@ impl World {
 
     /// Load length of a piston wall: the box extent along the wall.
     fn load_length(&self, side: Side) -> Result<f64> {
-        let l = if side.is_vertical() { self.box_height() } else { self.box_width() };
+        let l = if side.is_vertical() {
+            self.box_height()
+        } else {
+            self.box_width()
+        };
         l.ok_or_else(|| {
             DemError::InvalidConfiguration(format!(
                 "the {side:?} piston needs the box extent along it (periodic x or two opposite walls)"
@@ -447,7 +511,10 @@ impl World {
         let dt = self.solver.time_step;
         let law = self.contact_law;
         let wl = self.wall_law;
-        let period = self.periodic.map(|p| Period { x_min: p.x_min, length: p.length });
+        let period = self.periodic.map(|p| Period {
+            x_min: p.x_min,
+            length: p.length,
+        });
         let mut stats = StepStats::default();
 
         // Stage 1: neighbour search.
@@ -479,7 +546,8 @@ impl World {
             });
         }
         let sc = &mut self.scratch;
-        sc.cells.build(&self.discs.x, &self.discs.y, 2.0 * rmax + alert, period);
+        sc.cells
+            .build(&self.discs.x, &self.discs.y, 2.0 * rmax + alert, period);
         let nx = sc.cells.nx;
         let strips = strips_wanted.min(nx).max(1);
         sc.strip_bodies.clear();
@@ -518,7 +586,10 @@ impl World {
         };
         let impulses = &self.impulses;
         let lookup = |key: u64| -> Option<&StoredImpulse> {
-            impulses.binary_search_by_key(&key, |p| p.key).ok().map(|k| &impulses[k])
+            impulses
+                .binary_search_by_key(&key, |p| p.key)
+                .ok()
+                .map(|k| &impulses[k])
         };
         {
             let bounds = sc.strip_bodies.clone();
@@ -534,8 +605,11 @@ impl World {
                     return;
                 }
                 // Orient from the lower disc index to the higher one.
-                let (sa, sb, ia, ib, ra, rb, sign) =
-                    if ia < ib { (sa, sb, ia, ib, ra, rb, 1.0) } else { (sb, sa, ib, ia, rb, ra, -1.0) };
+                let (sa, sb, ia, ib, ra, rb, sign) = if ia < ib {
+                    (sa, sb, ia, ib, ra, rb, 1.0)
+                } else {
+                    (sb, sa, ib, ia, rb, ra, -1.0)
+                };
                 let nx = sign * cand.dx / cand.dist;
                 let ny = sign * cand.dy / cand.dist;
                 let (ba, bb) = (&bodies[sa], &bodies[sb]);
@@ -578,7 +652,11 @@ impl World {
                 if let Some(p) = lookup(key) {
                     c.pn = (p.normal + shift).max(0.0);
                     let bt = c.mu * c.pn;
-                    let load = if c.roll_normal_only { (c.pn - shift).max(0.0) } else { c.pn };
+                    let load = if c.roll_normal_only {
+                        (c.pn - shift).max(0.0)
+                    } else {
+                        c.pn
+                    };
                     c.pt = p.tangential.clamp(-bt, bt);
                     c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
                 }
@@ -608,11 +686,19 @@ impl World {
             let mut inv_m = 0.0;
             if let WallKind::Piston { mass, stress } = w.kind {
                 let len = load_lengths[k];
-                let n_axis = if w.side.is_vertical() { w.side.normal()[0] } else { w.side.normal()[1] };
+                let n_axis = if w.side.is_vertical() {
+                    w.side.normal()[0]
+                } else {
+                    w.side.normal()[1]
+                };
                 velocity += dt * stress * len * n_axis / mass;
                 inv_m = 1.0 / mass;
             }
-            sc.solver_walls.push(SolverWall { velocity, inv_m, vertical: w.side.is_vertical() });
+            sc.solver_walls.push(SolverWall {
+                velocity,
+                inv_m,
+                vertical: w.side.is_vertical(),
+            });
         }
         sc.wall_contacts.clear();
         for (k, w) in self.walls.iter().enumerate() {
@@ -629,7 +715,11 @@ impl World {
                 let wnn = b.inv_m + sc.solver_walls[k].inv_m;
                 let chi = wl.cohesive && gap <= law.cohesion_range && law.cohesion_force > 0.0;
                 let shift = if chi { law.cohesion_force * dt } else { 0.0 };
-                let point = if w.side.is_vertical() { [w.position, y] } else { [x, w.position] };
+                let point = if w.side.is_vertical() {
+                    [w.position, y]
+                } else {
+                    [x, w.position]
+                };
                 let key = wall_key(k, i);
                 let mut c = WallContact {
                     disc: s as u32,
@@ -656,7 +746,11 @@ impl World {
                 if let Some(p) = lookup(key) {
                     c.pn = (p.normal + shift).max(0.0);
                     let bt = c.mu * c.pn;
-                    let load = if c.roll_normal_only { (c.pn - shift).max(0.0) } else { c.pn };
+                    let load = if c.roll_normal_only {
+                        (c.pn - shift).max(0.0)
+                    } else {
+                        c.pn
+                    };
                     c.pt = p.tangential.clamp(-bt, bt);
                     c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
                 }
@@ -771,7 +865,11 @@ impl World {
             }
             iterations += 1;
             let cnt = norms.count.max(1) as f64;
-            stats.impulse_change = if norms.sum_p > 0.0 { norms.sum_dp / norms.sum_p } else { 0.0 };
+            stats.impulse_change = if norms.sum_p > 0.0 {
+                norms.sum_dp / norms.sum_p
+            } else {
+                0.0
+            };
             stats.mean_overlap = norms.sum_overlap / cnt / rmean;
             let vf2 = conv.velocity_floor * conv.velocity_floor;
             stats.quad_norm = (norms.sum_du2 / (norms.sum_u2 + cnt * vf2)).sqrt();
@@ -798,13 +896,22 @@ impl World {
             for c in &sc.pairs[sc.group_bounds[g]..sc.group_bounds[g + 1]] {
                 let pn = c.pn - c.shift;
                 if pn != 0.0 || c.pt != 0.0 || c.mr != 0.0 {
-                    stored.push(StoredImpulse { key: c.key, normal: pn, tangential: c.pt, rolling: c.mr });
+                    stored.push(StoredImpulse {
+                        key: c.key,
+                        normal: pn,
+                        tangential: c.pt,
+                        rolling: c.mr,
+                    });
                 }
                 let i = (c.key >> 32) as u32;
                 let j = (c.key & 0xFFFF_FFFF) as u32;
                 let _ = off;
                 let bt = c.mu * c.pn;
-                let load = if c.roll_normal_only { (c.pn - c.shift).max(0.0) } else { c.pn };
+                let load = if c.roll_normal_only {
+                    (c.pn - c.shift).max(0.0)
+                } else {
+                    c.pn
+                };
                 let br = c.roll * load;
                 let dist = c.gap + c.ra + c.rb;
                 self.contact_records.push(ContactRecord {
@@ -822,14 +929,20 @@ impl World {
             }
         }
         self.wall_forces.clear();
-        self.wall_forces.resize(self.walls.len(), WallForces::default());
+        self.wall_forces
+            .resize(self.walls.len(), WallForces::default());
         self.wall_contact_forces.clear();
         for c in &sc.wall_contacts {
             let pn = c.pn - c.shift;
             if pn == 0.0 && c.pt == 0.0 && c.mr == 0.0 {
                 continue;
             }
-            stored.push(StoredImpulse { key: c.key, normal: pn, tangential: c.pt, rolling: c.mr });
+            stored.push(StoredImpulse {
+                key: c.key,
+                normal: pn,
+                tangential: c.pt,
+                rolling: c.mr,
+            });
             let fx = -(pn * c.nx - c.pt * c.ny) / dt;
             let fy = -(pn * c.ny + c.pt * c.nx) / dt;
             let torque = -c.mr / dt;
@@ -896,11 +1009,23 @@ impl World {
             )));
         }
         self.last_stats = stats;
+        let t = &mut self.totals;
+        t.steps += 1;
+        t.iterations += stats.iterations as u64;
+        t.contact_updates += stats.contact_updates;
+        t.time_neighbour_s += stats.time_neighbour_s;
+        t.time_contacts_s += stats.time_contacts_s;
+        t.time_solve_s += stats.time_solve_s;
+        t.time_integrate_s += stats.time_integrate_s;
         Ok(stats)
     }
 
     /// Step until `criteria` say the packing is static, or `max_steps` are done.
-    pub fn run_until_static(&mut self, criteria: &StaticCriteria, max_steps: u64) -> Result<RunReport> {
+    pub fn run_until_static(
+        &mut self,
+        criteria: &StaticCriteria,
+        max_steps: u64,
+    ) -> Result<RunReport> {
         criteria.validate()?;
         let start = Instant::now();
         let mut report = RunReport {

@@ -4,11 +4,21 @@ use biax_dem::measure::StaticCriteria;
 use biax_dem::{ContactLaw, PeriodicX, Side, SolverParams, Wall, WallLaw, World};
 
 fn law(mu: f64, mu_r: f64, fc: f64, dc: f64) -> ContactLaw {
-    ContactLaw { friction: mu, rolling_friction: mu_r, cohesion_force: fc, cohesion_range: dc, ..Default::default() }
+    ContactLaw {
+        friction: mu,
+        rolling_friction: mu_r,
+        cohesion_force: fc,
+        cohesion_range: dc,
+        ..Default::default()
+    }
 }
 
 fn solver(dt: f64) -> SolverParams {
-    SolverParams { time_step: dt, max_iterations: 500, ..Default::default() }
+    SolverParams {
+        time_step: dt,
+        max_iterations: 500,
+        ..Default::default()
+    }
 }
 
 fn gap01(w: &World) -> f64 {
@@ -22,7 +32,14 @@ fn gap01(w: &World) -> f64 {
 fn s1_cohesive_pair_opens_only_above_fc_and_costs_fc_dc() {
     let (fc, dc) = (1.0, 0.01);
     for &(f, opens) in &[(0.9, false), (0.99, false), (1.05, true), (2.0, true)] {
-        let mut w = World::new(None, vec![], law(0.3, 0.1, fc, dc), WallLaw::default(), solver(1e-3)).unwrap();
+        let mut w = World::new(
+            None,
+            vec![],
+            law(0.3, 0.1, fc, dc),
+            WallLaw::default(),
+            solver(1e-3),
+        )
+        .unwrap();
         w.add_disc(0.0, 0.0, 1.0, 1.0).unwrap();
         w.add_disc(2.0, 0.0, 1.0, 1.0).unwrap();
         w.discs.force_x[0] = -f;
@@ -37,19 +54,31 @@ fn s1_cohesive_pair_opens_only_above_fc_and_costs_fc_dc() {
         }
         assert_eq!(opened_at.is_some(), opens, "F = {f}: gap {}", gap01(&w));
         if !opens {
-            assert!(gap01(&w).abs() < 1e-9, "F = {f}: closed pair drifted to gap {}", gap01(&w));
+            assert!(
+                gap01(&w).abs() < 1e-9,
+                "F = {f}: closed pair drifted to gap {}",
+                gap01(&w)
+            );
         } else {
             // Work of the external forces minus kinetic energy = work done against cohesion.
             let s = gap01(&w);
             let work = f * s - w.kinetic_energy();
             let rel = (work - fc * dc).abs() / (fc * dc);
-            assert!(rel < 0.05, "F = {f}: cohesion work {work} vs F_C d_c = {}", fc * dc);
+            assert!(
+                rel < 0.05,
+                "F = {f}: cohesion work {work} vs F_C d_c = {}",
+                fc * dc
+            );
         }
     }
 }
 
 fn disc_on_floor(mu: f64, mu_r: f64, fc: f64) -> World {
-    let wl = WallLaw { friction: mu, rolling_friction: mu_r, cohesive: true };
+    let wl = WallLaw {
+        friction: mu,
+        rolling_friction: mu_r,
+        cohesive: true,
+    };
     let mut w = World::new(
         None,
         vec![Wall::fixed(Side::Bottom, 0.0)],
@@ -67,7 +96,12 @@ fn disc_on_floor(mu: f64, mu_r: f64, fc: f64) -> World {
 fn s2_coulomb_bound_includes_cohesion() {
     let (mu, n, fc) = (0.3, 1.0, 1.0);
     let bound = mu * (n + fc);
-    for &(q, sticks) in &[(0.9 * bound, true), (0.99 * bound, true), (1.02 * bound, false), (1.5 * bound, false)] {
+    for &(q, sticks) in &[
+        (0.9 * bound, true),
+        (0.99 * bound, true),
+        (1.02 * bound, false),
+        (1.5 * bound, false),
+    ] {
         let mut w = disc_on_floor(mu, 100.0, fc);
         w.discs.force_x[0] = q;
         w.discs.force_y[0] = -n;
@@ -78,11 +112,17 @@ fn s2_coulomb_bound_includes_cohesion() {
         if sticks {
             assert!(moved < 1e-9, "Q = {q}: moved {moved}");
             let f = w.wall_forces(0);
-            assert!((f.normal_force - n).abs() < 1e-6 && (f.tangential_force.abs() - q).abs() < 1e-6, "{f:?}");
+            assert!(
+                (f.normal_force - n).abs() < 1e-6 && (f.tangential_force.abs() - q).abs() < 1e-6,
+                "{f:?}"
+            );
         } else {
             // Sliding: acceleration (Q − μ(N + F_C)) / m over t = 1.
             let expect = 0.5 * (q - bound) * 1.0;
-            assert!(moved > 0.5 * expect && moved < 2.0 * expect, "Q = {q}: moved {moved}, expected ≈ {expect}");
+            assert!(
+                moved > 0.5 * expect && moved < 2.0 * expect,
+                "Q = {q}: moved {moved}, expected ≈ {expect}"
+            );
         }
         assert!(w.discs.y[0] > 1.0 - 1e-6, "disc sank into the floor");
     }
@@ -93,7 +133,11 @@ fn s2_coulomb_bound_includes_cohesion() {
 fn s3_rolling_bound_includes_cohesion() {
     let (mu_r, n, fc) = (0.1, 1.0, 1.0);
     let bound = mu_r * 1.0 * (n + fc);
-    for &(t, still) in &[(0.95 * bound, true), (1.05 * bound, false), (2.0 * bound, false)] {
+    for &(t, still) in &[
+        (0.95 * bound, true),
+        (1.05 * bound, false),
+        (2.0 * bound, false),
+    ] {
         let mut w = disc_on_floor(10.0, mu_r, fc);
         w.discs.torque[0] = t;
         w.discs.force_y[0] = -n;
@@ -114,32 +158,62 @@ fn s3_rolling_bound_includes_cohesion() {
 fn s4_static_column_carries_sigma_l() {
     let sigma = 0.5;
     for &(width, fc) in &[(2.0, 0.0), (2.0, 1.0), (10.0, 1.0)] {
-        let per = PeriodicX { x_min: 0.0, length: width };
+        let per = PeriodicX {
+            x_min: 0.0,
+            length: width,
+        };
         let mut w = World::new(
             Some(per),
-            vec![Wall::fixed(Side::Bottom, 0.0), Wall::piston(Side::Top, 0.0, 5.0, sigma)],
+            vec![
+                Wall::fixed(Side::Bottom, 0.0),
+                Wall::piston(Side::Top, 0.0, 5.0, sigma),
+            ],
             law(0.3, 0.1, fc, 0.01),
             WallLaw::default(),
-            SolverParams { time_step: 5e-3, max_iterations: 1000, ..Default::default() },
+            SolverParams {
+                time_step: 5e-3,
+                max_iterations: 1000,
+                ..Default::default()
+            },
         )
         .unwrap();
         let per_row = (width / 2.0) as usize;
         for row in 0..10 {
             for k in 0..per_row {
-                let off = if row % 2 == 1 && per_row > 1 { 0.3 } else { 0.0 };
-                w.add_disc(1.0 + 2.0 * k as f64 + off, 1.0 + 2.05 * row as f64, 1.0, 1.0).unwrap();
+                let off = if row % 2 == 1 && per_row > 1 {
+                    0.3
+                } else {
+                    0.0
+                };
+                w.add_disc(
+                    1.0 + 2.0 * k as f64 + off,
+                    1.0 + 2.05 * row as f64,
+                    1.0,
+                    1.0,
+                )
+                .unwrap();
             }
         }
         let top = w.discs.y.iter().cloned().fold(0.0, f64::max) + 1.0;
         w.walls[1].position = top;
         let crit = StaticCriteria::scaled(sigma * 2.0, 1.0, 1.0);
         let rep = w.run_until_static(&crit, 100_000).unwrap();
-        assert!(rep.reached_static, "width {width}: not static after {} steps", rep.steps);
+        assert!(
+            rep.reached_static,
+            "width {width}: not static after {} steps",
+            rep.steps
+        );
         let fb = w.wall_forces(0).normal_force;
         let ft = w.wall_forces(1).normal_force;
         let load = sigma * width;
-        assert!((fb - load).abs() < 1e-3 * load, "width {width}: bottom {fb} vs σL {load}");
-        assert!((ft - load).abs() < 1e-3 * load, "width {width}: piston {ft} vs σL {load}");
+        assert!(
+            (fb - load).abs() < 1e-3 * load,
+            "width {width}: bottom {fb} vs σL {load}"
+        );
+        assert!(
+            (ft - load).abs() < 1e-3 * load,
+            "width {width}: piston {ft} vs σL {load}"
+        );
         let worst = w.contacts().iter().map(|c| -c.gap).fold(0.0, f64::max);
         assert!(worst < 1e-4, "width {width}: overlap {worst}");
     }

@@ -1,18 +1,576 @@
-//! `biax dem ...`: the DEM core from the command line (filled by the DEM issue).
+//! `biax dem ...`: the DEM core from the command line. Configurations and worlds are JSON files;
+//! every number is in DEM units (lengths in disc radii r, forces in units of F_C, masses in disc
+//! masses; a 2D stress σ is a force per length; x = F_C / (σ r) is dimensionless).
 
-use clap::Subcommand;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use biax_dem::bench::{self, BenchProblem};
+use biax_dem::experiment::{
+    self, CSV_HEADER, CompactionParams, Series, SweepMode, csv_rows, log_spaced, mean_radius,
+};
+use biax_dem::generators::{
+    BallisticDeposition, Configuration, Fractal, PrecompactTarget, Precompaction,
+};
+use biax_dem::measure::SlabRules;
+use biax_dem::{ContactLaw, SolverParams, SweepOrder};
+use clap::{Args, Subcommand, ValueEnum};
 
 /// DEM subcommands.
 #[derive(Debug, Subcommand)]
 pub enum DemCommand {
     /// Print the DEM core version.
     Version,
+    /// Build a ballistic deposit with a capture radius (JSON configuration out).
+    Deposit(DepositArgs),
+    /// Build a tiled hierarchical fractal (hexaflake motif) (JSON configuration out).
+    Fractal(FractalArgs),
+    /// Squeeze a configuration laterally between side walls (JSON in, JSON out).
+    Precompact(PrecompactArgs),
+    /// Compact a configuration under one stress σ with a piston, run to static, print the result.
+    Compact(CompactArgs),
+    /// Sweep x = F_C/(σ r) over decades for one or more configurations: CSV table and SVG figure.
+    Sweep(SweepArgs),
+    /// The standard benchmark: 10⁴ discs compacted at x = 1, on one thread and on all threads.
+    Bench(BenchArgs),
+}
+
+/// Parameters of the deposit generator.
+#[derive(Debug, Args)]
+pub struct DepositArgs {
+    /// Number of discs.
+    #[arg(long, default_value_t = 2000)]
+    count: usize,
+    /// Width of the periodic box (length, in radii).
+    #[arg(long, default_value_t = 60.0)]
+    width: f64,
+    /// Disc radius (length).
+    #[arg(long, default_value_t = 1.0)]
+    radius: f64,
+    /// Capture radius r_capt, centre to centre (in radii, ≥ 2; 2 = plain ballistic deposition).
+    #[arg(long, default_value_t = 2.0)]
+    capture_radius: f64,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output configuration (JSON).
+    #[arg(long, default_value = "deposit.json")]
+    out: PathBuf,
+}
+
+/// Parameters of the fractal generator.
+#[derive(Debug, Args)]
+pub struct FractalArgs {
+    /// Number of hierarchies H (7^H discs per grain).
+    #[arg(long, default_value_t = 4)]
+    hierarchies: u32,
+    /// Grains per row (sets the period: grains × 2 r 3^H).
+    #[arg(long, default_value_t = 1)]
+    grains_per_row: u32,
+    /// Rows of grains.
+    #[arg(long, default_value_t = 2)]
+    rows: u32,
+    /// Disc radius (length).
+    #[arg(long, default_value_t = 1.0)]
+    radius: f64,
+    /// Output configuration (JSON).
+    #[arg(long, default_value = "fractal.json")]
+    out: PathBuf,
+}
+
+/// What the precompaction fraction refers to.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum TargetKind {
+    /// The width of the box.
+    Width,
+    /// Width × height (floor to highest disc).
+    Volume,
+}
+
+/// Parameters of the lateral precompaction.
+#[derive(Debug, Args)]
+pub struct PrecompactArgs {
+    /// Input configuration (JSON).
+    #[arg(long)]
+    input: PathBuf,
+    /// Output configuration (JSON).
+    #[arg(long, default_value = "precompacted.json")]
+    out: PathBuf,
+    /// Target fraction of the width or volume (dimensionless, in (0, 1)).
+    #[arg(long, default_value_t = 0.75)]
+    fraction: f64,
+    /// Whether the fraction refers to the width or the volume.
+    #[arg(long, value_enum, default_value_t = TargetKind::Width)]
+    target: TargetKind,
+    /// Inward speed of each side wall (velocity, in √(F_C r / m)).
+    #[arg(long, default_value_t = 0.05)]
+    wall_speed: f64,
+    /// Time step Δt (time, in √(m r / F_C)).
+    #[arg(long, default_value_t = 0.01)]
+    time_step: f64,
+    #[command(flatten)]
+    law: LawArgs,
+}
+
+/// The contact law.
+#[derive(Debug, Args, Clone)]
+pub struct LawArgs {
+    /// Coulomb friction coefficient μ (dimensionless; typical 0.3–0.5).
+    #[arg(long, default_value_t = 0.3)]
+    friction: f64,
+    /// Rolling-friction coefficient μ_r (dimensionless, × radius; typical 0.1).
+    #[arg(long, default_value_t = 0.1)]
+    rolling_friction: f64,
+    /// Cohesion force F_C (force; the force unit).
+    #[arg(long, default_value_t = 1.0)]
+    cohesion_force: f64,
+    /// Cohesion range d_c (length, in radii; typical 1e-3–1e-2).
+    #[arg(long, default_value_t = 0.01)]
+    cohesion_range: f64,
+}
+
+impl LawArgs {
+    fn law(&self) -> ContactLaw {
+        ContactLaw {
+            friction: self.friction,
+            rolling_friction: self.rolling_friction,
+            cohesion_force: self.cohesion_force,
+            cohesion_range: self.cohesion_range,
+            ..Default::default()
+        }
+    }
+}
+
+/// Sweep order of the Gauss–Seidel loop.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum OrderArg {
+    /// Shuffled once per step (unbiased default).
+    Shuffled,
+    /// Shuffled before every iteration.
+    ShuffledPerIteration,
+    /// Spatial (cell) order: fastest, slightly biased.
+    Spatial,
+}
+
+/// Compaction and solver parameters.
+#[derive(Debug, Args, Clone)]
+pub struct CompactionArgs {
+    #[command(flatten)]
+    law: LawArgs,
+    /// Time-step factor f: Δt = f √(m r / max(F_C, σ r)) (dimensionless).
+    #[arg(long, default_value_t = 0.02)]
+    dt_factor: f64,
+    /// Iteration cap it_max per step.
+    #[arg(long, default_value_t = 100)]
+    max_iterations: u32,
+    /// C1 tolerance on the relative impulse change per sweep (dimensionless).
+    #[arg(long, default_value_t = 1e-5)]
+    impulse_tolerance: f64,
+    /// Piston mass per box width (disc masses per radius).
+    #[arg(long, default_value_t = 0.5)]
+    piston_mass: f64,
+    /// Step budget per run (or ramp stage).
+    #[arg(long, default_value_t = 200_000)]
+    max_steps: u64,
+    /// Sweep order.
+    #[arg(long, value_enum, default_value_t = OrderArg::Shuffled)]
+    sweep_order: OrderArg,
+    /// Strips of the parallel domain split (results depend on it, never on the thread count).
+    #[arg(long, default_value_t = 1)]
+    strips: u32,
+    /// Seed of the sweep-order shuffles.
+    #[arg(long, default_value_t = 1)]
+    solver_seed: u64,
+}
+
+impl CompactionArgs {
+    fn params(&self) -> CompactionParams {
+        let mut p = CompactionParams {
+            contact_law: self.law.law(),
+            ..Default::default()
+        };
+        p.time_step_factor = self.dt_factor;
+        p.piston_mass_per_width = self.piston_mass;
+        p.max_steps = self.max_steps;
+        p.solver.max_iterations = self.max_iterations;
+        p.solver.convergence.impulse_tolerance = self.impulse_tolerance;
+        p.solver.sweep_order = match self.sweep_order {
+            OrderArg::Shuffled => SweepOrder::ShuffledPerStep,
+            OrderArg::ShuffledPerIteration => SweepOrder::ShuffledPerIteration,
+            OrderArg::Spatial => SweepOrder::Spatial,
+        };
+        p.solver.strips = self.strips;
+        p.solver.seed = self.solver_seed;
+        p
+    }
+}
+
+/// Parameters of one compaction.
+#[derive(Debug, Args)]
+pub struct CompactArgs {
+    /// Input configuration (JSON).
+    #[arg(long)]
+    input: PathBuf,
+    /// x = F_C / (σ r) (dimensionless); σ follows from it.
+    #[arg(long, default_value_t = 1.0)]
+    x: f64,
+    /// Write the final world (JSON, continues bit-identically) here.
+    #[arg(long)]
+    world_out: Option<PathBuf>,
+    #[command(flatten)]
+    compaction: CompactionArgs,
+}
+
+/// Independent runs, a ramp, or both.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum ModeArg {
+    /// Each x from the as-built configuration.
+    Independent,
+    /// σ raised stage by stage on one world.
+    Ramp,
+    /// Both (the ramp series get a "(ramp)" suffix).
+    Both,
+}
+
+/// Parameters of a sweep.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Configurations to sweep (JSON), one series each, labelled by file stem.
+    #[arg(long)]
+    config: Vec<PathBuf>,
+    /// Also build and sweep the standard set of Fig. 4: deposits with r_capt 2, 2.5, 3, 4, a
+    /// 2.5 deposit precompacted to 75 % of its width, and a fractal with H = 4.
+    #[arg(long)]
+    standard: bool,
+    /// Discs per deposit in the standard set.
+    #[arg(long, default_value_t = 2000)]
+    count: usize,
+    /// Box width of the standard deposits (length, in radii).
+    #[arg(long, default_value_t = 60.0)]
+    width: f64,
+    /// Hierarchies of the standard fractal.
+    #[arg(long, default_value_t = 4)]
+    hierarchies: u32,
+    /// Seed of the standard deposits.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Smallest x = F_C / (σ r).
+    #[arg(long, default_value_t = 0.01)]
+    x_min: f64,
+    /// Largest x.
+    #[arg(long, default_value_t = 1000.0)]
+    x_max: f64,
+    /// Points per decade of x.
+    #[arg(long, default_value_t = 3)]
+    per_decade: u32,
+    /// Independent runs, ramp, or both.
+    #[arg(long, value_enum, default_value_t = ModeArg::Independent)]
+    mode: ModeArg,
+    /// Output folder (sweep.csv, sweep.svg, configurations, initial_solid_fractions.md).
+    #[arg(long, default_value = "dem-sweep")]
+    out_dir: PathBuf,
+    #[command(flatten)]
+    compaction: CompactionArgs,
+}
+
+/// Parameters of the benchmark.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Discs of the plain ballistic deposit.
+    #[arg(long, default_value_t = 10_000)]
+    count: usize,
+    /// Width of the deposit (length, in radii).
+    #[arg(long, default_value_t = 200.0)]
+    width: f64,
+    /// x = F_C / (σ r) of the compaction.
+    #[arg(long, default_value_t = 1.0)]
+    x: f64,
+    /// Threads of the parallel run (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Strips of the domain split (used by both runs, so their results are identical).
+    #[arg(long, default_value_t = 4)]
+    strips: u32,
+    /// Iteration cap per step.
+    #[arg(long, default_value_t = 100)]
+    max_iterations: u32,
+    /// Step budget.
+    #[arg(long, default_value_t = 200_000)]
+    max_steps: u64,
+    /// Sweep order.
+    #[arg(long, value_enum, default_value_t = OrderArg::Shuffled)]
+    sweep_order: OrderArg,
 }
 
 /// Run one DEM subcommand.
 pub fn run(command: DemCommand) -> anyhow::Result<()> {
     match command {
         DemCommand::Version => println!("biax-dem {}", env!("CARGO_PKG_VERSION")),
+        DemCommand::Deposit(a) => {
+            let c = BallisticDeposition {
+                count: a.count,
+                width: a.width,
+                radius: a.radius,
+                capture_radius: a.capture_radius,
+                seed: a.seed,
+            }
+            .generate()?;
+            report_configuration(&c);
+            write_config(&a.out, &c)?;
+        }
+        DemCommand::Fractal(a) => {
+            let f = Fractal {
+                hierarchies: a.hierarchies,
+                grains_per_row: a.grains_per_row,
+                rows: a.rows,
+                radius: a.radius,
+                ..Default::default()
+            };
+            let c = f.generate()?;
+            println!(
+                "{} discs ({} per grain), analytic solid fraction of the tiling {:.4}",
+                c.len(),
+                f.discs_per_grain(),
+                f.analytic_solid_fraction()
+            );
+            report_configuration(&c);
+            write_config(&a.out, &c)?;
+        }
+        DemCommand::Precompact(a) => {
+            let c = read_config(&a.input)?;
+            let target = match a.target {
+                TargetKind::Width => PrecompactTarget::Width(a.fraction),
+                TargetKind::Volume => PrecompactTarget::Volume(a.fraction),
+            };
+            let p = Precompaction {
+                target,
+                wall_speed: a.wall_speed,
+                contact_law: a.law.law(),
+                solver: SolverParams {
+                    time_step: a.time_step,
+                    max_iterations: 100,
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            let (out, rep) = p.run(&c)?;
+            println!(
+                "squeezed {:.3} -> {:.3} in {} steps, relaxed {} steps (static: {})",
+                rep.widths[0],
+                rep.widths[1],
+                rep.squeeze_steps,
+                rep.relax_steps,
+                rep.reached_static
+            );
+            report_configuration(&out);
+            write_config(&a.out, &out)?;
+        }
+        DemCommand::Compact(a) => {
+            let c = read_config(&a.input)?;
+            let p = a.compaction.params();
+            let stress = p.contact_law.cohesion_force / (a.x * mean_radius(&c));
+            let (res, world) = experiment::compact(&c, stress, &p)?;
+            println!("{}", serde_json::to_string_pretty(&res)?);
+            if let Some(path) = a.world_out {
+                std::fs::write(&path, world.to_json()?)
+                    .with_context(|| format!("writing the world to {}", path.display()))?;
+            }
+        }
+        DemCommand::Sweep(a) => sweep(a)?,
+        DemCommand::Bench(a) => {
+            let mut problem = BenchProblem::default();
+            problem.deposit.count = a.count;
+            problem.deposit.width = a.width;
+            problem.x = a.x;
+            problem.params.solver.strips = a.strips;
+            problem.params.solver.max_iterations = a.max_iterations;
+            problem.params.max_steps = a.max_steps;
+            problem.params.solver.sweep_order = match a.sweep_order {
+                OrderArg::Shuffled => SweepOrder::ShuffledPerStep,
+                OrderArg::ShuffledPerIteration => SweepOrder::ShuffledPerIteration,
+                OrderArg::Spatial => SweepOrder::Spatial,
+            };
+            let all = a.threads.unwrap_or_else(|| {
+                std::thread::available_parallelism()
+                    .map(|n| n.get())
+                    .unwrap_or(1)
+            });
+            println!(
+                "bench: {} discs, width {}, plain ballistic deposit, x = {}, strips {}, it_max {}",
+                a.count, a.width, a.x, a.strips, a.max_iterations
+            );
+            let mut reports = Vec::new();
+            for threads in [1, all] {
+                let r = bench::run(&problem, threads)?;
+                println!(
+                    "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1}, updates {:.3e}, \
+                     updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4}, {:.0} B/disc, hash {}",
+                    r.threads,
+                    r.wall_time_s,
+                    r.steps,
+                    r.reached_static,
+                    r.mean_iterations,
+                    r.contact_updates as f64,
+                    r.updates_per_s_solver,
+                    r.updates_per_s_total,
+                    r.porosity,
+                    r.bytes_per_disc,
+                    &r.state_hash[..16]
+                );
+                reports.push(r);
+                if all == 1 {
+                    break;
+                }
+            }
+            if let [one, many] = &reports[..] {
+                println!(
+                    "speed-up {:.2}x on {} threads; identical results: {}",
+                    one.wall_time_s / many.wall_time_s,
+                    many.threads,
+                    one.state_hash == many.state_hash
+                );
+            }
+        }
     }
+    Ok(())
+}
+
+fn report_configuration(c: &Configuration) {
+    print!(
+        "{}: {} discs, box solid fraction {:.4}",
+        c.description,
+        c.len(),
+        c.box_solid_fraction()
+    );
+    match c.bulk_solid_fraction(&SlabRules::default()) {
+        Ok((phi, slab)) => println!(", bulk {phi:.4} in slab [{:.1}, {:.1}]", slab.0, slab.1),
+        Err(e) => println!(" (no bulk slab: {e})"),
+    }
+}
+
+fn read_config(path: &Path) -> anyhow::Result<Configuration> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the configuration {}", path.display()))?;
+    Configuration::from_json(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
+fn write_config(path: &Path, c: &Configuration) -> anyhow::Result<()> {
+    std::fs::write(path, c.to_json()?).with_context(|| format!("writing {}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+fn sweep(a: SweepArgs) -> anyhow::Result<()> {
+    let mut configs: Vec<(String, Configuration)> = Vec::new();
+    for path in &a.config {
+        let label = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        configs.push((label, read_config(path)?));
+    }
+    std::fs::create_dir_all(&a.out_dir)
+        .with_context(|| format!("creating {}", a.out_dir.display()))?;
+    let params = a.compaction.params();
+    if a.standard {
+        let dep = |rc: f64| BallisticDeposition {
+            count: a.count,
+            width: a.width,
+            radius: 1.0,
+            capture_radius: rc,
+            seed: a.seed,
+        };
+        for rc in [2.0, 2.5, 3.0, 4.0] {
+            configs.push((format!("r_capt = {rc}"), dep(rc).generate()?));
+        }
+        println!("precompacting the r_capt = 2.5 deposit to 75 % of its width ...");
+        let p = Precompaction {
+            contact_law: params.contact_law,
+            ..Default::default()
+        };
+        let (pre, rep) = p.run(&dep(2.5).generate()?)?;
+        println!(
+            "  {} + {} steps (static: {})",
+            rep.squeeze_steps, rep.relax_steps, rep.reached_static
+        );
+        configs.push(("r_capt = 2.5, precompacted 75 %".into(), pre));
+        let f = Fractal {
+            hierarchies: a.hierarchies,
+            grains_per_row: 1,
+            rows: 2,
+            ..Default::default()
+        };
+        configs.push((format!("fractal H = {}", a.hierarchies), f.generate()?));
+    }
+    if configs.is_empty() {
+        bail!("nothing to sweep: give --config FILE (repeatable) or --standard");
+    }
+    let xs = log_spaced(a.x_min, a.x_max, a.per_decade)?;
+    let modes: Vec<SweepMode> = match a.mode {
+        ModeArg::Independent => vec![SweepMode::Independent],
+        ModeArg::Ramp => vec![SweepMode::Ramp],
+        ModeArg::Both => vec![SweepMode::Independent, SweepMode::Ramp],
+    };
+    let mut table = String::from(
+        "| configuration | discs | box solid fraction | bulk solid fraction |\n|---|---|---|---|\n",
+    );
+    for (k, (label, c)) in configs.iter().enumerate() {
+        let bulk = c
+            .bulk_solid_fraction(&SlabRules::default())
+            .map(|(p, _)| format!("{p:.4}"))
+            .unwrap_or_else(|_| "—".into());
+        table.push_str(&format!(
+            "| {label} | {} | {:.4} | {bulk} |\n",
+            c.len(),
+            c.box_solid_fraction()
+        ));
+        write_config(&a.out_dir.join(format!("config_{k}.json")), c)?;
+    }
+    std::fs::write(a.out_dir.join("initial_solid_fractions.md"), &table)?;
+    print!("{table}");
+    let bar = indicatif::ProgressBar::new((configs.len() * modes.len() * xs.len()) as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} points, eta {eta} {msg}",
+        )?
+        .progress_chars("=> "),
+    );
+    let mut csv = format!("{CSV_HEADER}\n");
+    let mut series = Vec::new();
+    for (label, c) in &configs {
+        for &mode in &modes {
+            let name = if mode == SweepMode::Ramp && modes.len() > 1 {
+                format!("{label} (ramp)")
+            } else {
+                label.clone()
+            };
+            bar.set_message(name.clone());
+            let progress = |r: &experiment::CompactionResult| {
+                bar.inc(1);
+                bar.println(format!(
+                    "{name}: x = {:.3e}, ε = {:.4}, steps {}, static {}",
+                    r.x, r.porosity, r.steps, r.reached_static
+                ));
+            };
+            let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
+            csv.push_str(&csv_rows(&name.replace(',', ";"), &results));
+            std::fs::write(a.out_dir.join("sweep.csv"), &csv)?;
+            series.push(Series {
+                label: name,
+                points: results.iter().map(|r| (r.x, r.porosity)).collect(),
+            });
+            let svg = experiment::plot_svg(
+                &series,
+                "Porosity after uniaxial compaction (2D contact dynamics)",
+            )?;
+            std::fs::write(a.out_dir.join("sweep.svg"), svg)?;
+        }
+    }
+    bar.finish();
+    println!(
+        "wrote {} and {}",
+        a.out_dir.join("sweep.csv").display(),
+        a.out_dir.join("sweep.svg").display()
+    );
     Ok(())
 }

@@ -32,7 +32,13 @@ pub struct BallisticDeposition {
 
 impl Default for BallisticDeposition {
     fn default() -> Self {
-        Self { count: 2000, width: 60.0, radius: 1.0, capture_radius: 2.0, seed: 1 }
+        Self {
+            count: 2000,
+            width: 60.0,
+            radius: 1.0,
+            capture_radius: 2.0,
+            seed: 1,
+        }
     }
 }
 
@@ -87,7 +93,9 @@ impl BallisticDeposition {
             if (hi - lo + 1) as usize >= nbins {
                 return (0..nbins).collect();
             }
-            (lo..=hi).map(|b| b.rem_euclid(nbins as i64) as usize).collect()
+            (lo..=hi)
+                .map(|b| b.rem_euclid(nbins as i64) as usize)
+                .collect()
         };
         for _ in 0..self.count {
             let x0 = rng.random::<f64>() * l;

@@ -28,7 +28,11 @@ impl Motif {
             let a = std::f64::consts::PI / 3.0 * k as f64;
             offsets.push([a.cos(), a.sin()]);
         }
-        Self { offsets, scale: 3.0, tiling: [[1.0, 0.0], [0.5, 3f64.sqrt() / 2.0]] }
+        Self {
+            offsets,
+            scale: 3.0,
+            tiling: [[1.0, 0.0], [0.5, 3f64.sqrt() / 2.0]],
+        }
     }
 }
 
@@ -56,7 +60,13 @@ pub struct Fractal {
 
 impl Default for Fractal {
     fn default() -> Self {
-        Self { motif: Motif::hexaflake(), hierarchies: 4, radius: 1.0, grains_per_row: 1, rows: 2 }
+        Self {
+            motif: Motif::hexaflake(),
+            hierarchies: 4,
+            radius: 1.0,
+            grains_per_row: 1,
+            rows: 2,
+        }
     }
 }
 
@@ -65,18 +75,36 @@ impl Fractal {
     pub fn validate(&self) -> Result<()> {
         positive("fractal.radius", self.radius)?;
         positive("fractal.motif.scale", self.motif.scale)?;
-        let bad = |name, v: f64, req| Err(DemError::InvalidParameter { name, value: v, requirement: req });
+        let bad = |name, v: f64, req| {
+            Err(DemError::InvalidParameter {
+                name,
+                value: v,
+                requirement: req,
+            })
+        };
         if self.hierarchies == 0 || self.hierarchies > 8 {
-            return bad("fractal.hierarchies", self.hierarchies as f64, "must be 1..=8");
+            return bad(
+                "fractal.hierarchies",
+                self.hierarchies as f64,
+                "must be 1..=8",
+            );
         }
         if self.grains_per_row == 0 || self.rows == 0 {
-            return bad("fractal.grains_per_row/rows", 0.0, "must be >= 1 (an empty box)");
+            return bad(
+                "fractal.grains_per_row/rows",
+                0.0,
+                "must be >= 1 (an empty box)",
+            );
         }
         if self.motif.offsets.is_empty() {
             return bad("fractal.motif.offsets", 0.0, "needs at least one offset");
         }
         if self.motif.tiling[0][1] != 0.0 || self.motif.tiling[0][0] <= 0.0 {
-            return bad("fractal.motif.tiling[0]", self.motif.tiling[0][1], "must be horizontal, pointing +x");
+            return bad(
+                "fractal.motif.tiling[0]",
+                self.motif.tiling[0][1],
+                "must be horizontal, pointing +x",
+            );
         }
         Ok(())
     }

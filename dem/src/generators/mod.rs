@@ -10,7 +10,7 @@ mod precompact;
 
 pub use deposit::BallisticDeposition;
 pub use fractal::{Fractal, Motif};
-pub use precompact::{Precompaction, PrecompactTarget};
+pub use precompact::{PrecompactTarget, Precompaction};
 
 use serde::{Deserialize, Serialize};
 
@@ -71,10 +71,14 @@ impl Configuration {
     /// Check sizes, finiteness and that no disc crosses the floor.
     pub fn validate(&self) -> Result<()> {
         if self.x.len() != self.y.len() || self.x.len() != self.radius.len() {
-            return Err(DemError::InvalidConfiguration("x, y and radius differ in length".into()));
+            return Err(DemError::InvalidConfiguration(
+                "x, y and radius differ in length".into(),
+            ));
         }
         if self.is_empty() {
-            return Err(DemError::InvalidConfiguration("the configuration has no discs".into()));
+            return Err(DemError::InvalidConfiguration(
+                "the configuration has no discs".into(),
+            ));
         }
         positive("configuration.width", self.width)?;
         finite("configuration.x_min", self.x_min)?;
@@ -105,7 +109,10 @@ impl Configuration {
         self.validate()?;
         let mut walls = vec![Wall::fixed(Side::Bottom, self.floor)];
         let periodic = match self.sides {
-            Sides::Periodic => Some(PeriodicX { x_min: self.x_min, length: self.width }),
+            Sides::Periodic => Some(PeriodicX {
+                x_min: self.x_min,
+                length: self.width,
+            }),
             Sides::Walls => {
                 walls.push(Wall::fixed(Side::Left, self.x_min));
                 walls.push(Wall::fixed(Side::Right, self.x_min + self.width));
@@ -115,7 +122,12 @@ impl Configuration {
         walls.extend(extra);
         let mut w = World::new(periodic, walls, contact_law, wall_law, solver)?;
         for i in 0..self.len() {
-            w.add_disc(self.x[i], self.y[i], self.radius[i], disc_mass(self.radius[i]))?;
+            w.add_disc(
+                self.x[i],
+                self.y[i],
+                self.radius[i],
+                disc_mass(self.radius[i]),
+            )?;
         }
         Ok(w)
     }
@@ -158,13 +170,22 @@ impl Configuration {
     pub fn bulk_solid_fraction(&self, rules: &SlabRules) -> Result<(f64, (f64, f64))> {
         let discs = self.discs();
         let slab = bulk_slab(&discs, self.x_min, self.width, self.floor, rules)?;
-        Ok((slab_solid_fraction(&discs, self.width, slab.0, slab.1)?, slab))
+        Ok((
+            slab_solid_fraction(&discs, self.width, slab.0, slab.1)?,
+            slab,
+        ))
     }
 
     /// Solid fraction of the whole box up to the highest disc top (dimensionless).
     pub fn box_solid_fraction(&self) -> f64 {
-        let top = (0..self.len()).map(|i| self.y[i] + self.radius[i]).fold(self.floor, f64::max);
-        let area: f64 = self.radius.iter().map(|r| std::f64::consts::PI * r * r).sum();
+        let top = (0..self.len())
+            .map(|i| self.y[i] + self.radius[i])
+            .fold(self.floor, f64::max);
+        let area: f64 = self
+            .radius
+            .iter()
+            .map(|r| std::f64::consts::PI * r * r)
+            .sum();
         area / (self.width * (top - self.floor))
     }
 
@@ -172,7 +193,12 @@ impl Configuration {
         let mut d = crate::world::Discs::default();
         for i in 0..self.len() {
             // Validated geometry: push cannot fail on it; skip silently otherwise.
-            let _ = d.push(self.x[i], self.y[i], self.radius[i], disc_mass(self.radius[i]));
+            let _ = d.push(
+                self.x[i],
+                self.y[i],
+                self.radius[i],
+                disc_mass(self.radius[i]),
+            );
         }
         d
     }

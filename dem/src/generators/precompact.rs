@@ -46,7 +46,11 @@ impl Default for Precompaction {
             target: PrecompactTarget::Width(0.75),
             wall_speed: 0.05,
             contact_law: ContactLaw::default(),
-            solver: SolverParams { time_step: 0.01, max_iterations: 100, ..Default::default() },
+            solver: SolverParams {
+                time_step: 0.01,
+                max_iterations: 100,
+                ..Default::default()
+            },
             lid_stress: 0.01,
             lid_mass: 10.0,
             max_steps: 400_000,
@@ -101,7 +105,9 @@ impl Precompaction {
             c.sides = Sides::Walls;
         }
         let w0 = c.width;
-        let top = (0..c.len()).map(|i| c.y[i] + c.radius[i]).fold(c.floor, f64::max);
+        let top = (0..c.len())
+            .map(|i| c.y[i] + c.radius[i])
+            .fold(c.floor, f64::max);
         let lid = Wall::piston(Side::Top, top, self.lid_mass, self.lid_stress);
         let height = |w: &crate::World| w.box_height().unwrap_or(top - c.floor);
         let mut world = c.to_world(self.contact_law, WallLaw::default(), self.solver, vec![lid])?;

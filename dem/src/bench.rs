@@ -1,0 +1,95 @@
+//! The standard benchmark problem (`biax dem bench`): a plain ballistic deposit compacted at
+//! x = 1 to static, timed on a given number of threads.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DemError, Result};
+use crate::experiment::{CompactionParams, compact_world, compaction_world, mean_radius};
+use crate::generators::BallisticDeposition;
+
+/// The benchmark problem.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BenchProblem {
+    /// The deposit (default: 10⁴ discs, width 200, r_capt = 2).
+    pub deposit: BallisticDeposition,
+    /// x = F_C / (σ r) of the compaction (dimensionless). Default 1.
+    pub x: f64,
+    /// Compaction parameters (strips = 4 so the parallel split is used on any thread count).
+    pub params: CompactionParams,
+}
+
+impl Default for BenchProblem {
+    fn default() -> Self {
+        let mut params = CompactionParams::default();
+        params.solver.strips = 4;
+        Self {
+            deposit: BallisticDeposition {
+                count: 10_000,
+                width: 200.0,
+                radius: 1.0,
+                capture_radius: 2.0,
+                seed: 1,
+            },
+            x: 1.0,
+            params,
+        }
+    }
+}
+
+/// Figures of one benchmark run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// Threads used.
+    pub threads: usize,
+    /// Wall time of the compaction (s).
+    pub wall_time_s: f64,
+    /// Steps to static (or to the budget).
+    pub steps: u64,
+    /// Whether static was reached.
+    pub reached_static: bool,
+    /// Mean Gauss–Seidel sweeps per step.
+    pub mean_iterations: f64,
+    /// Local contact solves.
+    pub contact_updates: u64,
+    /// Local contact solves per second of solver time.
+    pub updates_per_s_solver: f64,
+    /// Local contact solves per second of total wall time.
+    pub updates_per_s_total: f64,
+    /// Final porosity (dimensionless).
+    pub porosity: f64,
+    /// Golden hash of the final state.
+    pub state_hash: String,
+    /// Estimated heap memory per disc (bytes).
+    pub bytes_per_disc: f64,
+}
+
+/// Run the benchmark on `threads` threads (a fresh rayon pool).
+pub fn run(problem: &BenchProblem, threads: usize) -> Result<BenchReport> {
+    let config = problem.deposit.generate()?;
+    let r = mean_radius(&config);
+    let stress = problem.params.contact_law.cohesion_force / (problem.x * r);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| DemError::InvalidConfiguration(format!("thread pool: {e}")))?;
+    pool.install(|| {
+        let mut w = compaction_world(&config, stress, &problem.params)?;
+        let start = std::time::Instant::now();
+        let res = compact_world(&mut w, stress, &problem.params)?;
+        let total = start.elapsed().as_secs_f64();
+        let t = w.totals();
+        Ok(BenchReport {
+            threads,
+            wall_time_s: total,
+            steps: res.steps,
+            reached_static: res.reached_static,
+            mean_iterations: res.mean_iterations,
+            contact_updates: res.contact_updates,
+            updates_per_s_solver: t.contact_updates as f64 / t.time_solve_s.max(1e-12),
+            updates_per_s_total: res.contact_updates as f64 / total,
+            porosity: res.porosity,
+            state_hash: w.state_hash(),
+            bytes_per_disc: w.memory_bytes() as f64 / w.discs.len().max(1) as f64,
+        })
+    })
+}
