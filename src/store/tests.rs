@@ -1,0 +1,693 @@
+//! Tests of the store as a whole, on real SQLite files in scratch directories.
+
+use std::time::{Duration, Instant};
+
+use biax_hardware::types::Sample;
+use serde_json::json;
+
+use super::synthetic::{SampleGenerator, ScratchDir};
+use super::*;
+
+fn open_scratch(label: &str) -> (ScratchDir, Store) {
+    let dir = ScratchDir::new(label).expect("scratch dir");
+    let store = Store::open(dir.path()).expect("store opens");
+    (dir, store)
+}
+
+fn start(name: &str, tags: &[&str], powder: &str) -> RunStart {
+    RunStart {
+        name: name.into(),
+        operator: "ada".into(),
+        tags: tags.iter().map(|t| t.to_string()).collect(),
+        backend: "kinematic".into(),
+        software_version: "0.1.0".into(),
+        protocol: json!({ "steps": [{ "compact_x": { "stress_pa": 5000 } }] }),
+        rig_description: json!({ "name": "braunschweig", "plates": 4 }),
+        calibration_ids: vec!["lc1-2026-11-30".into(), "lc2-2026-11-30".into()],
+        specimen: json!({ "powder": powder, "mass_kg": 0.8, "preparation": ["sieved", "poured"] }),
+    }
+}
+
+fn samples(n: usize, seed: u64) -> Vec<Sample> {
+    let mut generator = SampleGenerator::new(seed);
+    (0..n).map(|_| generator.next_sample()).collect()
+}
+
+fn quick() -> WriterConfig {
+    WriterConfig {
+        commit_interval: Duration::from_millis(20),
+        max_batch_samples: 100,
+        ..WriterConfig::default()
+    }
+}
+
+fn done() -> RunStop {
+    RunStop {
+        state: RunState::Done,
+        reason: "protocol complete".into(),
+        fault: None,
+    }
+}
+
+fn read_all(store: &Store, run: RunId, range: SampleRange, every: u64) -> Vec<Sample> {
+    store
+        .samples(run, range, every)
+        .expect("reader")
+        .collect::<Result<Vec<_>>>()
+        .expect("samples decode")
+}
+
+/// Writes `data` through a writer and finishes the run as done.
+fn write_run(store: &Store, name: &str, data: &[Sample]) -> RunId {
+    let mut writer = store
+        .begin_run(&start(name, &[], "glass beads"), quick())
+        .expect("begins");
+    for sample in data {
+        writer.push_blocking(sample.clone()).expect("push");
+    }
+    writer.finish(done()).expect("finish");
+    writer.run()
+}
+
+#[test]
+fn samples_round_trip_field_for_field_with_ranges_and_decimation() {
+    let (_dir, store) = open_scratch("roundtrip");
+    let data = samples(2503, 11);
+    let run = write_run(&store, "roundtrip", &data);
+
+    let record = store.get_run(run).expect("record");
+    assert_eq!(record.state, RunState::Done);
+    assert_eq!(record.sample_count, 2503);
+    assert_eq!(record.first_sequence, Some(0));
+    assert_eq!(record.last_sequence, Some(2502));
+    assert_eq!(record.last_sample_time_s, Some(data[2502].time_s));
+    assert_eq!(
+        record.stop.as_ref().map(|s| s.reason.as_str()),
+        Some("protocol complete")
+    );
+
+    let all = read_all(&store, run, SampleRange::ALL, 1);
+    assert_eq!(all.len(), data.len());
+    assert!(all == data, "samples differ after the round trip");
+
+    // Inclusive time bounds that fall inside batches (batches hold 100 samples).
+    let range = SampleRange::time(Some(data[250].time_s), Some(data[1999].time_s));
+    let window = read_all(&store, run, range, 1);
+    assert_eq!(window.len(), 1750);
+    assert_eq!(window[0], data[250]);
+    assert_eq!(window[1749], data[1999]);
+
+    // Every 7th of those, counted from the first in range.
+    let decimated = read_all(&store, run, range, 7);
+    assert_eq!(decimated.len(), 250);
+    assert_eq!(decimated[1].sequence, 257);
+    assert_eq!(decimated[249].sequence, 250 + 7 * 249);
+
+    // Sequence bounds, a single sample, the very last one, and an empty range.
+    let one = SampleRange {
+        from_sequence: Some(100),
+        to_sequence: Some(100),
+        ..SampleRange::ALL
+    };
+    assert_eq!(read_all(&store, run, one, 1), vec![data[100].clone()]);
+    let last = SampleRange {
+        from_sequence: Some(2502),
+        ..SampleRange::ALL
+    };
+    assert_eq!(read_all(&store, run, last, 1), vec![data[2502].clone()]);
+    let before = SampleRange::time(None, Some(-1.0));
+    assert!(read_all(&store, run, before, 1).is_empty());
+    let after = SampleRange::time(Some(1e9), None);
+    assert!(read_all(&store, run, after, 1).is_empty());
+
+    let visited = store
+        .for_each_sample(run, SampleRange::ALL, 1000, |_| Ok::<(), StoreError>(()))
+        .expect("visits");
+    assert_eq!(visited, 3);
+    assert!(matches!(
+        store.samples(run, SampleRange::ALL, 0),
+        Err(StoreError::InvalidArgument(_))
+    ));
+    assert!(matches!(
+        store.samples(RunId(999), SampleRange::ALL, 1),
+        Err(StoreError::NotFound(RunId(999)))
+    ));
+}
+
+#[test]
+fn events_are_kept_in_order_with_the_stop() {
+    let (_dir, store) = open_scratch("events");
+    let mut writer = store
+        .begin_run(&start("events", &[], "cip"), quick())
+        .expect("begins");
+    let data = samples(30, 3);
+    for (i, sample) in data.iter().enumerate() {
+        writer.push(sample.clone()).expect("push");
+        if i % 10 == 0 {
+            let event = RunEvent::now(
+                sample.time_s,
+                "step",
+                format!("step {i}"),
+                json!({ "i": i }),
+            );
+            writer.push_event(event).expect("event");
+        }
+    }
+    let stats = writer
+        .finish(RunStop {
+            state: RunState::Faulted,
+            reason: "plate x+ stalled".into(),
+            fault: Some("drive fault 0x21".into()),
+        })
+        .expect("finish");
+    assert_eq!(stats.samples_stored, 30);
+    assert_eq!(stats.events_stored, 3);
+    assert_eq!(stats.error, None);
+    let events = store.events(writer.run()).expect("events");
+    let messages: Vec<&str> = events.iter().map(|e| e.message.as_str()).collect();
+    assert_eq!(messages, ["step 0", "step 10", "step 20"]);
+    assert_eq!(events[2].data, json!({ "i": 20 }));
+    let record = store.get_run(writer.run()).expect("record");
+    assert_eq!(record.state, RunState::Faulted);
+    let stop = record.stop.expect("stop");
+    assert_eq!(stop.fault.as_deref(), Some("drive fault 0x21"));
+    assert!(record.started_at.is_some() && record.stopped_at.is_some());
+    // Finished: no more samples.
+    assert!(matches!(
+        writer.push(data[0].clone()),
+        Err(StoreError::WriterFailed { .. })
+    ));
+}
+
+#[test]
+fn open_marks_unfinished_runs_interrupted_and_keeps_their_samples() {
+    let dir = ScratchDir::new("interrupted").expect("dir");
+    let data = samples(500, 5);
+    let (queued, dropped, done_run) = {
+        let store = Store::open(dir.path()).expect("opens");
+        let queued = store
+            .create_run(&start("never started", &[], "cip"))
+            .expect("run");
+        let done_run = write_run(&store, "finished", &data[..10]);
+        // A run task that panics drops its writer: the thread flushes and closes the run.
+        let writer = store
+            .begin_run(&start("dropped", &[], "cip"), quick())
+            .expect("begins");
+        for sample in &data {
+            writer.push(sample.clone()).expect("push");
+        }
+        let dropped = writer.run();
+        drop(writer);
+        (queued, dropped, done_run)
+    };
+    let store = Store::open(dir.path()).expect("reopens");
+    assert_eq!(store.interrupted_at_open(), [queued]);
+    let record = store.get_run(queued).expect("record");
+    assert_eq!(record.state, RunState::Interrupted);
+    assert_eq!(record.stop.expect("stop").reason, INTERRUPTED_REASON);
+    assert_eq!(store.events(queued).expect("events")[0].kind, "interrupted");
+
+    let record = store.get_run(dropped).expect("record");
+    assert_eq!(record.state, RunState::Interrupted);
+    assert!(record.stop.expect("stop").reason.contains("dropped"));
+    assert_eq!(record.sample_count, 500);
+    assert!(read_all(&store, dropped, SampleRange::ALL, 1) == data);
+    assert_eq!(store.run_state(done_run).expect("state"), RunState::Done);
+    // A third open finds nothing left to recover.
+    drop(store);
+    assert!(
+        Store::open(dir.path())
+            .expect("opens")
+            .interrupted_at_open()
+            .is_empty()
+    );
+}
+
+#[test]
+fn an_old_database_is_migrated_and_a_newer_one_refused() {
+    let dir = ScratchDir::new("migrate").expect("dir");
+    let path = dir.path().join(DB_FILE_NAME);
+    {
+        let mut conn = rusqlite::Connection::open(&path).expect("raw open");
+        schema::migrate_to(&mut conn, 1).expect("v1");
+        assert_eq!(schema::version(&conn).expect("version"), 1);
+        let doc = serde_json::to_string(&start("from v1", &[], "cip")).expect("json");
+        conn.execute(
+            "INSERT INTO runs (name, operator, backend, state, created_at, start_doc, stop_reason) \
+             VALUES ('from v1', 'ada', 'kinematic', 'done', '2026-01-01T00:00:00.000000Z', ?1, 'ok')",
+            [doc],
+        )
+        .expect("insert");
+    }
+    let store = Store::open(dir.path()).expect("migrates");
+    let conn = rusqlite::Connection::open(&path).expect("raw open");
+    assert_eq!(
+        schema::version(&conn).expect("version"),
+        schema::LATEST_VERSION
+    );
+    let old = store.get_run(RunId(1)).expect("old run readable");
+    assert_eq!(old.start.name, "from v1");
+    assert!(!old.deleted);
+    // The tables of later versions exist and work.
+    store
+        .soft_delete(RunId(1), "ada", "test")
+        .expect("v3 columns exist");
+    assert_eq!(store.audit_list(10, 0).expect("v2 table").total, 1);
+    drop(store);
+
+    let future = schema::LATEST_VERSION + 1;
+    conn.pragma_update(None, "user_version", future)
+        .expect("bump");
+    drop(conn);
+    let error = Store::open(dir.path()).expect_err("refused");
+    assert!(matches!(error, StoreError::SchemaTooNew { found, .. } if found == future));
+    let message = error.to_string();
+    assert!(
+        message.contains(&format!("schema version {future}")),
+        "{message}"
+    );
+    assert!(message.contains("upgrade biax"), "{message}");
+    assert!(message.contains(DB_FILE_NAME), "{message}");
+    assert!(matches!(
+        Store::open_read_only(dir.path()),
+        Err(StoreError::SchemaTooNew { .. })
+    ));
+}
+
+#[test]
+fn a_full_disk_is_reported_naming_the_run_and_committed_samples_survive() {
+    let (dir, store) = open_scratch("diskfull");
+    let data = samples(60_000, 9);
+    let config = WriterConfig {
+        // About 30 pages of 16 KiB: room for a few thousand samples.
+        test_disk_limit_extra_pages: Some(30),
+        ..quick()
+    };
+    let mut writer = store
+        .begin_run(&start("full", &[], "cip"), config)
+        .expect("begins");
+    let run = writer.run();
+    // Paced like acquisition, so several commits succeed before the limit is reached.
+    let mut failure = None;
+    'pushing: for chunk in data.chunks(200) {
+        for sample in chunk {
+            if let Err(e) = writer.push(sample.clone()) {
+                failure = Some(e);
+                break 'pushing;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(30));
+    }
+    let failure = failure.expect("the disk filled up");
+    assert!(failure.is_disk_full(), "{failure}");
+    let message = failure.to_string();
+    assert!(message.contains(&format!("run {run}")), "{message}");
+    assert!(message.contains("disk full"), "{message}");
+    assert!(writer.error().is_some_and(|e| e.is_disk_full()));
+    let stored_before = writer.stats().samples_stored;
+    assert!(
+        stored_before > 100,
+        "only {stored_before} stored before the disk filled"
+    );
+
+    let stats = writer
+        .finish(RunStop {
+            state: RunState::Faulted,
+            reason: "store: disk full".into(),
+            fault: Some(message.clone()),
+        })
+        .expect("the stop is recorded even so");
+    assert!(stats.disk_full);
+    assert!(stats.samples_unsaved > 0);
+    assert_eq!(
+        stats.samples_stored + stats.samples_unsaved,
+        stats.samples_pushed
+    );
+
+    drop(store);
+    let store = Store::open(dir.path()).expect("reopens");
+    let record = store.get_run(run).expect("record");
+    assert_eq!(record.state, RunState::Faulted);
+    assert!(
+        record
+            .stop
+            .expect("stop")
+            .reason
+            .contains("could not be stored")
+    );
+    assert_eq!(record.sample_count, stats.samples_stored);
+    let back = read_all(&store, run, SampleRange::ALL, 1);
+    assert_eq!(back.len() as u64, stats.samples_stored);
+    assert!(back[..] == data[..back.len()], "committed samples changed");
+}
+
+#[test]
+fn a_full_queue_refuses_the_sample_and_loses_nothing_accepted() {
+    let (_dir, store) = open_scratch("queue");
+    let config = WriterConfig {
+        queue_capacity: 4,
+        ..quick()
+    };
+    let mut writer = store
+        .begin_run(&start("queue", &[], "cip"), config)
+        .expect("begins");
+    writer.pause_for_tests(true);
+    let data = samples(20, 1);
+    let mut accepted = 0;
+    let mut refusal = None;
+    for sample in &data {
+        match writer.push(sample.clone()) {
+            Ok(()) => accepted += 1,
+            Err(e) => {
+                refusal = Some(e);
+                break;
+            }
+        }
+    }
+    let refusal = refusal.expect("the queue filled");
+    assert!(
+        matches!(refusal, StoreError::QueueFull { capacity: 4, .. }),
+        "{refusal}"
+    );
+    assert!(refusal.to_string().contains("must stop"));
+    // 4 queued, plus at most one the thread took before it saw the pause.
+    assert!((4..=5).contains(&accepted), "{accepted} accepted");
+    assert_eq!(writer.stats().samples_pushed, accepted as u64);
+    writer.pause_for_tests(false);
+    let stats = writer.finish(done()).expect("finish");
+    assert_eq!(stats.samples_stored, accepted as u64);
+    let back = read_all(&store, writer.run(), SampleRange::ALL, 1);
+    assert!(back[..] == data[..accepted]);
+}
+
+#[test]
+fn runs_filter_by_state_tag_specimen_and_date_and_paginate() {
+    let (_dir, store) = open_scratch("list");
+    let mut ids = Vec::new();
+    for (i, (tags, powder)) in [
+        (vec!["cip", "history"], "Carbonyl iron CIP-HS"),
+        (vec!["cip"], "carbonyl iron"),
+        (vec![], "glass beads 100%"),
+        (vec!["history"], "limestone"),
+        (vec![], "Carbonyl iron"),
+        (vec!["cip"], "glass beads"),
+        (vec![], "limestone"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let id = store
+            .create_run(&start(&format!("run {i}"), &tags, powder))
+            .expect("run");
+        ids.push(id);
+    }
+    // Two done, one aborted, the rest queued.
+    for (i, state) in [
+        (0, RunState::Done),
+        (3, RunState::Done),
+        (5, RunState::Aborted),
+    ] {
+        let stop = RunStop {
+            state,
+            reason: "test".into(),
+            fault: None,
+        };
+        store.stop_run(ids[i], &stop).expect("stop");
+    }
+    let list = |filter: RunFilter| store.list_runs(&filter).expect("lists");
+    let names = |page: &Page<RunSummary>| page.items.iter().map(|r| r.id).collect::<Vec<_>>();
+
+    let everything = list(RunFilter::default());
+    assert_eq!(everything.total, 7);
+    assert_eq!(
+        names(&everything),
+        ids.iter().rev().copied().collect::<Vec<_>>()
+    );
+
+    let done_runs = list(RunFilter {
+        state: Some(RunState::Done),
+        ..RunFilter::default()
+    });
+    assert_eq!(names(&done_runs), [ids[3], ids[0]]);
+    let cip = list(RunFilter {
+        tag: Some("cip".into()),
+        ..RunFilter::default()
+    });
+    assert_eq!(names(&cip), [ids[5], ids[1], ids[0]]);
+    assert_eq!(cip.items[2].tags, ["cip", "history"]);
+    let carbonyl = list(RunFilter {
+        specimen: Some("CARBONYL".into()),
+        ..RunFilter::default()
+    });
+    assert_eq!(names(&carbonyl), [ids[4], ids[1], ids[0]]);
+    assert_eq!(
+        carbonyl.items[0].specimen_powder.as_deref(),
+        Some("Carbonyl iron")
+    );
+    // LIKE wildcards in the search text are literal.
+    let percent = list(RunFilter {
+        specimen: Some("100%".into()),
+        ..RunFilter::default()
+    });
+    assert_eq!(names(&percent), [ids[2]]);
+    let underscore = list(RunFilter {
+        specimen: Some("_".into()),
+        ..RunFilter::default()
+    });
+    assert!(underscore.items.is_empty());
+    let combined = list(RunFilter {
+        tag: Some("cip".into()),
+        state: Some(RunState::Queued),
+        specimen: Some("iron".into()),
+        ..RunFilter::default()
+    });
+    assert_eq!(names(&combined), [ids[1]]);
+
+    let hour = chrono::Duration::hours(1);
+    let now = chrono::Utc::now();
+    let future = list(RunFilter {
+        created_from: Some(now + hour),
+        ..RunFilter::default()
+    });
+    assert_eq!(future.total, 0);
+    let past = list(RunFilter {
+        created_from: Some(now - hour),
+        created_to: Some(now + hour),
+        ..RunFilter::default()
+    });
+    assert_eq!(past.total, 7);
+
+    let mut offset = 0;
+    let mut pages = Vec::new();
+    loop {
+        let page = list(RunFilter {
+            limit: 3,
+            offset,
+            ..RunFilter::default()
+        });
+        assert_eq!(page.total, 7);
+        pages.push(page.items.len());
+        match page.next_offset {
+            Some(next) => offset = next,
+            None => break,
+        }
+    }
+    assert_eq!(pages, [3, 3, 1]);
+}
+
+#[test]
+fn soft_delete_hides_keeps_data_and_audits_every_attempt() {
+    let (_dir, store) = open_scratch("delete");
+    let data = samples(50, 2);
+    let run = write_run(&store, "to delete", &data);
+    let live = store
+        .begin_run(&start("live", &[], "cip"), quick())
+        .expect("begins");
+
+    store
+        .soft_delete(run, "admin", "duplicate run")
+        .expect("deletes");
+    let listed = store.list_runs(&RunFilter::default()).expect("lists");
+    assert_eq!(
+        listed.items.iter().map(|r| r.id).collect::<Vec<_>>(),
+        [live.run()]
+    );
+    let with_deleted = store
+        .list_runs(&RunFilter {
+            include_deleted: true,
+            ..RunFilter::default()
+        })
+        .expect("lists");
+    assert_eq!(with_deleted.total, 2);
+    assert!(with_deleted.items[1].deleted);
+    let record = store.get_run(run).expect("still readable");
+    let deletion = record.deletion.expect("deletion recorded");
+    assert_eq!(
+        (deletion.by.as_str(), deletion.reason.as_str()),
+        ("admin", "duplicate run")
+    );
+    assert_eq!(read_all(&store, run, SampleRange::ALL, 1).len(), 50);
+
+    assert!(store.soft_delete(run, "admin", "again").is_err());
+    assert!(matches!(
+        store.soft_delete(live.run(), "admin", "oops"),
+        Err(StoreError::InvalidState {
+            state: RunState::Running,
+            ..
+        })
+    ));
+    assert!(matches!(
+        store.soft_delete(RunId(77), "eve", "x"),
+        Err(StoreError::NotFound(_))
+    ));
+
+    store
+        .audit_append(&AuditEntry {
+            who: "ada".into(),
+            action: "POST /runs".into(),
+            target: "run 2".into(),
+            outcome: "ok".into(),
+            detail: json!({ "protocol": "p1" }),
+        })
+        .expect("appends");
+    let audit = store.audit_list(2, 0).expect("audit");
+    assert_eq!(audit.total, 5);
+    assert_eq!(audit.next_offset, Some(2));
+    assert_eq!(audit.items[0].entry.action, "POST /runs");
+    assert_eq!(audit.items[0].entry.detail, json!({ "protocol": "p1" }));
+    let all = store.audit_list(100, 0).expect("audit");
+    let outcomes: Vec<(&str, &str)> = all
+        .items
+        .iter()
+        .rev()
+        .map(|r| (r.entry.who.as_str(), r.entry.outcome.as_str()))
+        .collect();
+    assert_eq!(outcomes[0], ("admin", "ok"));
+    assert!(outcomes[1].1.starts_with("refused: ") && outcomes[1].1.contains("already deleted"));
+    assert!(outcomes[2].1.contains("running"));
+    assert!(outcomes[3].1.contains("not found") && outcomes[3].0 == "eve");
+    assert_eq!(all.items[4].entry.action, format!("DELETE /runs/{run}"));
+    assert!(
+        all.items
+            .windows(2)
+            .all(|w| w[0].id > w[1].id && w[0].time >= w[1].time)
+    );
+
+    // The database itself refuses to rewrite history.
+    let conn = rusqlite::Connection::open(store.db_path()).expect("raw open");
+    let update = conn.execute("UPDATE audit_log SET outcome = 'ok'", []);
+    assert!(update.is_err_and(|e| e.to_string().contains("append-only")));
+    assert!(conn.execute("DELETE FROM audit_log", []).is_err());
+}
+
+#[test]
+fn csv_export_parses_back_to_the_stored_values() {
+    let (_dir, store) = open_scratch("csv");
+    let mut data = samples(1234, 4);
+    data[20].derived.void_ratio = None;
+    let run = write_run(&store, "csv", &data);
+    let mut out = Vec::new();
+    let rows = store
+        .write_csv(run, SampleRange::ALL, 10, &mut out)
+        .expect("exports");
+    assert_eq!(rows, 124);
+
+    let mut reader = csv::Reader::from_reader(out.as_slice());
+    let header: Vec<String> = reader
+        .headers()
+        .expect("header")
+        .iter()
+        .map(String::from)
+        .collect();
+    assert_eq!(header, csv_header());
+    let column = |name: &str| header.iter().position(|c| c == name).expect(name);
+    let records: Vec<csv::StringRecord> = reader.records().collect::<Result<_, _>>().expect("rows");
+    assert_eq!(records.len(), 124);
+    for (k, record) in records.iter().enumerate() {
+        let sample = &data[k * 10];
+        assert_eq!(record.len(), header.len());
+        let number = |name: &str| -> f64 { record[column(name)].parse().expect(name) };
+        assert_eq!(
+            record[column("sequence")].parse::<u64>().ok(),
+            Some(sample.sequence)
+        );
+        assert_eq!(number("time_s"), sample.time_s);
+        assert_eq!(number("x_plus_position_m"), sample.axes[1].position_m);
+        assert_eq!(number("lc2_raw_1"), sample.load_cells[1].raw[0]);
+        assert_eq!(
+            number("lc3_moment_2_nm"),
+            sample.load_cells[2].wrench.moment_2_nm
+        );
+        assert_eq!(number("stress_x_pa"), sample.derived.stress_x_pa);
+        assert_eq!(&record[column("lc1_calibration_id")], "lc1-2026-11-30");
+        assert_eq!(&record[column("x_minus_state")], "moving");
+    }
+    assert_eq!(&records[2][column("void_ratio")], "");
+    assert!(records[3][column("void_ratio")].parse::<f64>().is_ok());
+}
+
+#[test]
+fn json_export_is_one_parseable_document() {
+    let (_dir, store) = open_scratch("json");
+    let data = samples(300, 8);
+    let mut writer = store
+        .begin_run(&start("json", &["t"], "cip"), quick())
+        .expect("begins");
+    for sample in &data {
+        writer.push(sample.clone()).expect("push");
+    }
+    writer
+        .push_event(RunEvent::now(0.1, "tare", "tared lc1", json!(null)))
+        .expect("event");
+    writer.finish(done()).expect("finish");
+    let run = writer.run();
+    let mut out = Vec::new();
+    let range = SampleRange::time(Some(data[100].time_s), None);
+    let written = store.write_json(run, range, 2, &mut out).expect("exports");
+    assert_eq!(written, 100);
+    let doc: serde_json::Value = serde_json::from_slice(&out).expect("valid JSON");
+    assert_eq!(doc["run"]["id"], json!(run.0));
+    assert_eq!(doc["run"]["state"], json!("done"));
+    assert_eq!(doc["run"]["start"]["tags"], json!(["t"]));
+    assert_eq!(doc["events"].as_array().map(Vec::len), Some(1));
+    let exported = doc["samples"].as_array().expect("samples");
+    assert_eq!(exported.len(), 100);
+    let sample: Sample = serde_json::from_value(exported[1].clone()).expect("a Sample");
+    assert_eq!(sample.sequence, 102);
+    assert_eq!(
+        sample.load_cells[1].calibration_id,
+        data[102].load_cells[1].calibration_id
+    );
+    let raw = sample.load_cells[1].raw[0];
+    assert!((raw - data[102].load_cells[1].raw[0]).abs() <= raw.abs() * 1e-15);
+}
+
+#[test]
+fn a_reader_sees_a_live_run_and_a_read_only_store_recovers_nothing() {
+    let (dir, store) = open_scratch("live");
+    let data = samples(400, 6);
+    let mut writer = store
+        .begin_run(&start("live", &[], "cip"), quick())
+        .expect("begins");
+    for sample in &data {
+        writer.push(sample.clone()).expect("push");
+    }
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while writer.stats().samples_stored < 400 && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert_eq!(writer.stats().samples_stored, 400);
+    // A tool (`biax export`) opens the store beside the daemon: the live run stays live.
+    let tool = Store::open_read_only(dir.path()).expect("opens read-only");
+    assert_eq!(
+        tool.run_state(writer.run()).expect("state"),
+        RunState::Running
+    );
+    assert_eq!(
+        read_all(&tool, writer.run(), SampleRange::ALL, 1).len(),
+        400
+    );
+    assert!(tool.create_run(&start("nope", &[], "cip")).is_err());
+    writer.finish(done()).expect("finish");
+    assert_eq!(tool.run_state(writer.run()).expect("state"), RunState::Done);
+}
