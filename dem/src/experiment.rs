@@ -30,6 +30,10 @@ pub struct CompactionParams {
     /// Piston mass per box width, in disc masses per radius (dimensionless). Default 0.5, one
     /// layer of discs.
     pub piston_mass_per_width: f64,
+    /// Duration of the linear rise of σ from its previous value (0 for a fresh run) to its
+    /// target, in units of √(m r / F_ref) (dimensionless). 0 applies σ at once (a sudden load,
+    /// a dynamic collapse); a slow rise keeps the loading quasi-static. Default 20.
+    pub load_rise_time: f64,
     /// Step budget per run (or per ramp stage).
     pub max_steps: u64,
     /// Multiplies the three thresholds of [`StaticCriteria::scaled`] (dimensionless). Default 1.
@@ -49,6 +53,7 @@ impl Default for CompactionParams {
             },
             time_step_factor: 0.02,
             piston_mass_per_width: 0.5,
+            load_rise_time: 20.0,
             max_steps: 200_000,
             static_tolerance_factor: 1.0,
             static_window_steps: 200,
@@ -71,6 +76,7 @@ impl CompactionParams {
             "compaction.static_tolerance_factor",
             self.static_tolerance_factor,
         )?;
+        crate::error::non_negative("compaction.load_rise_time", self.load_rise_time)?;
         if self.contact_law.cohesion_force <= 0.0 {
             return Err(DemError::InvalidParameter {
                 name: "contact.cohesion_force",
@@ -167,16 +173,38 @@ pub fn compact_world(
         .ok_or_else(|| DemError::InvalidConfiguration("no top piston".into()))?;
     let n = world.discs.len().max(1);
     let r = world.discs.radius.iter().sum::<f64>() / n as f64;
-    if let WallKind::Piston { mass, .. } = world.walls[k].kind {
-        world.walls[k].kind = WallKind::Piston { mass, stress };
-    } else {
-        return Err(DemError::InvalidConfiguration(
-            "the top wall is not a piston".into(),
-        ));
-    }
-    world.solver.time_step = params.time_step(stress, r);
+    let (mass, previous) = match world.walls[k].kind {
+        WallKind::Piston { mass, stress } => (mass, stress),
+        _ => {
+            return Err(DemError::InvalidConfiguration(
+                "the top wall is not a piston".into(),
+            ));
+        }
+    };
     let start = Instant::now();
-    let rep = world.run_until_static(&params.criteria(stress, r), params.max_steps)?;
+    // Rise from the previous stress (a fresh world starts from 0) with the final time step.
+    let from = if world.steps == 0 { 0.0 } else { previous };
+    world.solver.time_step = params.time_step(stress, r);
+    let rise_steps = (params.load_rise_time / params.time_step_factor).ceil() as u64;
+    let rise_steps = rise_steps.min(params.max_steps);
+    let mut rise_updates = 0u64;
+    let mut rise_iterations = 0u64;
+    for s in 1..=rise_steps {
+        let f = s as f64 / rise_steps as f64;
+        world.walls[k].kind = WallKind::Piston {
+            mass,
+            stress: from + f * (stress - from),
+        };
+        let st = world.step()?;
+        rise_updates += st.contact_updates;
+        rise_iterations += st.iterations as u64;
+    }
+    world.walls[k].kind = WallKind::Piston { mass, stress };
+    let budget = params.max_steps.saturating_sub(rise_steps).max(1);
+    let mut rep = world.run_until_static(&params.criteria(stress, r), budget)?;
+    rep.steps += rise_steps;
+    rep.iterations += rise_iterations;
+    rep.contact_updates += rise_updates;
     let packing = box_packing(world)?;
     let cs = contact_stats(world);
     let fc = world.contact_law.cohesion_force;

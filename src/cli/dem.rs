@@ -251,6 +251,9 @@ pub struct SweepArgs {
     /// Hierarchies of the standard fractal.
     #[arg(long, default_value_t = 4)]
     hierarchies: u32,
+    /// Rows of grains of the standard fractal (one grain per row).
+    #[arg(long, default_value_t = 1)]
+    fractal_rows: u32,
     /// Seed of the standard deposits.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -497,7 +500,7 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
         let f = Fractal {
             hierarchies: a.hierarchies,
             grains_per_row: 1,
-            rows: 2,
+            rows: a.fractal_rows,
             ..Default::default()
         };
         configs.push((format!("fractal H = {}", a.hierarchies), f.generate()?));

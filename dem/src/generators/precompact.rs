@@ -36,6 +36,11 @@ pub struct Precompaction {
     pub lid_stress: f64,
     /// Mass of the lid (mass). Default 10.
     pub lid_mass: f64,
+    /// Sides of the result: [`Sides::Walls`] (default: the squeezing walls stay, fixed) or
+    /// [`Sides::Periodic`] (the box between the walls becomes the period, which never overlaps:
+    /// discs touching opposite walls are 2 r apart across the seam). Periodic removes the
+    /// finite-width wall layer from a later vertical compaction [A].
+    pub sides_after: Sides,
     /// Step budget of the squeeze plus the final relaxation.
     pub max_steps: u64,
 }
@@ -53,6 +58,7 @@ impl Default for Precompaction {
             },
             lid_stress: 0.01,
             lid_mass: 10.0,
+            sides_after: Sides::Walls,
             max_steps: 400_000,
         }
     }
@@ -161,6 +167,7 @@ impl Precompaction {
             "{} | laterally precompacted ({:?}) at wall speed {}",
             config.description, self.target, self.wall_speed
         );
+        out.sides = self.sides_after;
         let width = out.width;
         Ok((
             out,
