@@ -26,6 +26,9 @@ enum Command {
     /// Rig description files.
     #[command(subcommand)]
     Rig(biax::cli::rig::RigCommand),
+    /// Test protocols: check, dry-run, schema.
+    #[command(subcommand)]
+    Protocol(biax::cli::protocol::ProtocolCommand),
     /// The DEM core: deposits, fractals, compaction, sweeps, benchmarks.
     #[command(subcommand)]
     Dem(biax::cli::dem::DemCommand),
@@ -33,7 +36,9 @@ enum Command {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")))
+        .with_env_filter(
+            EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
@@ -41,6 +46,10 @@ fn main() -> ExitCode {
         Command::Serve(args) => serve(args),
         Command::Rig(command) => return ExitCode::from(biax::cli::rig::run(command) as u8),
         Command::Dem(command) => biax::cli::dem::run(command),
+        Command::Protocol(command) => match biax::cli::protocol::run(command) {
+            Ok(code) => return ExitCode::from(code as u8),
+            Err(e) => Err(e),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -63,7 +72,10 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
         let daemon = biax::daemon::start(rig, backend, args.listen).await?;
-        eprintln!("biax: serving the {backend:?} rig on http://{}/api/v1/rig", daemon.local_addr);
+        eprintln!(
+            "biax: serving the {backend:?} rig on http://{}/api/v1/rig",
+            daemon.local_addr
+        );
         shutdown_signal().await;
         tracing::info!(message = "Shutting down: stopping motion first.");
         daemon.shutdown().await
@@ -74,13 +86,14 @@ async fn shutdown_signal() {
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {
-        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(s) => s,
-            Err(_) => {
-                let _ = ctrl_c.await;
-                return;
-            }
-        };
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(_) => {
+                    let _ = ctrl_c.await;
+                    return;
+                }
+            };
         tokio::select! {
             _ = ctrl_c => {}
             _ = term.recv() => {}

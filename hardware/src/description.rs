@@ -154,6 +154,46 @@ pub struct LoadCellConfig {
 pub struct ControlConfig {
     /// Rate at which the rig is sampled and the control loop runs (Hz, 1–10 000; 100 typical).
     pub control_rate_hz: f64,
+    /// Gains of the closed-loop stress control.
+    #[serde(default)]
+    pub stress_pid: StressPid,
+    /// Thresholds of the safety supervisor.
+    #[serde(default)]
+    pub supervisor: crate::supervisor::SupervisorConfig,
+}
+
+/// Gains of the stress controller. It works on the *relative* stress error
+/// e = (σ_target − σ)/max(σ_target, `stress_floor_pa`) and outputs a compressive true strain rate
+/// ε̇ = kp·e + ki·∫e dt + kd·de/dt, so one set of gains serves from 1 kPa to 100 kPa: a powder's
+/// tangent stiffness dσ/dε grows roughly in proportion to σ. Tuning: with a tangent stiffness
+/// dσ/dε ≈ S·σ (S ≈ ln 10·(1+E)/Cc, about 15–25 for cohesive powders), the loop's time constant
+/// is ≈ 1/(S·kp); keep it ≥ 20 control periods, add ki ≈ kp/(5 τ) to remove the steady error of
+/// ramps, and leave kd at 0 unless the load cells are quiet.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StressPid {
+    /// Proportional gain (1/s per unit relative error; 0.02–0.3).
+    pub kp_per_s: f64,
+    /// Integral gain (1/s² per unit relative error; 0–0.05).
+    pub ki_per_s2: f64,
+    /// Derivative gain (dimensionless; usually 0).
+    pub kd: f64,
+    /// Largest strain rate the controller may command (1/s).
+    pub max_strain_rate_per_s: f64,
+    /// Stress below which errors are taken relative to this value instead (Pa).
+    pub stress_floor_pa: f64,
+}
+
+impl Default for StressPid {
+    fn default() -> Self {
+        StressPid {
+            kp_per_s: 0.15,
+            ki_per_s2: 0.03,
+            kd: 0.0,
+            max_strain_rate_per_s: 0.02,
+            stress_floor_pa: 500.0,
+        }
+    }
 }
 
 /// Settings of the simulated backends.
@@ -607,6 +647,45 @@ fn validate(description: RigDescription, source_name: &str) -> Result<ValidRig, 
         bad(
             "control.control_rate_hz".into(),
             format!("= {rate} Hz is outside the supported range [1, 10000] Hz"),
+        );
+    }
+    let pid = &description.control.stress_pid;
+    positive(&mut bad, "control.stress_pid.kp_per_s".into(), pid.kp_per_s);
+    positive(
+        &mut bad,
+        "control.stress_pid.max_strain_rate_per_s".into(),
+        pid.max_strain_rate_per_s,
+    );
+    positive(
+        &mut bad,
+        "control.stress_pid.stress_floor_pa".into(),
+        pid.stress_floor_pa,
+    );
+    for (key, v) in [
+        ("control.stress_pid.ki_per_s2", pid.ki_per_s2),
+        ("control.stress_pid.kd", pid.kd),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bad(key.into(), format!("= {v} must be a finite number ≥ 0"));
+        }
+    }
+    let sup = &description.control.supervisor;
+    if !(sup.max_sample_gap_s.is_finite() && sup.max_sample_gap_s >= 0.0) {
+        bad(
+            "control.supervisor.max_sample_gap_s".into(),
+            format!(
+                "= {} s must be a finite number ≥ 0 (0 disables the check)",
+                sup.max_sample_gap_s
+            ),
+        );
+    } else if sup.max_sample_gap_s > 0.0 && sup.max_sample_gap_s < 2.0 / rate {
+        bad(
+            "control.supervisor.max_sample_gap_s".into(),
+            format!(
+                "= {} s is shorter than two control periods ({:.4} s): every sample would trip it",
+                sup.max_sample_gap_s,
+                2.0 / rate
+            ),
         );
     }
     let sim = &description.sim;

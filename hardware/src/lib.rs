@@ -18,6 +18,7 @@ pub mod geometry;
 pub mod limits;
 pub mod motion;
 pub mod sim;
+pub mod supervisor;
 pub mod traits;
 pub mod types;
 

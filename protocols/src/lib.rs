@@ -1,1 +1,16 @@
-//! biax-protocols: the test-protocol language and its executor (filled by the protocols issue).
+//! biax-protocols: the test-protocol language, its validation against a rig, and a pure
+//! executor (no I/O, no tokio).
+//!
+//! - [`spec`]: the JSON language as posted (serde, unknown fields rejected; JSON Schema via
+//!   schemars);
+//! - [`plan`]: validation against the rig description (errors name the step, field and limit),
+//!   repeats expanded;
+//! - [`executor`]: `tick(sample) -> commands` at the control rate; pause, resume, abort, halt;
+//! - [`control`]: PID stress control and stop conditions;
+//! - [`dry_run`]: a protocol run against the kinematic simulator on a stepped clock.
+
+pub mod control;
+pub mod dry_run;
+pub mod executor;
+pub mod plan;
+pub mod spec;

@@ -1,5 +1,6 @@
 //! Command-line front end: one module per subcommand group.
 
 pub mod dem;
+pub mod protocol;
 pub mod rig;
 pub mod serve;

@@ -4,4 +4,4 @@
 pub mod kinematic;
 pub mod powder;
 
-pub use kinematic::{KinematicRig, SimHandle, kinematic_rig};
+pub use kinematic::{KinematicRig, SimFaults, SimHandle, kinematic_rig};

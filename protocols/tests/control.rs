@@ -1,0 +1,89 @@
+//! Closed-loop stress control on the kinematic simulator: a stress step settles within 2 % and
+//! does not overshoot by more than 5 %, at low and high stress (one set of gains).
+
+mod common;
+
+use biax_protocols::dry_run::{drive, simulated_rig};
+use biax_protocols::executor::{ExecState, Executor, ExecutorConfig};
+use biax_protocols::plan::RigContext;
+
+/// Run a protocol, returning (time, σx) of every tick of the step with this index.
+fn stress_trace(json: &str, step_index: usize) -> (Vec<(f64, f64)>, ExecState) {
+    let rig = common::rig();
+    let plan = common::plan(json);
+    let ctx = RigContext::from_rig(&rig);
+    let (mut sim, _h, clock) = simulated_rig(&rig, &plan).unwrap();
+    let mut exec = Executor::new(plan, ctx, ExecutorConfig::default());
+    let mut trace = Vec::new();
+    let mut current = None;
+    let report = drive(
+        &mut sim,
+        &mut exec,
+        0.01,
+        1200.0,
+        |dt| clock.advance(dt),
+        |s, out| {
+            for ev in &out.events {
+                if let biax_protocols::executor::ExecEvent::StepStarted { index, .. } = ev {
+                    current = Some(*index);
+                }
+            }
+            if current == Some(step_index) {
+                trace.push((s.time_s, s.derived.stress_x_pa));
+            }
+        },
+    )
+    .unwrap();
+    (trace, report.final_state)
+}
+
+fn step_to(level_pa: f64) {
+    let json = common::with_steps(&format!(
+        r#"[
+        {{ "approach": {{ "plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.0005, "contact_force_n": 2.0 }} }},
+        {{ "compact": {{ "axis": "x", "drive": {{ "mode": "stress_steps", "levels_pa": [{level_pa}],
+           "settle": {{ "tolerance_pct": 2.0, "within_s": 2.0, "hold_s": 20.0 }} }} }} }}
+        ]"#
+    ));
+    let (trace, state) = stress_trace(&json, 1);
+    assert_eq!(state, ExecState::Done);
+    let peak = trace.iter().map(|p| p.1).fold(f64::MIN, f64::max);
+    let overshoot = peak / level_pa - 1.0;
+    let (t_end, s_end) = *trace.last().unwrap();
+    let t0 = trace[0].0;
+    // Time to enter the 2 % band for good.
+    let settle = trace
+        .iter()
+        .rposition(|p| (p.1 / level_pa - 1.0).abs() > 0.02)
+        .map_or(t0, |i| trace[(i + 1).min(trace.len() - 1)].0);
+    println!(
+        "level {level_pa} Pa: overshoot {:.2} %, settled after {:.1} s, final error {:.3} %",
+        overshoot * 100.0,
+        settle - t0,
+        (s_end / level_pa - 1.0) * 100.0
+    );
+    assert!(
+        overshoot < 0.05,
+        "overshoot {:.2} % at {level_pa} Pa",
+        overshoot * 100.0
+    );
+    assert!(
+        (s_end / level_pa - 1.0).abs() < 0.02,
+        "final σx {s_end} for {level_pa}"
+    );
+    // Settled and stayed settled for the hold: the last 20 s are inside the band.
+    assert!(
+        t_end - settle >= 20.0,
+        "settled at {settle}, ended at {t_end}"
+    );
+}
+
+#[test]
+fn a_stress_step_to_5_kpa_settles_without_overshoot() {
+    step_to(5_000.0);
+}
+
+#[test]
+fn a_stress_step_to_50_kpa_settles_without_overshoot() {
+    step_to(50_000.0);
+}

@@ -1,0 +1,171 @@
+//! `biax protocol ...`: check, dry-run and describe test protocols.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use biax_hardware::ValidRig;
+use biax_protocols::dry_run;
+use biax_protocols::plan::{Plan, RigContext, parse_and_validate};
+use clap::Subcommand;
+
+/// Protocol subcommands.
+#[derive(Debug, Subcommand)]
+pub enum ProtocolCommand {
+    /// Validate a protocol (JSON) against a rig description; exits 1 and lists every problem
+    /// (step, field, limit) if it is invalid.
+    Check {
+        /// The protocol file, e.g. protocols/examples/uniaxial_x.json.
+        file: PathBuf,
+        /// Rig description (TOML); the built-in Braunschweig description if omitted.
+        #[arg(long)]
+        rig_file: Option<PathBuf>,
+    },
+    /// Run a protocol against the kinematic simulator on a stepped clock and report predicted
+    /// duration, peak stresses, final void ratio and any limit a step would hit.
+    DryRun {
+        /// The protocol file.
+        file: PathBuf,
+        /// Rig description (TOML); the built-in one if omitted.
+        #[arg(long)]
+        rig_file: Option<PathBuf>,
+        /// Longest rig time to simulate before giving up (s).
+        #[arg(long, default_value_t = 86_400.0)]
+        max_duration_s: f64,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print the JSON Schema of the protocol language.
+    Schema,
+}
+
+fn load(
+    file: &PathBuf,
+    rig_file: &Option<PathBuf>,
+) -> anyhow::Result<(ValidRig, Result<Plan, String>)> {
+    let rig = match rig_file {
+        Some(p) => ValidRig::from_file(p)?,
+        None => ValidRig::braunschweig(),
+    };
+    let text =
+        std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
+    let plan = parse_and_validate(&text, &RigContext::from_rig(&rig)).map_err(|e| {
+        format!(
+            "{} is not a valid protocol for {}:\n{e}",
+            file.display(),
+            rig.description.rig.name
+        )
+    });
+    Ok((rig, plan))
+}
+
+/// Run one protocol subcommand; returns the exit code.
+pub fn run(command: ProtocolCommand) -> anyhow::Result<i32> {
+    match command {
+        ProtocolCommand::Check { file, rig_file } => {
+            let (_, plan) = load(&file, &rig_file)?;
+            match plan {
+                Ok(plan) => {
+                    println!(
+                        "{}: valid protocol \"{}\", {} step(s) ({} after expanding repeats)",
+                        file.display(),
+                        plan.protocol.metadata.name,
+                        plan.protocol.steps.len(),
+                        plan.steps.len()
+                    );
+                    Ok(0)
+                }
+                Err(e) => {
+                    eprintln!("{e}");
+                    Ok(1)
+                }
+            }
+        }
+        ProtocolCommand::DryRun {
+            file,
+            rig_file,
+            max_duration_s,
+            json,
+        } => {
+            let (rig, plan) = load(&file, &rig_file)?;
+            let plan = match plan {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("{e}");
+                    return Ok(1);
+                }
+            };
+            let report = dry_run::dry_run(&rig, plan, max_duration_s)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", text_report(&report));
+            }
+            Ok(
+                if report.final_state == biax_protocols::executor::ExecState::Done {
+                    0
+                } else {
+                    2
+                },
+            )
+        }
+        ProtocolCommand::Schema => {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&biax_protocols::spec::json_schema())?
+            );
+            Ok(0)
+        }
+    }
+}
+
+/// The human-readable dry-run report.
+pub fn text_report(r: &dry_run::DryRunReport) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "dry run on the kinematic simulator: {:?}",
+        r.final_state
+    );
+    if let Some(f) = &r.fault {
+        let _ = writeln!(out, "  fault: {f}");
+    }
+    let _ = writeln!(
+        out,
+        "  predicted duration: {:.1} s ({:.1} min)",
+        r.duration_s,
+        r.duration_s / 60.0
+    );
+    let _ = writeln!(
+        out,
+        "  peak stresses: σx {:.2} kPa, σy {:.2} kPa, σz {:.2} kPa",
+        r.peak_stress_pa[0] / 1e3,
+        r.peak_stress_pa[1] / 1e3,
+        r.peak_stress_pa[2] / 1e3
+    );
+    let _ = writeln!(
+        out,
+        "  void ratio: {:.4} at the start, {:.4} at the end",
+        r.initial_void_ratio, r.final_void_ratio
+    );
+    let _ = writeln!(
+        out,
+        "  samples recorded: {} of {} control ticks",
+        r.samples_recorded, r.ticks
+    );
+    for s in &r.steps {
+        let _ = writeln!(
+            out,
+            "  step {:>3} {:<40} {:>8.1} s → {:>8.1} s  {}",
+            s.index, s.label, s.start_s, s.end_s, s.reason
+        );
+    }
+    if r.limit_hits.is_empty() {
+        let _ = writeln!(out, "  limits: none hit");
+    }
+    for (t, why) in &r.limit_hits {
+        let _ = writeln!(out, "  limit hit at {t:.1} s: {why}");
+    }
+    out
+}
