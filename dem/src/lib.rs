@@ -15,6 +15,9 @@
 //! force per length, so the control parameter `x = F_C / (σ r)` is dimensionless.
 //! The crate is pure and deterministic for a given seed, whatever the number of threads.
 
+// Index loops over several parallel arrays (structure of arrays) read better than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 pub mod bench;
 pub(crate) mod broadphase;
 pub(crate) mod contact;

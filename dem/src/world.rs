@@ -233,7 +233,9 @@ struct Scratch {
     wall_contacts: Vec<WallContact>,
     group_bounds: Vec<usize>,
     strip_bodies: Vec<usize>,
-    group_of: Vec<Vec<PairContact>>,
+    boundary: Vec<PairContact>,
+    group_counts: Vec<usize>,
+    last_dt: f64,
     solver_walls: Vec<SolverWall>,
 }
 
@@ -262,8 +264,6 @@ pub struct World {
     wall_forces: Vec<WallForces>,
     #[serde(skip)]
     wall_contact_forces: Vec<WallContactForce>,
-    #[serde(skip)]
-    contact_records: Vec<ContactRecord>,
     #[serde(skip)]
     last_stats: StepStats,
     #[serde(skip)]
@@ -307,7 +307,6 @@ impl World {
             impulses: Vec::new(),
             wall_forces: Vec::new(),
             wall_contact_forces: Vec::new(),
-            contact_records: Vec::new(),
             last_stats: StepStats::default(),
             totals: StepTotals::default(),
             scratch: Scratch::default(),
@@ -378,11 +377,7 @@ impl World {
             (sc.cells.order.capacity() + sc.cells.rank.capacity() + sc.cells.cell_start.capacity())
                 * 4
                 + sc.cells.scratch_bytes();
-        let groups: usize = sc
-            .group_of
-            .iter()
-            .map(|g| g.capacity() * size_of::<PairContact>())
-            .sum();
+        let groups = sc.boundary.capacity() * size_of::<PairContact>();
         discs
             + cells
             + sc.bodies.capacity() * size_of::<SolverBody>()
@@ -390,7 +385,6 @@ impl World {
             + groups
             + sc.wall_contacts.capacity() * size_of::<WallContact>()
             + self.impulses.capacity() * size_of::<StoredImpulse>()
-            + self.contact_records.capacity() * size_of::<ContactRecord>()
             + self.wall_contact_forces.capacity() * size_of::<WallContactForce>()
     }
 
@@ -404,9 +398,37 @@ impl World {
         &self.wall_contact_forces
     }
 
-    /// Disc–disc contacts of the last step (all candidates, with their forces).
-    pub fn contacts(&self) -> &[ContactRecord] {
-        &self.contact_records
+    /// Disc–disc contacts of the last step (all candidates, with their forces), built on
+    /// demand from the solver's scratch (empty after loading until the next step).
+    pub fn contacts(&self) -> Vec<ContactRecord> {
+        let dt = self.scratch.last_dt;
+        self.scratch
+            .pairs
+            .iter()
+            .map(|c| {
+                let pn = c.pn - c.shift;
+                let bt = c.mu * c.pn;
+                let load = if c.roll_normal_only {
+                    (c.pn - c.shift).max(0.0)
+                } else {
+                    c.pn
+                };
+                let br = c.roll * load;
+                let dist = c.gap + c.ra + c.rb;
+                ContactRecord {
+                    i: (c.key >> 32) as u32,
+                    j: (c.key & 0xFFFF_FFFF) as u32,
+                    gap: c.gap,
+                    branch: [c.nx * dist, c.ny * dist],
+                    normal_force: pn / dt,
+                    tangential_force: c.pt / dt,
+                    rolling_torque: c.mr / dt,
+                    sliding: bt > 0.0 && c.pt.abs() >= bt * (1.0 - 1e-6),
+                    rolling: br > 0.0 && c.mr.abs() >= br * (1.0 - 1e-6),
+                    cohesive: c.shift > 0.0,
+                }
+            })
+            .collect()
     }
 
     /// Set the velocity (along +x/+y) of a kinematic wall, to take effect from the next step.
@@ -572,10 +594,11 @@ impl World {
                 inv_i: 1.0 / inertia,
             });
         }
-        sc.group_of.resize_with(strips + 1, Vec::new);
-        for g in sc.group_of.iter_mut() {
-            g.clear();
-        }
+        sc.pairs.clear();
+        sc.boundary.clear();
+        sc.group_counts.clear();
+        sc.group_counts.resize(strips, 0);
+        sc.last_dt = dt;
         let strip_of = |s: usize, bounds: &[usize]| -> usize {
             // bounds is sorted; strips are few.
             let mut k = 0;
@@ -595,7 +618,10 @@ impl World {
             let bounds = sc.strip_bodies.clone();
             let cells = &sc.cells;
             let bodies = &sc.bodies;
-            let groups = &mut sc.group_of;
+            let pairs = &mut sc.pairs;
+            let boundary = &mut sc.boundary;
+            let counts = &mut sc.group_counts;
+            let mut last_strip = 0usize;
             cells.for_each_pair(&d.x, &d.y, 2.0 * rmax + alert, period, |cand| {
                 let (sa, sb) = (cand.a as usize, cand.b as usize);
                 let (ia, ib) = (cells.order[sa] as usize, cells.order[sb] as usize);
@@ -660,24 +686,29 @@ impl World {
                     c.pt = p.tangential.clamp(-bt, bt);
                     c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
                 }
+                // Pairs come column by column and strips are column ranges, so the contacts
+                // inside strips arrive grouped in strip order; anything else is serial.
                 let (ka, kb) = (strip_of(sa, &bounds), strip_of(sb, &bounds));
-                if ka == kb {
+                if ka == kb && ka >= last_strip {
+                    last_strip = ka;
                     let off = bounds[ka] as u32;
                     c.a -= off;
                     c.b -= off;
-                    groups[ka].push(c);
+                    counts[ka] += 1;
+                    pairs.push(c);
                 } else {
-                    groups[strips].push(c);
+                    boundary.push(c);
                 }
             });
         }
-        sc.pairs.clear();
         sc.group_bounds.clear();
         sc.group_bounds.push(0);
-        for g in 0..=strips {
-            sc.pairs.extend_from_slice(&sc.group_of[g]);
-            sc.group_bounds.push(sc.pairs.len());
+        for g in 0..strips {
+            let last = sc.group_bounds[g];
+            sc.group_bounds.push(last + sc.group_counts[g]);
         }
+        sc.pairs.extend_from_slice(&sc.boundary);
+        sc.group_bounds.push(sc.pairs.len());
 
         // Disc–wall candidates.
         sc.solver_walls.clear();
@@ -890,10 +921,8 @@ impl World {
 
         // Stage 4: integrate and book-keep.
         let mut stored = Vec::with_capacity(sc.pairs.len() + sc.wall_contacts.len());
-        self.contact_records.clear();
-        for g in 0..=strips {
-            let off = if g < strips { sc.strip_bodies[g] } else { 0 };
-            for c in &sc.pairs[sc.group_bounds[g]..sc.group_bounds[g + 1]] {
+        {
+            for c in &sc.pairs {
                 let pn = c.pn - c.shift;
                 if pn != 0.0 || c.pt != 0.0 || c.mr != 0.0 {
                     stored.push(StoredImpulse {
@@ -903,29 +932,6 @@ impl World {
                         rolling: c.mr,
                     });
                 }
-                let i = (c.key >> 32) as u32;
-                let j = (c.key & 0xFFFF_FFFF) as u32;
-                let _ = off;
-                let bt = c.mu * c.pn;
-                let load = if c.roll_normal_only {
-                    (c.pn - c.shift).max(0.0)
-                } else {
-                    c.pn
-                };
-                let br = c.roll * load;
-                let dist = c.gap + c.ra + c.rb;
-                self.contact_records.push(ContactRecord {
-                    i,
-                    j,
-                    gap: c.gap,
-                    branch: [c.nx * dist, c.ny * dist],
-                    normal_force: pn / dt,
-                    tangential_force: c.pt / dt,
-                    rolling_torque: c.mr / dt,
-                    sliding: bt > 0.0 && c.pt.abs() >= bt * (1.0 - 1e-6),
-                    rolling: br > 0.0 && c.mr.abs() >= br * (1.0 - 1e-6),
-                    cohesive: c.shift > 0.0,
-                });
             }
         }
         self.wall_forces.clear();

@@ -1,5 +1,7 @@
 //! Determinism, save/restart, the scaling test, S5, and the qualitative P2/P3/P4 of DEM.md.
 
+#![allow(clippy::field_reassign_with_default)]
+
 use biax_dem::experiment::{
     CompactionParams, Series, SweepMode, compact, compact_world, compaction_world, plot_svg, sweep,
 };
@@ -33,7 +35,9 @@ fn parallel_world() -> World {
 
 /// The golden hash of 300 steps of the parallel-split world below. It changes only when the
 /// physics or the solver order changes on purpose; update it then (the test prints the new one).
-const GOLDEN: &str = "see-test-output";
+/// Recorded on x86-64 Linux; the arithmetic is IEEE-754 only (no fused multiply-add, no
+/// platform maths in the step), so it should hold on any target with the same Rust floats.
+const GOLDEN: &str = "044f166eed1d323221b1558026c13fb21e85bd44ecd1d67bc4a0e821f349faaa";
 
 #[test]
 fn determinism_same_seed_same_bits_on_any_thread_count() {
@@ -53,9 +57,7 @@ fn determinism_same_seed_same_bits_on_any_thread_count() {
     }
     println!("golden hash: {}", hashes[0]);
     assert!(hashes.iter().all(|h| h == &hashes[0]), "{hashes:?}");
-    if GOLDEN != "see-test-output" {
-        assert_eq!(hashes[0], GOLDEN);
-    }
+    assert_eq!(hashes[0], GOLDEN, "golden hash changed");
     // A different seed gives a different (shuffled) history.
     let mut w = parallel_world();
     w.solver.seed = 99;

@@ -550,7 +550,15 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
             bar.set_message(name.clone());
             let progress = |r: &experiment::CompactionResult| {
                 bar.inc(1);
-                bar.println(format!(
+                // A hidden bar (output not a terminal) swallows println: log to stderr then.
+                let log = |line: String| {
+                    if bar.is_hidden() {
+                        eprintln!("{line}")
+                    } else {
+                        bar.println(line)
+                    }
+                };
+                log(format!(
                     "{name}: x = {:.3e}, ε = {:.4}, steps {}, static {}",
                     r.x, r.porosity, r.steps, r.reached_static
                 ));
