@@ -384,20 +384,18 @@ mod tests {
         })
     }
 
-    #[test]
-    fn block_solve_satisfies_complementarity() {
-        let w = [3.0, -2.0, 2.0];
-        for &q0 in &[-5.0, -0.1, 0.0, 0.3, 4.0] {
-            for &q1 in &[-3.0, -0.05, 0.2, 6.0] {
-                for &b in &[[0.5, 0.2], [10.0, 10.0], [0.0, 1.0], [1.0, 0.0]] {
-                    let x = solve_tangent_rolling_block([q0, q1], w[0], w[1], w[2], b[0], b[1]);
-                    assert!(x[0].abs() <= b[0] + 1e-12 && x[1].abs() <= b[1] + 1e-12);
-                    assert!(
-                        residual_ok([q0, q1], w, b, x),
-                        "q={q0},{q1} b={b:?} x={x:?}"
-                    );
-                }
-            }
+    proptest::proptest! {
+        /// The exact 2×2 solve satisfies the stick/slide complementarity for any SPD block.
+        #[test]
+        fn block_solve_satisfies_complementarity(
+            q0 in -10.0f64..10.0, q1 in -10.0f64..10.0,
+            a in 0.1f64..5.0, c in 0.1f64..5.0, rho in -0.95f64..0.95,
+            bt in 0.0f64..3.0, br in 0.0f64..3.0,
+        ) {
+            let w = [a, rho * (a * c).sqrt(), c];
+            let x = solve_tangent_rolling_block([q0, q1], w[0], w[1], w[2], bt, br);
+            proptest::prop_assert!(x[0].abs() <= bt + 1e-12 && x[1].abs() <= br + 1e-12);
+            proptest::prop_assert!(residual_ok([q0, q1], w, [bt, br], x), "x = {:?}", x);
         }
     }
 }

@@ -218,3 +218,66 @@ fn s4_static_column_carries_sigma_l() {
         assert!(worst < 1e-4, "width {width}: overlap {worst}");
     }
 }
+
+/// The twin's view: kinematic side plates driven between steps; per-wall force and moment agree
+/// with the per-contact forces, and the plates see the load.
+#[test]
+fn kinematic_walls_report_forces_and_moments() {
+    use biax_dem::generators::BallisticDeposition;
+    let c = BallisticDeposition {
+        count: 150,
+        width: 16.0,
+        radius: 1.0,
+        capture_radius: 2.0,
+        seed: 9,
+    }
+    .generate()
+    .unwrap();
+    let mut cfg = c.clone();
+    cfg.x_min -= 1.0;
+    cfg.width += 2.0;
+    cfg.sides = biax_dem::generators::Sides::Walls;
+    let mut w = cfg
+        .to_world(
+            law(0.3, 0.1, 1.0, 0.01),
+            WallLaw::default(),
+            solver(0.01),
+            vec![],
+        )
+        .unwrap();
+    let left = w.wall_on(Side::Left).unwrap();
+    let right = w.wall_on(Side::Right).unwrap();
+    // Fixed walls cannot be driven.
+    assert!(w.set_wall_velocity(left, 0.1).is_err());
+    w.walls[left].kind = biax_dem::WallKind::Kinematic;
+    w.walls[right].kind = biax_dem::WallKind::Kinematic;
+    let mut max_force: f64 = 0.0;
+    for k in 0..2200 {
+        let v = if k < 2000 { 0.1 } else { 0.0 };
+        w.set_wall_velocity(left, v).unwrap();
+        w.set_wall_velocity(right, -v).unwrap();
+        w.step().unwrap();
+        for wall in [left, right] {
+            let f = w.wall_forces(wall);
+            let p = [3.0, 7.0];
+            let from_contacts: f64 = w
+                .wall_contact_forces()
+                .iter()
+                .filter(|c| c.wall == wall)
+                .map(|c| {
+                    (c.point[0] - p[0]) * c.force[1] - (c.point[1] - p[1]) * c.force[0] + c.torque
+                })
+                .sum();
+            assert!((f.moment_about(p) - from_contacts).abs() < 1e-9 * (1.0 + from_contacts.abs()));
+            max_force = max_force.max(f.normal_force);
+        }
+    }
+    let width = w.box_width().unwrap();
+    assert!(
+        (width - (18.0 - 2.0 * 2000.0 * 0.1 * 0.01)).abs() < 1e-9,
+        "width {width}"
+    );
+    assert!(max_force > 0.0, "the plates never felt the packing");
+    // Frictionless walls: no tangential force.
+    assert!(w.wall_forces(left).tangential_force.abs() < 1e-12);
+}
