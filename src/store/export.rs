@@ -153,6 +153,52 @@ impl Store {
     }
 }
 
+/// A [`Write`] that hands its output on in chunks of about `chunk_bytes`: the bridge from the
+/// blocking exports to a streamed HTTP body. In an axum handler, run the export in
+/// `spawn_blocking` with a `ChunkWriter` whose `send` does
+/// `tx.blocking_send(Ok(Bytes::from(chunk)))` on a bounded `tokio::sync::mpsc` channel, and
+/// answer with `Body::from_stream` over the receiver. When the client goes away, `send`
+/// fails, the export stops with [`StoreError::Export`], and nothing more is read.
+#[derive(Debug)]
+pub struct ChunkWriter<F> {
+    buffer: Vec<u8>,
+    chunk_bytes: usize,
+    send: F,
+}
+
+impl<F: FnMut(Vec<u8>) -> std::io::Result<()>> ChunkWriter<F> {
+    /// Chunks of at least `chunk_bytes` (typically 64 KiB) go to `send`; the rest at `flush`.
+    pub fn new(chunk_bytes: usize, send: F) -> Self {
+        ChunkWriter {
+            buffer: Vec::with_capacity(chunk_bytes.max(1)),
+            chunk_bytes: chunk_bytes.max(1),
+            send,
+        }
+    }
+
+    fn send_buffer(&mut self) -> std::io::Result<()> {
+        if self.buffer.is_empty() {
+            return Ok(());
+        }
+        let chunk = std::mem::replace(&mut self.buffer, Vec::with_capacity(self.chunk_bytes));
+        (self.send)(chunk)
+    }
+}
+
+impl<F: FnMut(Vec<u8>) -> std::io::Result<()>> Write for ChunkWriter<F> {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.buffer.extend_from_slice(bytes);
+        if self.buffer.len() >= self.chunk_bytes {
+            self.send_buffer()?;
+        }
+        Ok(bytes.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.send_buffer()
+    }
+}
+
 /// `csv::Error::is_io_error` was true but the kind was not `Io`: cannot happen; reported as
 /// a plain I/O error rather than a panic.
 fn unreachable_kind(run: RunId) -> StoreError {
@@ -256,6 +302,75 @@ mod tests {
             assert_eq!(back.to_bits(), v.to_bits(), "{v} written as {text}");
             assert!(text.len() < 26, "{text}");
         }
+    }
+
+    #[test]
+    fn chunk_writer_passes_everything_on_and_stops_when_the_reader_goes() {
+        use crate::store::synthetic::{SampleGenerator, ScratchDir};
+        use crate::store::{RunStart, WriterConfig};
+        let dir = ScratchDir::new("chunks").expect("dir");
+        let store = Store::open(dir.path()).expect("store");
+        let start = RunStart {
+            name: "chunks".into(),
+            operator: "ada".into(),
+            tags: vec![],
+            backend: "kinematic".into(),
+            software_version: "0".into(),
+            protocol: serde_json::Value::Null,
+            rig_description: serde_json::Value::Null,
+            calibration_ids: vec![],
+            specimen: serde_json::Value::Null,
+        };
+        let mut writer = store
+            .begin_run(&start, WriterConfig::default())
+            .expect("run");
+        let mut generator = SampleGenerator::new(3);
+        for _ in 0..2000 {
+            writer.push_blocking(generator.next_sample()).expect("push");
+        }
+        let stop = crate::store::RunStop {
+            state: crate::store::RunState::Done,
+            reason: "ok".into(),
+            fault: None,
+        };
+        writer.finish(stop).expect("finish");
+        let run = writer.run();
+
+        let mut direct = Vec::new();
+        store
+            .write_csv(run, SampleRange::ALL, 1, &mut direct)
+            .expect("direct");
+        let (tx, rx) = std::sync::mpsc::channel::<Vec<u8>>();
+        let chunked = ChunkWriter::new(16 * 1024, |chunk| {
+            tx.send(chunk)
+                .map_err(|_| std::io::Error::from(std::io::ErrorKind::BrokenPipe))
+        });
+        store
+            .write_csv(run, SampleRange::ALL, 1, chunked)
+            .expect("chunked");
+        let chunks: Vec<Vec<u8>> = rx.try_iter().collect();
+        assert!(chunks.len() > 10, "{} chunks", chunks.len());
+        assert_eq!(chunks.concat(), direct);
+
+        // The client goes away after three chunks: the export stops with an Export error.
+        let mut sent = 0;
+        let gone = ChunkWriter::new(16 * 1024, |_chunk| {
+            sent += 1;
+            if sent > 3 {
+                Err(std::io::Error::from(std::io::ErrorKind::BrokenPipe))
+            } else {
+                Ok(())
+            }
+        });
+        let error = store
+            .write_json(run, SampleRange::ALL, 1, gone)
+            .expect_err("stops");
+        assert!(
+            matches!(error, StoreError::Export { run: r, .. } if r == run),
+            "{error}"
+        );
+        // The fourth send failed; dropping the export's buffer may try once more.
+        assert!((4..=5).contains(&sent), "{sent} sends");
     }
 
     #[test]

@@ -60,7 +60,7 @@ pub mod writer;
 pub use audit::MAX_AUDIT_LIMIT;
 pub use db::{DB_FILE_NAME, DEFAULT_DATA_DIR, INTERRUPTED_REASON, Store};
 pub use error::{Result, StoreError};
-pub use export::csv_header;
+pub use export::{ChunkWriter, csv_header};
 pub use model::{
     AuditEntry, AuditRecord, Deletion, Page, RunEvent, RunFilter, RunId, RunRecord, RunStart,
     RunState, RunStop, RunSummary, SampleRange,

@@ -318,6 +318,13 @@ impl SampleRange {
         }
     }
 
+    /// Time bounds given in seconds since the run's first sample (how people and the API
+    /// think of a run), turned into the rig clock the samples carry.
+    pub fn since_run_start(record: &RunRecord, from_s: Option<f64>, to_s: Option<f64>) -> Self {
+        let zero_s = record.first_sample_time_s.unwrap_or(0.0);
+        SampleRange::time(from_s.map(|t| t + zero_s), to_s.map(|t| t + zero_s))
+    }
+
     /// True when the sample lies in the range.
     pub fn contains(&self, time_s: f64, sequence: u64) -> bool {
         self.from_time_s.is_none_or(|t| time_s >= t)

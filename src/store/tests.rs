@@ -70,6 +70,16 @@ fn write_run(store: &Store, name: &str, data: &[Sample]) -> RunId {
 }
 
 #[test]
+fn handles_can_be_shared_and_moved_between_threads() {
+    fn send_sync<T: Send + Sync + Clone + 'static>() {}
+    fn send<T: Send + 'static>() {}
+    send_sync::<Store>();
+    send::<RunWriter>();
+    send::<SampleReader>();
+    send::<StoreError>();
+}
+
+#[test]
 fn samples_round_trip_field_for_field_with_ranges_and_decimation() {
     let (_dir, store) = open_scratch("roundtrip");
     let data = samples(2503, 11);
@@ -115,6 +125,18 @@ fn samples_round_trip_field_for_field_with_ranges_and_decimation() {
         ..SampleRange::ALL
     };
     assert_eq!(read_all(&store, run, last, 1), vec![data[2502].clone()]);
+    // Times relative to the run's first sample (the generator starts at 0 s, so shift it).
+    let mut shifted = samples(300, 11);
+    for sample in &mut shifted {
+        sample.time_s += 1000.0;
+    }
+    let shifted_run = write_run(&store, "shifted", &shifted);
+    let shifted_record = store.get_run(shifted_run).expect("record");
+    let relative = SampleRange::since_run_start(&shifted_record, Some(0.0995), Some(0.2005));
+    let window = read_all(&store, shifted_run, relative, 1);
+    assert_eq!(window.first().map(|s| s.sequence), Some(100));
+    assert_eq!(window.last().map(|s| s.sequence), Some(200));
+
     let before = SampleRange::time(None, Some(-1.0));
     assert!(read_all(&store, run, before, 1).is_empty());
     let after = SampleRange::time(Some(1e9), None);
