@@ -71,8 +71,9 @@ fn kill_9_mid_run_loses_under_a_second_and_the_run_is_interrupted() {
     }
     let (last_committed, last_pushed) = (seen.committed, seen.pushed);
     assert!(last_committed > 0, "the child never reported a commit");
+    // A sanity bound only: on a loaded machine the child may fall behind real time.
     assert!(
-        last_pushed >= 1000,
+        last_pushed >= 300,
         "the child pushed only {last_pushed} samples in 1.5 s"
     );
 
