@@ -268,7 +268,7 @@ fn open_connection(db_path: &Path, read_only: bool) -> Result<Connection> {
 /// Marks every run left `running` or `queued` as interrupted, with an event saying so.
 fn mark_interrupted(conn: &mut Connection) -> rusqlite::Result<Vec<RunId>> {
     let now = now_rfc3339();
-    let tx = conn.transaction()?;
+    let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
     let runs: Vec<(RunId, f64)> = {
         let mut stmt = tx.prepare(
             "UPDATE runs SET state = 'interrupted', stop_reason = ?1, stop_fault = NULL, \

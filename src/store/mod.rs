@@ -40,6 +40,8 @@
 //! 5. **Threads.** [`Store`] is `Clone + Send + Sync`; one mutex-guarded connection writes run
 //!    documents and the audit log, a small pool serves reads, and each live run's writer
 //!    thread has its own connection (SQLite serialises the commits; writes are short).
+//!    Every write transaction is `IMMEDIATE`: it takes the write lock up front and waits
+//!    (busy timeout 5 s) instead of failing on a read-to-write upgrade.
 //! 6. **Soft delete, audited.** [`Store::soft_delete`] hides a run from lists and appends an
 //!    audit entry in the same transaction; the audit table refuses UPDATE and DELETE by
 //!    trigger.

@@ -23,7 +23,9 @@ impl Store {
         })?;
         self.with_write(|conn| {
             let err = self.sqlite_err(format!("creating run `{}`", start.name));
-            let tx = conn.transaction().map_err(&err)?;
+            let tx = conn
+                .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
+                .map_err(&err)?;
             tx.execute(
                 "INSERT INTO runs (name, operator, backend, state, created_at, start_doc) \
                  VALUES (?1, ?2, ?3, 'queued', ?4, ?5)",
@@ -74,7 +76,7 @@ impl Store {
                 });
             }
             let tx = conn
-                .transaction()
+                .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
                 .map_err(self.sqlite_err(format!("stopping run {run}")))?;
             write_stop(&tx, run, stop).map_err(self.sqlite_err(format!("stopping run {run}")))?;
             tx.commit()
@@ -166,7 +168,9 @@ impl Store {
                 });
             }
             let err = self.sqlite_err(format!("deleting run {run}"));
-            let tx = conn.transaction().map_err(&err)?;
+            let tx = conn
+                .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
+                .map_err(&err)?;
             let changed = tx
                 .execute(
                     "UPDATE runs SET deleted_at = ?2, deleted_by = ?3, delete_reason = ?4 \

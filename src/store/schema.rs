@@ -139,7 +139,7 @@ pub fn migrate_to(conn: &mut Connection, target: i64) -> rusqlite::Result<Migrat
         .take(target as usize)
         .skip(found as usize)
     {
-        let tx = conn.transaction()?;
+        let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
         tx.execute_batch(sql)?;
         // PRAGMA takes no bound parameters; the value is our own integer.
         tx.execute_batch(&format!("PRAGMA user_version = {}", index + 1))?;

@@ -565,7 +565,7 @@ fn write_pending(
     events: &[RunEvent],
     stop: Option<&RunStop>,
 ) -> rusqlite::Result<()> {
-    let tx = conn.transaction()?;
+    let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
     {
         let mut insert = tx.prepare_cached(
             "INSERT INTO sample_batches (run_id, batch_no, first_sequence, last_sequence, \
