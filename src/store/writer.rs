@@ -224,27 +224,30 @@ impl RunWriter {
     pub fn push(&self, sample: Sample) -> Result<()> {
         self.check_failed()?;
         let sender = self.sender()?;
-        match sender.try_send(Message::Sample(sample)) {
-            Ok(()) => {
-                self.shared.samples_pushed.fetch_add(1, Ordering::Relaxed);
-                Ok(())
-            }
-            Err(TrySendError::Full(_)) => Err(StoreError::QueueFull {
+        // Counted before the send so `samples_stored` never runs ahead of it.
+        self.shared.samples_pushed.fetch_add(1, Ordering::Relaxed);
+        let refused = match sender.try_send(Message::Sample(sample)) {
+            Ok(()) => return Ok(()),
+            Err(TrySendError::Full(_)) => StoreError::QueueFull {
                 run: self.run,
                 capacity: self.capacity,
-            }),
-            Err(TrySendError::Disconnected(_)) => Err(self.stopped()),
-        }
+            },
+            Err(TrySendError::Disconnected(_)) => self.stopped(),
+        };
+        self.shared.samples_pushed.fetch_sub(1, Ordering::Relaxed);
+        Err(refused)
     }
 
     /// Queues a sample, waiting for room: for producers that may run ahead of the store
     /// (imports, a simulation faster than real time, benchmarks), never for the control loop.
     pub fn push_blocking(&self, sample: Sample) -> Result<()> {
         self.check_failed()?;
-        self.sender()?
-            .send(Message::Sample(sample))
-            .map_err(|_| self.stopped())?;
+        let sender = self.sender()?;
         self.shared.samples_pushed.fetch_add(1, Ordering::Relaxed);
+        if sender.send(Message::Sample(sample)).is_err() {
+            self.shared.samples_pushed.fetch_sub(1, Ordering::Relaxed);
+            return Err(self.stopped());
+        }
         Ok(())
     }
 
