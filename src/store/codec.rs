@@ -476,6 +476,73 @@ mod tests {
     }
 
     #[test]
+    fn arbitrary_bit_patterns_round_trip() {
+        // Every float column random bits (NaNs, subnormals, infinities included), every
+        // integer column a random valid value: what comes back must be the same words.
+        let mut state = 0x1234_5678_9abc_def0u64;
+        let mut next = move || {
+            state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            z ^ (z >> 31)
+        };
+        let strings = vec!["a".to_owned(), "lc2-ß".to_owned(), String::new()];
+        let mut rows = Vec::new();
+        for _ in 0..777 {
+            let mut row = [0u64; COLUMNS];
+            for word in row.iter_mut() {
+                *word = next();
+            }
+            for a in 0..4 {
+                let base = COL_AXES + a * AXIS_WORDS;
+                row[base] %= 4;
+                row[base + 3] %= 4;
+                row[base + 4] = if row[base + 3] == 3 {
+                    row[base + 4] >> 32
+                } else {
+                    0
+                };
+                row[COL_SETPOINTS + a * SETPOINT_WORDS] %= 4;
+            }
+            for c in 0..3 {
+                let base = COL_CELLS + c * CELL_WORDS;
+                row[base] %= 3;
+                row[base + 1] %= strings.len() as u64;
+                row[base + 2] >>= 32;
+            }
+            for flag in [COL_DERIVED + 7, COL_DERIVED + 9] {
+                row[flag] %= 2;
+                if row[flag] == 0 {
+                    row[flag + 1] = 0;
+                }
+            }
+            rows.push(row);
+        }
+        let samples: Vec<Sample> = rows
+            .iter()
+            .map(|row| unflatten(row, &strings).expect("valid row"))
+            .collect();
+        let mut blob = Vec::new();
+        Encoder::default().encode(&samples, &mut blob);
+        let back = decode_all(&blob);
+        assert_eq!(back.len(), rows.len());
+        // The encoder builds its own string table, so compare through it.
+        let mut table = Vec::new();
+        for (sample, row) in back.iter().zip(&rows) {
+            let words = flatten(sample, &mut table);
+            for (col, (got, want)) in words.iter().zip(row).enumerate() {
+                let is_calibration = (0..3).any(|c| col == COL_CELLS + c * CELL_WORDS + 1);
+                if is_calibration {
+                    assert_eq!(table[*got as usize], strings[*want as usize]);
+                } else {
+                    assert_eq!(got, want, "column {col}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn realistic_batches_are_well_under_the_raw_size() {
         let mut generator = SampleGenerator::new(1);
         let samples: Vec<Sample> = (0..1000).map(|_| generator.next_sample()).collect();
