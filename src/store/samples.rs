@@ -74,27 +74,30 @@ impl SampleReader {
         }
         let first = store.with_read(|conn| {
             read_state(&store, conn, run)?;
-            // Jump straight to the first batch that can reach the range (indexed).
+            // Jump straight to the first batch that can reach the range: one lookup in a
+            // covering index (time and sequence grow with batch_no).
             let err = store.sqlite_err(format!("finding the first batch of run {run}"));
             let by_time: Option<i64> = match range.from_time_s {
                 Some(from) => conn
                     .query_row(
-                        "SELECT min(batch_no) FROM sample_batches \
-                         WHERE run_id = ?1 AND last_time_s >= ?2",
+                        "SELECT batch_no FROM sample_batches \
+                         WHERE run_id = ?1 AND last_time_s >= ?2 ORDER BY last_time_s LIMIT 1",
                         (run.0, from),
                         |row| row.get(0),
                     )
+                    .optional()
                     .map_err(&err)?,
                 None => Some(0),
             };
             let by_sequence: Option<i64> = match range.from_sequence {
                 Some(from) => conn
                     .query_row(
-                        "SELECT min(batch_no) FROM sample_batches \
-                         WHERE run_id = ?1 AND last_sequence >= ?2",
+                        "SELECT batch_no FROM sample_batches \
+                         WHERE run_id = ?1 AND last_sequence >= ?2 ORDER BY last_sequence LIMIT 1",
                         (run.0, from as i64),
                         |row| row.get(0),
                     )
+                    .optional()
                     .map_err(&err)?,
                 None => Some(0),
             };

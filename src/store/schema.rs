@@ -96,6 +96,13 @@ pub const MIGRATIONS: &[&str] = &[
     ALTER TABLE runs ADD COLUMN delete_reason TEXT;
     CREATE INDEX sample_batches_time ON sample_batches(run_id, last_time_s);
     "#,
+    // 4: covering indexes that find the first batch of a time or sequence range in one
+    // lookup (version 3's time index made SQLite visit every later batch row for batch_no).
+    r#"
+    DROP INDEX sample_batches_time;
+    CREATE INDEX sample_batches_by_time ON sample_batches(run_id, last_time_s, batch_no);
+    CREATE INDEX sample_batches_by_sequence ON sample_batches(run_id, last_sequence, batch_no);
+    "#,
 ];
 
 /// The schema version this code writes.

@@ -267,6 +267,16 @@ fn an_old_database_is_migrated_and_a_newer_one_refused() {
         schema::version(&conn).expect("version"),
         schema::LATEST_VERSION
     );
+    assert_eq!(schema::LATEST_VERSION, 4);
+    let indexes: i64 = conn
+        .query_row(
+            "SELECT count(*) FROM sqlite_master WHERE type = 'index' \
+             AND name IN ('sample_batches_by_time', 'sample_batches_by_sequence')",
+            [],
+            |row| row.get(0),
+        )
+        .expect("schema readable");
+    assert_eq!(indexes, 2, "the indexes of versions 3 and 4 exist");
     let old = store.get_run(RunId(1)).expect("old run readable");
     assert_eq!(old.start.name, "from v1");
     assert!(!old.deleted);
