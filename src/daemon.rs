@@ -1,81 +1,195 @@
-//! Putting the daemon together: pick the backend, start the rig task, serve the API, and shut
-//! down with motion stopped.
+//! Putting the daemon together: open the store, pick the backend, start the control task and
+//! the HTTP server; at shutdown stop motion first, close the run, flush the store, then stop
+//! serving — within a deadline.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use biax_hardware::description::Backend;
+use biax_hardware::supervisor::SupervisedRig;
 use biax_hardware::{Clock, ValidRig};
+use biax_protocols::plan::RigContext;
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
-use tracing::info;
+use tracing::{info, warn};
 
 use crate::api::{AppState, app};
-use crate::rig_task;
+use crate::auth::{Role, Tokens, generate_token};
+use crate::config::{DaemonConfig, TokenConfig};
+use crate::control::{self, ControlHandle, Request};
+use crate::metrics::Metrics;
+use crate::store::Store;
 
 /// A running daemon.
 #[derive(Debug)]
 pub struct Daemon {
     /// Where it listens (useful with port 0).
     pub local_addr: SocketAddr,
-    shutdown_rig: Option<oneshot::Sender<()>>,
+    /// The control task's handles (for tests and benchmarks).
+    pub control: ControlHandle,
+    /// Counters.
+    pub metrics: Arc<Metrics>,
+    /// The store.
+    pub store: Store,
+    /// Tokens generated at start-up because none were configured (name, secret).
+    pub generated_token: Option<(String, String)>,
+    /// The handlers' state (tests drive `app(state)` with `oneshot`).
+    pub state: AppState,
+    deadline: Duration,
     shutdown_http: Option<oneshot::Sender<()>>,
-    rig_task: tokio::task::JoinHandle<()>,
+    control_task: tokio::task::JoinHandle<()>,
     http_task: tokio::task::JoinHandle<std::io::Result<()>>,
 }
 
-/// Start the daemon for a rig description with a backend.
-pub async fn start(rig: ValidRig, backend: Backend, listen: SocketAddr) -> anyhow::Result<Daemon> {
+/// Read or create the admin token kept in the data directory when no tokens are configured.
+fn local_admin_token(data_dir: &std::path::Path) -> anyhow::Result<String> {
+    let path = data_dir.join("admin.token");
+    if let Ok(t) = std::fs::read_to_string(&path) {
+        let t = t.trim().to_string();
+        if t.len() >= 16 {
+            return Ok(t);
+        }
+    }
+    let token = generate_token();
+    std::fs::write(&path, format!("{token}\n"))
+        .with_context(|| format!("writing {}", path.display()))?;
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600));
+    }
+    Ok(token)
+}
+
+/// Start the daemon.
+pub async fn start(
+    mut config: DaemonConfig,
+    rig: ValidRig,
+    backend: Backend,
+) -> anyhow::Result<Daemon> {
+    config.validate()?;
+    std::fs::create_dir_all(&config.data_dir).with_context(|| {
+        format!(
+            "cannot create the data directory {}",
+            config.data_dir.display()
+        )
+    })?;
+    let data_dir = config.data_dir.clone();
+    let store = tokio::task::spawn_blocking(move || Store::open(&data_dir))
+        .await?
+        .with_context(|| format!("opening the run store in {}", config.data_dir.display()))?;
+    for id in store.interrupted_at_open() {
+        warn!(
+            message = "A run was interrupted (the daemon stopped without closing it); its data stays readable.",
+            run = id.0
+        );
+    }
+    let mut generated_token = None;
+    if config.tokens.is_empty() {
+        let token = local_admin_token(&config.data_dir)?;
+        config.tokens.push(TokenConfig {
+            name: "local-admin".into(),
+            token: token.clone(),
+            role: Role::Admin,
+        });
+        generated_token = Some(("local-admin".to_string(), token));
+    }
+    let mut rig = rig;
+    if let Some(rate) = config.control_rate_hz {
+        rig.description.control.control_rate_hz = rate;
+    }
     let rate = rig.description.control.control_rate_hz;
-    let (rig_tx, rig_rx) = oneshot::channel();
-    let (handle, rig_task) = match backend {
+    let metrics = Arc::new(Metrics::default());
+    let supervisor_cfg = rig.description.control.supervisor;
+    let (handle, control_task) = match backend {
         Backend::Kinematic => {
-            let (sim, _) = biax_hardware::sim::kinematic_rig(rig.clone(), Clock::real())
+            let (sim, sim_handle) = biax_hardware::sim::kinematic_rig(rig.clone(), Clock::real())
                 .context("starting the kinematic simulator")?;
-            rig_task::spawn(sim, rate, rig_rx)
+            let base_powder = rig.description.sim.powder.clone();
+            // Each run fills the simulated box with its own specimen.
+            let hook: control::RunStartHook = Box::new(move |plan| {
+                sim_handle.refill(biax_protocols::dry_run::sim_powder_for(plan, &base_powder));
+            });
+            control::spawn(
+                SupervisedRig::new(sim, supervisor_cfg),
+                rate,
+                config.stream_capacity,
+                store.clone(),
+                metrics.clone(),
+                Some(hook),
+            )
         }
         Backend::Twin | Backend::Real => {
             anyhow::bail!("backend {backend:?} is not part of this build yet; use --rig kinematic")
         }
     };
+    let ctx = RigContext::from_rig(&rig);
     let state = AppState {
         rig: Arc::new(rig),
-        rig_handle: handle,
+        ctx: Arc::new(ctx),
+        backend,
+        control: handle.clone(),
+        store: store.clone(),
+        tokens: Arc::new(Tokens::new(&config.tokens)),
+        lease: Arc::new(crate::auth::ControlLease::default()),
+        metrics: metrics.clone(),
+        config: Arc::new(config.clone()),
+        started: Instant::now(),
     };
-    let listener = TcpListener::bind(listen)
+    let listener = TcpListener::bind(config.listen)
         .await
-        .with_context(|| format!("cannot listen on {listen}"))?;
+        .with_context(|| format!("cannot listen on {}", config.listen))?;
     let local_addr = listener.local_addr()?;
     let (http_tx, http_rx) = oneshot::channel::<()>();
+    let router = app(state.clone());
     let http_task = tokio::spawn(async move {
-        axum::serve(listener, app(state))
+        axum::serve(listener, router)
             .with_graceful_shutdown(async {
                 let _ = http_rx.await;
             })
             .await
     });
-    info!(message = "Listening.", addr = %local_addr, ?backend);
+    info!(message = "Listening.", addr = %local_addr, ?backend, rate_hz = rate);
     Ok(Daemon {
         local_addr,
-        shutdown_rig: Some(rig_tx),
+        control: handle,
+        metrics,
+        store,
+        generated_token,
+        state,
+        deadline: Duration::from_secs_f64(config.shutdown_deadline_s),
         shutdown_http: Some(http_tx),
-        rig_task,
+        control_task,
         http_task,
     })
 }
 
 impl Daemon {
-    /// Stop motion first, then the HTTP server.
+    /// Stop motion, close the running run as aborted ("shutdown"), flush the store, then stop
+    /// serving; gives up waiting after the configured deadline.
     pub async fn shutdown(mut self) -> anyhow::Result<()> {
-        if let Some(tx) = self.shutdown_rig.take() {
-            let _ = tx.send(());
+        let control = self.control.clone();
+        let stopped = tokio::time::timeout(self.deadline, async {
+            let _ = control.ask(Request::Shutdown).await;
+            let _ = (&mut self.control_task).await;
+        })
+        .await;
+        if stopped.is_err() {
+            warn!(
+                message = "The control task did not stop within the deadline.",
+                deadline_s = self.deadline.as_secs_f64()
+            );
+            self.control_task.abort();
         }
-        let _ = (&mut self.rig_task).await;
         if let Some(tx) = self.shutdown_http.take() {
             let _ = tx.send(());
         }
-        (&mut self.http_task).await??;
+        match tokio::time::timeout(Duration::from_secs(2), &mut self.http_task).await {
+            Ok(r) => r??,
+            Err(_) => self.http_task.abort(),
+        }
         Ok(())
     }
 }

@@ -3,7 +3,11 @@
 //! `main.rs` is thin; everything it runs lives here so tests can drive it.
 
 pub mod api;
+pub mod auth;
 pub mod cli;
+pub mod config;
+pub mod control;
 pub mod daemon;
-pub mod rig_task;
+pub mod metrics;
 pub mod store;
+pub mod stream;

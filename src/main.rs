@@ -3,7 +3,6 @@
 use std::process::ExitCode;
 
 use biax::cli::serve::ServeArgs;
-use biax_hardware::ValidRig;
 use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
@@ -61,21 +60,23 @@ fn main() -> ExitCode {
 }
 
 fn serve(args: ServeArgs) -> anyhow::Result<()> {
-    let rig = match &args.rig_file {
-        Some(path) => ValidRig::from_file(path)?,
-        None => ValidRig::braunschweig(),
-    };
+    let (config, rig, backend) = args.resolve()?;
     for w in &rig.warnings {
         tracing::warn!(message = "Rig description warning.", warning = %w);
     }
-    let backend = args.rig.map_or(rig.description.rig.backend, Into::into);
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
-        let daemon = biax::daemon::start(rig, backend, args.listen).await?;
-        eprintln!(
-            "biax: serving the {backend:?} rig on http://{}/api/v1/rig",
-            daemon.local_addr
-        );
+        let data_dir = config.data_dir.clone();
+        let daemon = biax::daemon::start(config, rig, backend).await?;
+        let addr = daemon.local_addr;
+        eprintln!("biax: serving the {backend:?} rig on http://{addr}/  (API: http://{addr}/api/v1/rig)");
+        if let Some((name, _)) = &daemon.generated_token {
+            eprintln!(
+                "biax: no tokens configured; the admin token `{name}` is in {}/admin.token",
+                data_dir.display()
+            );
+            eprintln!("      e.g. curl -H \"Authorization: Bearer $(cat {}/admin.token)\" http://{addr}/api/v1/rig", data_dir.display());
+        }
         shutdown_signal().await;
         tracing::info!(message = "Shutting down: stopping motion first.");
         daemon.shutdown().await

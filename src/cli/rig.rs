@@ -39,7 +39,11 @@ pub fn summary(rig: &ValidRig, name: &str) -> String {
     let mut out = String::new();
     let table = rig.provenance_table();
     let count = |p: Provenance| table.iter().filter(|(_, _, q, _)| *q == p).count();
-    let _ = writeln!(out, "{name}: valid rig description \"{}\" (backend {:?})", d.rig.name, d.rig.backend);
+    let _ = writeln!(
+        out,
+        "{name}: valid rig description \"{}\" (backend {:?})",
+        d.rig.name, d.rig.backend
+    );
     let g = &d.geometry;
     let _ = writeln!(
         out,
@@ -66,7 +70,11 @@ pub fn summary(rig: &ValidRig, name: &str) -> String {
             out,
             "  load cell {id} at {:<7} ≤ {} N normal, calibration {} ({}, valid {} to {})",
             loc.key(),
-            c.max_normal_force_n.value, c.calibration.id, c.calibration.provenance, c.calibration.valid_from, c.calibration.valid_until
+            c.max_normal_force_n.value,
+            c.calibration.id,
+            c.calibration.provenance,
+            c.calibration.valid_from,
+            c.calibration.valid_until
         );
     }
     let _ = writeln!(

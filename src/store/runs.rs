@@ -339,6 +339,10 @@ pub(crate) fn record_from_row(row: &Row<'_>) -> Result<RunRecord> {
     })
 }
 
+/// A runs row whose id cannot be read: the table itself is damaged.
 fn row_err(e: rusqlite::Error) -> StoreError {
-    StoreError::InvalidArgument(format!("run row without an id: {e}"))
+    StoreError::Corrupt {
+        run: RunId(0),
+        detail: format!("a runs row has no readable id: {e}"),
+    }
 }

@@ -1,114 +1,212 @@
-//! The HTTP API on the kinematic simulator: router tests with `oneshot`, and the real daemon on
-//! an ephemeral port of 127.0.0.1.
+//! Router tests with `oneshot`: the live rig, error envelopes, validation, body limits.
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
-use biax::api::{AppState, app};
-use biax_hardware::description::Backend;
-use biax_hardware::{Clock, ValidRig};
+use biax::api::app;
 use tower::ServiceExt;
 
-async fn body_json(resp: axum::response::Response) -> serde_json::Value {
-    let bytes = axum::body::to_bytes(resp.into_body(), 1 << 22).await.unwrap();
-    serde_json::from_slice(&bytes).unwrap()
-}
+use crate::common::{self, ADMIN, OPERATOR, VIEWER};
 
-async fn state_with_rig() -> (AppState, tokio::sync::oneshot::Sender<()>) {
-    let rig = ValidRig::braunschweig();
-    let (sim, _) = biax_hardware::sim::kinematic_rig(rig.clone(), Clock::real()).unwrap();
-    let (tx, rx) = tokio::sync::oneshot::channel();
-    let (handle, _task) = biax::rig_task::spawn(sim, 100.0, rx);
-    (
-        AppState {
-            rig: std::sync::Arc::new(rig),
-            rig_handle: handle,
-        },
-        tx,
-    )
+async fn send(
+    state: &biax::api::AppState,
+    method: &str,
+    uri: &str,
+    token: Option<&str>,
+    body: &str,
+) -> (StatusCode, serde_json::Value) {
+    let mut req = Request::builder()
+        .method(method)
+        .uri(uri)
+        .header("content-type", "application/json");
+    if let Some(t) = token {
+        req = req.header("authorization", format!("Bearer {t}"));
+    }
+    let resp = app(state.clone())
+        .oneshot(req.body(Body::from(body.to_string())).unwrap())
+        .await
+        .unwrap();
+    let status = resp.status();
+    let bytes = axum::body::to_bytes(resp.into_body(), 1 << 24)
+        .await
+        .unwrap();
+    let v = serde_json::from_slice(&bytes).unwrap_or(serde_json::Value::Null);
+    (status, v)
 }
 
 #[tokio::test]
 async fn get_rig_serves_a_live_sample_with_provenance() {
-    let (state, _stop) = state_with_rig().await;
-    let mut snap = state.rig_handle.snapshot.clone();
-    snap.wait_for(|s| s.sample.is_some()).await.unwrap();
-    let resp = app(state.clone())
-        .oneshot(Request::get("/api/v1/rig").body(Body::empty()).unwrap())
-        .await
-        .unwrap();
-    assert_eq!(resp.status(), StatusCode::OK);
-    let v = body_json(resp).await;
+    let d = common::start("api-rig").await;
+    let (s, v) = send(&d.state, "GET", "/api/v1/rig", Some(VIEWER), "").await;
+    assert_eq!(s, StatusCode::OK);
     assert_eq!(v["backend"], "kinematic");
-    let s1 = v["sample"]["sequence"].as_u64().unwrap();
     assert!((v["sample"]["derived"]["lx_m"].as_f64().unwrap() - 0.130).abs() < 1e-5);
-    assert!(v["sample"]["derived"]["void_ratio"].as_f64().unwrap() > 2.0);
-    assert_eq!(v["sample"]["load_cells"][1]["calibration_id"], "LC2-crosstalk-assumed");
-    let prov = v["provenance"].as_array().unwrap();
-    assert!(prov.iter().any(|r| r["key"] == "geometry.lz_m" && r["provenance"] == "paper"));
-    // Live: a later request sees a later sample.
-    tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-    let v = body_json(
-        app(state)
-            .oneshot(Request::get("/api/v1/rig").body(Body::empty()).unwrap())
-            .await
-            .unwrap(),
+    assert_eq!(
+        v["sample"]["load_cells"][1]["calibration_id"],
+        "LC2-crosstalk-assumed"
+    );
+    assert!(
+        v["provenance"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r["key"] == "geometry.lz_m" && r["provenance"] == "paper")
+    );
+    assert_eq!(v["supervisor"]["state"], "armed");
+    let seq = v["sample"]["sequence"].as_u64().unwrap();
+    tokio::time::sleep(std::time::Duration::from_millis(60)).await;
+    let (_, v) = send(&d.state, "GET", "/api/v1/rig", Some(VIEWER), "").await;
+    assert!(v["sample"]["sequence"].as_u64().unwrap() > seq, "live");
+    d.shutdown().await.unwrap();
+}
+
+#[tokio::test]
+async fn errors_use_one_envelope_with_the_right_status() {
+    let d = common::start("api-errors").await;
+    let st = &d.state;
+    let (s, v) = send(st, "GET", "/api/v1/nothing", Some(VIEWER), "").await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    assert_eq!(v["error"]["code"], "not_found");
+    let (s, v) = send(st, "PUT", "/api/v1/rig", Some(VIEWER), "").await;
+    assert_eq!(s, StatusCode::METHOD_NOT_ALLOWED);
+    assert_eq!(v["error"]["code"], "method_not_allowed");
+    let (s, v) = send(st, "GET", "/api/v1/runs/999", Some(VIEWER), "").await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("run 999 does not exist")
+    );
+    let (s, v) = send(st, "GET", "/api/v1/runs/abc", Some(VIEWER), "").await;
+    assert_eq!(s, StatusCode::BAD_REQUEST);
+    assert_eq!(v["error"]["field"], "id");
+    let (s, v) = send(st, "GET", "/api/v1/runs?state=sleeping", Some(VIEWER), "").await;
+    assert_eq!(s, StatusCode::BAD_REQUEST);
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("not a run state")
+    );
+    let (s, _) = send(st, "GET", "/api/v1/runs?colour=red", Some(VIEWER), "").await;
+    assert_eq!(s, StatusCode::BAD_REQUEST);
+    d.shutdown().await.unwrap();
+}
+
+#[tokio::test]
+async fn protocols_are_validated_with_step_field_and_limit() {
+    let d = common::start("api-protocols").await;
+    let st = &d.state;
+    let bad =
+        common::short_protocol(1.0).replace("\"speed_m_per_s\":0.004", "\"speed_m_per_s\":0.4");
+    let (s, v) = send(st, "POST", "/api/v1/protocols/validate", Some(VIEWER), &bad).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_eq!(v["error"]["field"], "steps[1].compact.drive.speed_m_per_s");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("exceeds the closing speed")
+    );
+    let unknown = common::short_protocol(1.0).replace("\"label\":\"hold\"", "\"lable\":\"hold\"");
+    let (s, v) = send(
+        st,
+        "POST",
+        "/api/v1/protocols/validate",
+        Some(VIEWER),
+        &unknown,
     )
     .await;
-    assert!(v["sample"]["sequence"].as_u64().unwrap() > s1);
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("unknown field `lable`")
+    );
+    let (s, v) = send(
+        st,
+        "POST",
+        "/api/v1/protocols/validate",
+        Some(VIEWER),
+        &common::short_protocol(1.0),
+    )
+    .await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["expanded_steps"], 3);
+    let (s, v) = send(
+        st,
+        "POST",
+        "/api/v1/protocols/dry-run",
+        Some(VIEWER),
+        &common::short_protocol(1.0),
+    )
+    .await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["final_state"], "done");
+    let (s, v) = send(st, "GET", "/api/v1/protocols", Some(VIEWER), "").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(v["items"].as_array().unwrap().len(), 4);
+    let (s, _) = send(
+        st,
+        "POST",
+        "/api/v1/protocols?name=mine",
+        Some(OPERATOR),
+        &common::short_protocol(1.0),
+    )
+    .await;
+    assert_eq!(s, StatusCode::CREATED);
+    let (_, v) = send(st, "GET", "/api/v1/protocols", Some(VIEWER), "").await;
+    assert!(
+        v["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|i| i["name"] == "mine" && i["source"] == "saved")
+    );
+    d.shutdown().await.unwrap();
 }
 
 #[tokio::test]
-async fn unknown_routes_get_the_error_envelope() {
-    let (state, _stop) = state_with_rig().await;
-    let resp = app(state)
-        .oneshot(Request::get("/api/v1/nothing").body(Body::empty()).unwrap())
-        .await
-        .unwrap();
-    assert_eq!(resp.status(), StatusCode::NOT_FOUND);
-    let v = body_json(resp).await;
-    assert_eq!(v["error"]["code"], "not_found");
-    assert!(v["error"]["message"].as_str().unwrap().contains("/api/v1/nothing"));
+async fn a_body_over_the_limit_is_413() {
+    let mut cfg = common::config("api-limit");
+    cfg.max_body_bytes = 4096;
+    let d = common::start_with(cfg).await;
+    let big = format!("{{\"x\": \"{}\"}}", "a".repeat(10_000));
+    let (s, v) = send(
+        &d.state,
+        "POST",
+        "/api/v1/protocols/validate",
+        Some(ADMIN),
+        &big,
+    )
+    .await;
+    assert_eq!(s, StatusCode::PAYLOAD_TOO_LARGE, "{v}");
+    assert_eq!(v["error"]["code"], "payload_too_large");
+    d.shutdown().await.unwrap();
 }
 
 #[tokio::test]
-async fn the_daemon_serves_over_real_tcp_and_stops_cleanly() {
-    let daemon = biax::daemon::start(ValidRig::braunschweig(), Backend::Kinematic, "127.0.0.1:0".parse().unwrap())
+async fn health_and_metrics_are_open() {
+    let d = common::start("api-metrics").await;
+    let (s, v) = send(&d.state, "GET", "/healthz", None, "").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(v["status"], "ok");
+    let resp = app(d.state.clone())
+        .oneshot(Request::get("/metrics").body(Body::empty()).unwrap())
         .await
         .unwrap();
-    let addr = daemon.local_addr;
-    assert!(addr.ip().is_loopback());
-    // A plain HTTP/1.1 request over a real socket.
-    let get = |path: &'static str| async move {
-        use tokio::io::{AsyncReadExt, AsyncWriteExt};
-        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-        s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes())
+    let text = String::from_utf8(
+        axum::body::to_bytes(resp.into_body(), 1 << 20)
             .await
-            .unwrap();
-        let mut buf = String::new();
-        s.read_to_string(&mut buf).await.unwrap();
-        buf
-    };
-    let mut ok = false;
-    for _ in 0..100 {
-        let r = get("/healthz").await;
-        if r.starts_with("HTTP/1.1 200") {
-            ok = true;
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-    }
-    assert!(ok, "healthz never became ready");
-    let r = get("/api/v1/rig").await;
-    assert!(r.starts_with("HTTP/1.1 200"), "{r}");
-    assert!(r.contains("\"sample\""));
-    daemon.shutdown().await.unwrap();
-    assert!(tokio::net::TcpStream::connect(addr).await.is_err(), "still listening after shutdown");
-}
-
-#[tokio::test]
-async fn backends_not_in_this_build_are_refused_with_a_reason() {
-    let err = biax::daemon::start(ValidRig::braunschweig(), Backend::Real, "127.0.0.1:0".parse().unwrap())
-        .await
-        .unwrap_err();
-    assert!(err.to_string().contains("not part of this build"), "{err}");
+            .unwrap()
+            .to_vec(),
+    )
+    .unwrap();
+    assert!(
+        text.contains("biax_loop_lag_seconds{quantile=\"0.99\"}"),
+        "{text}"
+    );
+    assert!(text.contains("biax_loop_rate_hz 100"));
+    d.shutdown().await.unwrap();
 }

@@ -12,9 +12,17 @@ fn repo(path: &str) -> std::path::PathBuf {
 
 #[test]
 fn rig_check_passes_the_default_description() {
-    let out = biax().args(["rig", "check"]).arg(repo("hardware/braunschweig.toml")).output().unwrap();
+    let out = biax()
+        .args(["rig", "check"])
+        .arg(repo("hardware/braunschweig.toml"))
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("valid rig description"), "{stdout}");
     assert!(stdout.contains("3 from the paper"), "{stdout}");
 }
@@ -26,7 +34,11 @@ fn check_bad(from: &str, to: &str, expect: &str) {
 }
 
 fn check_text(text: &str, expect: &str) {
-    let dir = std::env::temp_dir().join(format!("biax-rig-check-{}-{}", std::process::id(), expect.len()));
+    let dir = std::env::temp_dir().join(format!(
+        "biax-rig-check-{}-{}",
+        std::process::id(),
+        expect.len()
+    ));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("bad.toml");
     std::fs::write(&path, text).unwrap();
@@ -49,8 +61,14 @@ fn rig_check_rejects_a_60_mm_minimum_distance() {
 #[test]
 fn rig_check_rejects_a_missing_load_cell() {
     let text = std::fs::read_to_string(repo("hardware/braunschweig.toml")).unwrap();
-    let (start, end) = (text.find("[load_cells.lc3]").unwrap(), text.find("[control]").unwrap());
-    check_text(&format!("{}{}", &text[..start], &text[end..]), "load_cells.lc3 is missing");
+    let (start, end) = (
+        text.find("[load_cells.lc3]").unwrap(),
+        text.find("[control]").unwrap(),
+    );
+    check_text(
+        &format!("{}{}", &text[..start], &text[end..]),
+        "load_cells.lc3 is missing",
+    );
 }
 
 #[test]
@@ -64,16 +82,28 @@ fn rig_check_rejects_a_non_invertible_calibration() {
 
 #[test]
 fn rig_check_names_an_unreadable_file() {
-    let out = biax().args(["rig", "check", "/nonexistent/rig.toml"]).output().unwrap();
+    let out = biax()
+        .args(["rig", "check", "/nonexistent/rig.toml"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/rig.toml"));
 }
 
 #[test]
 fn help_is_available_everywhere() {
-    for args in [&["--help"][..], &["serve", "--help"], &["rig", "--help"], &["rig", "check", "--help"], &["dem", "--help"]] {
+    for args in [
+        &["--help"][..],
+        &["serve", "--help"],
+        &["rig", "--help"],
+        &["rig", "check", "--help"],
+        &["dem", "--help"],
+    ] {
         let out = biax().args(args).output().unwrap();
         assert!(out.status.success(), "{args:?}");
-        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage"), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains("Usage"),
+            "{args:?}"
+        );
     }
 }

@@ -1,4 +1,10 @@
 //! Integration tests of the whole daemon and CLI: one test binary, one module per area.
 
+mod common;
+
 mod api;
+mod auth;
 mod cli;
+mod crash;
+mod runs;
+mod stream;

@@ -1,0 +1,172 @@
+//! The one error envelope, `{ "error": { "code", "message", "field"?, "details"? } }`, and a
+//! JSON body extractor whose rejections use it (unknown fields, bad types, too large).
+
+use axum::Json;
+use axum::extract::rejection::JsonRejection;
+use axum::extract::{FromRequest, Request};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde::de::DeserializeOwned;
+use serde_json::{Value, json};
+
+use crate::control::ControlError;
+
+/// An API error.
+#[derive(Debug, Clone)]
+pub struct ApiError {
+    /// The HTTP status.
+    pub status: StatusCode,
+    /// A stable machine-readable code.
+    pub code: &'static str,
+    /// For people: what was wrong and what to do.
+    pub message: String,
+    /// The offending field, if one.
+    pub field: Option<String>,
+    /// More structure (every validation problem, ...).
+    pub details: Option<Value>,
+}
+
+impl ApiError {
+    /// A new error.
+    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
+        ApiError {
+            status,
+            code,
+            message: message.into(),
+            field: None,
+            details: None,
+        }
+    }
+
+    /// Name the field.
+    pub fn field(mut self, field: impl Into<String>) -> Self {
+        self.field = Some(field.into());
+        self
+    }
+
+    /// Attach details.
+    pub fn details(mut self, details: Value) -> Self {
+        self.details = Some(details);
+        self
+    }
+
+    /// 404.
+    pub fn not_found(message: impl Into<String>) -> Self {
+        ApiError::new(StatusCode::NOT_FOUND, "not_found", message)
+    }
+
+    /// 400.
+    pub fn bad_request(message: impl Into<String>) -> Self {
+        ApiError::new(StatusCode::BAD_REQUEST, "bad_request", message)
+    }
+
+    /// 500, for failures of the daemon itself.
+    pub fn internal(message: impl Into<String>) -> Self {
+        ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let mut e = json!({ "code": self.code, "message": self.message });
+        if let Some(f) = self.field {
+            e["field"] = json!(f);
+        }
+        if let Some(d) = self.details {
+            e["details"] = d;
+        }
+        (self.status, Json(json!({ "error": e }))).into_response()
+    }
+}
+
+impl From<ControlError> for ApiError {
+    fn from(e: ControlError) -> Self {
+        match e {
+            ControlError::Conflict(m) => ApiError::new(StatusCode::CONFLICT, "conflict", m),
+            ControlError::NotFound(m) => ApiError::not_found(m),
+            ControlError::Rig(m) => {
+                ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "rig_refused", m)
+            }
+            ControlError::Unavailable => ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "rig_not_ready",
+                "the control loop is not running",
+            ),
+        }
+    }
+}
+
+impl From<crate::store::StoreError> for ApiError {
+    fn from(e: crate::store::StoreError) -> Self {
+        match e {
+            crate::store::StoreError::NotFound(run) => {
+                ApiError::not_found(format!("run {} does not exist", run.0))
+            }
+            other => ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "store_unavailable",
+                format!("the run store failed: {other}"),
+            ),
+        }
+    }
+}
+
+/// A JSON body; rejections become the error envelope with the right status (400 syntax or
+/// unknown field, 413 too large, 415 not JSON, 422 wrong shape).
+#[derive(Debug, Clone)]
+pub struct ApiJson<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        match Json::<T>::from_request(req, state).await {
+            Ok(Json(v)) => Ok(ApiJson(v)),
+            Err(rej) => Err(json_rejection(rej)),
+        }
+    }
+}
+
+fn json_rejection(rej: JsonRejection) -> ApiError {
+    let status = rej.status();
+    let code = match status {
+        StatusCode::PAYLOAD_TOO_LARGE => "payload_too_large",
+        StatusCode::UNSUPPORTED_MEDIA_TYPE => "unsupported_media_type",
+        StatusCode::UNPROCESSABLE_ENTITY => "invalid_body",
+        _ => "bad_request",
+    };
+    let status = if status == StatusCode::UNPROCESSABLE_ENTITY {
+        StatusCode::BAD_REQUEST
+    } else {
+        status
+    };
+    ApiError::new(status, code, rej.body_text())
+}
+
+/// A JSON body that may be absent (empty body → the default), parsed strictly.
+pub async fn optional_json<T: DeserializeOwned + Default>(
+    req: Request,
+    limit: usize,
+) -> Result<T, ApiError> {
+    let text = body_text(req, limit).await?;
+    if text.trim().is_empty() {
+        return Ok(T::default());
+    }
+    serde_json::from_str(&text)
+        .map_err(|e| ApiError::bad_request(format!("invalid JSON body: {e}")))
+}
+
+/// Read a body as bytes within the limit (for protocols, which carry their own parser).
+pub async fn body_text(req: Request, limit: usize) -> Result<String, ApiError> {
+    let bytes = axum::body::to_bytes(req.into_body(), limit)
+        .await
+        .map_err(|_| {
+            ApiError::new(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "payload_too_large",
+                format!("the body exceeds {limit} bytes"),
+            )
+        })?;
+    String::from_utf8(bytes.to_vec())
+        .map_err(|_| ApiError::bad_request("the body is not UTF-8 text"))
+}

@@ -1,0 +1,182 @@
+//! `/protocols`: the examples and saved protocols, validation and dry runs.
+
+use axum::Json;
+use axum::extract::{Request, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde_json::{Value, json};
+
+use super::AppState;
+use super::error::{ApiError, body_text};
+use super::runs::validate_protocol;
+use crate::auth::{Operator, Viewer};
+
+/// The example protocols shipped with biax, by name.
+pub const EXAMPLES: [(&str, &str); 4] = [
+    (
+        "uniaxial_x",
+        include_str!("../../protocols/examples/uniaxial_x.json"),
+    ),
+    (
+        "uniaxial_x_precompacted_z",
+        include_str!("../../protocols/examples/uniaxial_x_precompacted_z.json"),
+    ),
+    (
+        "stress_steps_with_holds",
+        include_str!("../../protocols/examples/stress_steps_with_holds.json"),
+    ),
+    (
+        "volume_preserving_shear",
+        include_str!("../../protocols/examples/volume_preserving_shear.json"),
+    ),
+];
+
+fn saved_dir(state: &AppState) -> std::path::PathBuf {
+    state.config.data_dir.join("protocols")
+}
+
+/// `GET /protocols`: the examples plus saved ones.
+pub async fn list(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+) -> Result<Json<Value>, ApiError> {
+    let mut items: Vec<Value> = EXAMPLES
+        .iter()
+        .map(|(name, text)| {
+            let protocol: Value = serde_json::from_str(text).unwrap_or(Value::Null);
+            json!({ "name": name, "source": "example", "protocol": protocol })
+        })
+        .collect();
+    let dir = saved_dir(&state);
+    let saved = tokio::task::spawn_blocking(move || -> Vec<Value> {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return Vec::new();
+        };
+        let mut out: Vec<Value> = entries
+            .flatten()
+            .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+            .filter_map(|e| {
+                let name = e.path().file_stem()?.to_string_lossy().to_string();
+                let protocol: Value =
+                    serde_json::from_str(&std::fs::read_to_string(e.path()).ok()?).ok()?;
+                Some(json!({ "name": name, "source": "saved", "protocol": protocol }))
+            })
+            .collect();
+        out.sort_by(|a, b| a["name"].as_str().cmp(&b["name"].as_str()));
+        out
+    })
+    .await
+    .unwrap_or_default();
+    items.extend(saved);
+    Ok(Json(json!({ "items": items })))
+}
+
+/// `POST /protocols?name=NAME`: validate and save a protocol under a name.
+pub async fn save(
+    State(state): State<AppState>,
+    Operator(_): Operator,
+    req: Request,
+) -> Result<Response, ApiError> {
+    let name = req
+        .uri()
+        .query()
+        .and_then(|q| {
+            q.split('&')
+                .filter_map(|kv| kv.split_once('='))
+                .find(|(k, _)| *k == "name")
+                .map(|(_, v)| v.to_string())
+        })
+        .ok_or_else(|| {
+            ApiError::bad_request("give the protocol a name: POST /api/v1/protocols?name=NAME")
+                .field("name")
+        })?;
+    if name.is_empty()
+        || name.len() > 64
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(ApiError::bad_request(format!(
+            "name = `{name}`: use 1-64 letters, digits, `_` or `-`"
+        ))
+        .field("name"));
+    }
+    if EXAMPLES.iter().any(|(n, _)| *n == name) {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "name_taken",
+            format!("`{name}` is an example's name"),
+        )
+        .field("name"));
+    }
+    let text = body_text(req, state.config.max_body_bytes).await?;
+    let plan = validate_protocol(&state, &text)?;
+    let dir = saved_dir(&state);
+    let pretty = serde_json::to_string_pretty(&plan.protocol).unwrap_or(text);
+    let path = dir.join(format!("{name}.json"));
+    tokio::task::spawn_blocking(move || {
+        std::fs::create_dir_all(&dir)?;
+        std::fs::write(&path, pretty)
+    })
+    .await
+    .map_err(|e| ApiError::internal(e.to_string()))?
+    .map_err(|e| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "storage_failed",
+            format!("saving the protocol failed: {e}"),
+        )
+    })?;
+    Ok((
+        StatusCode::CREATED,
+        Json(json!({ "name": name, "saved": true })),
+    )
+        .into_response())
+}
+
+/// `POST /protocols/validate`: 200 with a summary, or the errors (400/422).
+pub async fn validate(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+    req: Request,
+) -> Result<Json<Value>, ApiError> {
+    let text = body_text(req, state.config.max_body_bytes).await?;
+    let plan = validate_protocol(&state, &text)?;
+    Ok(Json(json!({
+        "valid": true,
+        "name": plan.protocol.metadata.name,
+        "steps": plan.protocol.steps.len(),
+        "expanded_steps": plan.steps.len(),
+        "labels": plan.steps.iter().map(|s| s.label.clone()).collect::<Vec<_>>(),
+    })))
+}
+
+/// `POST /protocols/dry-run`: run it on the kinematic simulator (stepped clock) and report
+/// predicted duration, peak stresses, final void ratio and limit hits.
+pub async fn dry_run(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+    req: Request,
+) -> Result<Json<Value>, ApiError> {
+    let text = body_text(req, state.config.max_body_bytes).await?;
+    let plan = validate_protocol(&state, &text)?;
+    let rig = state.rig.clone();
+    let report = tokio::task::spawn_blocking(move || {
+        biax_protocols::dry_run::dry_run(&rig, plan, 6.0 * 3600.0)
+    })
+    .await
+    .map_err(|e| ApiError::internal(e.to_string()))?
+    .map_err(|e| {
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "dry_run_failed",
+            e.message().to_string(),
+        )
+    })?;
+    Ok(Json(serde_json::to_value(report).unwrap_or_default()))
+}
+
+/// `GET /protocols/schema`: the JSON Schema of the protocol language.
+pub async fn schema(Viewer(_): Viewer) -> Json<Value> {
+    Json(biax_protocols::spec::json_schema())
+}

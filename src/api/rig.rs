@@ -1,0 +1,245 @@
+//! `/rig`: the live state, e-stop, reset, jog, stop, tare, and the control lease.
+
+use std::time::Duration;
+
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use biax_hardware::{LoadCellId, PlateId};
+use serde::Deserialize;
+use serde_json::json;
+
+use super::AppState;
+use super::error::{ApiError, ApiJson, optional_json};
+use crate::auth::{Operator, Viewer};
+use crate::control::Request;
+
+/// `GET /rig`: description summary with provenance, the live sample, supervisor state, who
+/// holds control, the active run.
+pub async fn get_rig(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+) -> Result<Response, ApiError> {
+    let snap = state.control.snapshot.borrow().clone();
+    let Some(sample) = snap.sample.clone() else {
+        return Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "rig_not_ready",
+            snap.last_error
+                .unwrap_or_else(|| "the rig has not produced a sample yet".to_string()),
+        ));
+    };
+    let d = &state.rig.description;
+    let provenance: Vec<_> = state
+        .rig
+        .provenance_table()
+        .into_iter()
+        .map(|(key, value, provenance, note)| json!({ "key": key, "value": value, "provenance": provenance, "note": note }))
+        .collect();
+    let calibrations: Vec<_> = state
+        .rig
+        .load_cells
+        .iter()
+        .zip(LoadCellId::ALL)
+        .map(|((c, loc), id)| {
+            json!({
+                "cell": id, "location": loc.key(), "id": c.calibration.id,
+                "provenance": c.calibration.provenance, "source": c.calibration.source,
+                "valid_from": c.calibration.valid_from, "valid_until": c.calibration.valid_until,
+                "max_normal_force_n": c.max_normal_force_n.value,
+            })
+        })
+        .collect();
+    let plates: Vec<_> = PlateId::ALL
+        .iter()
+        .zip(&state.rig.plates)
+        .map(|(p, c)| {
+            json!({
+                "plate": p, "drive": c.drive, "travel_min_m": c.travel_min_m.value, "travel_max_m": c.travel_max_m.value,
+                "home_m": c.home_m.value, "max_speed_m_per_s": c.max_speed_m_per_s.value,
+            })
+        })
+        .collect();
+    Ok(Json(json!({
+        "name": d.rig.name,
+        "backend": state.backend,
+        "control_rate_hz": state.ctx.control_rate_hz,
+        "geometry": {
+            "lz_m": state.rig.lz_m(),
+            "min_opposite_distance_m": state.ctx.limits.min_opposite_distance_m,
+            "max_opposite_distance_m": state.ctx.limits.max_opposite_distance_m,
+        },
+        "plates": plates,
+        "max_stress_pa": { "x": state.ctx.max_stress_pa[0], "y": state.ctx.max_stress_pa[1], "z": state.ctx.max_stress_pa[2] },
+        "supervisor": snap.supervisor,
+        "estopped": matches!(snap.supervisor, biax_hardware::supervisor::SupervisorState::EmergencyStopped),
+        "control": state.lease.current(),
+        "run": snap.run,
+        "queue": snap.queue,
+        "ticks": snap.ticks,
+        "calibrations": calibrations,
+        "provenance": provenance,
+        "warnings": state.rig.warnings.iter().map(ToString::to_string).collect::<Vec<_>>(),
+        "sample": sample,
+    }))
+    .into_response())
+}
+
+/// `POST /rig/estop`: anyone may press it; no token needed. Bypasses every queue.
+pub async fn estop(State(state): State<AppState>) -> Response {
+    let done = state.control.estop.trigger(Duration::from_secs(2)).await;
+    if done {
+        Json(json!({ "estopped": true, "message": "emergency stop: all plates stopped; POST /api/v1/rig/reset to clear" }))
+            .into_response()
+    } else {
+        (
+            StatusCode::ACCEPTED,
+            Json(json!({ "estopped": false, "message": "emergency stop requested; the control loop has not confirmed it yet" })),
+        )
+            .into_response()
+    }
+}
+
+/// `POST /rig/reset`: clear an e-stop or a supervisor trip (operator holding control).
+pub async fn reset(
+    State(state): State<AppState>,
+    Operator(caller): Operator,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    state.lease.require(&caller)?;
+    state.control.ask(Request::Reset).await?;
+    Ok(Json(json!({ "reset": true })))
+}
+
+/// Body of `POST /rig/jog`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JogBody {
+    /// The plate.
+    pub plate: PlateId,
+    /// Signed velocity along its axis (m/s).
+    pub velocity_m_per_s: f64,
+    /// How long (s, at most 10).
+    pub duration_s: f64,
+}
+
+/// Longest jog accepted (s).
+pub const MAX_JOG_S: f64 = 10.0;
+
+/// `POST /rig/jog`: one plate, a velocity, a bounded duration.
+pub async fn jog(
+    State(state): State<AppState>,
+    Operator(caller): Operator,
+    ApiJson(body): ApiJson<JogBody>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    state.lease.require(&caller)?;
+    if !(body.duration_s.is_finite() && body.duration_s > 0.0 && body.duration_s <= MAX_JOG_S) {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_value",
+            format!(
+                "duration_s = {} s must be in (0, {MAX_JOG_S}] s",
+                body.duration_s
+            ),
+        )
+        .field("duration_s"));
+    }
+    let max = state.ctx.limits.plate(body.plate).max_speed_m_per_s;
+    if !(body.velocity_m_per_s.is_finite() && body.velocity_m_per_s.abs() <= max) {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_value",
+            format!(
+                "velocity_m_per_s = {} exceeds plate {}'s speed limit {max} m/s",
+                body.velocity_m_per_s, body.plate
+            ),
+        )
+        .field("velocity_m_per_s"));
+    }
+    state
+        .control
+        .ask(|r| Request::Jog(body.plate, body.velocity_m_per_s, body.duration_s, r))
+        .await?;
+    Ok(Json(
+        json!({ "jogging": body.plate, "velocity_m_per_s": body.velocity_m_per_s, "duration_s": body.duration_s }),
+    ))
+}
+
+/// `POST /rig/stop`: stop all plates (aborts a running run).
+pub async fn stop(
+    State(state): State<AppState>,
+    Operator(_): Operator,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    state.control.ask(Request::Stop).await?;
+    Ok(Json(json!({ "stopped": true })))
+}
+
+/// Body of `POST /rig/tare`.
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct TareBody {
+    /// Cells to tare (default all).
+    #[serde(default)]
+    pub cells: Option<Vec<LoadCellId>>,
+}
+
+/// `POST /rig/tare`: zero the load cells (recorded in the audit log and the run).
+pub async fn tare(
+    State(state): State<AppState>,
+    Operator(caller): Operator,
+    req: axum::extract::Request,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    state.lease.require(&caller)?;
+    let body: TareBody = optional_json(req, state.config.max_body_bytes).await?;
+    let cells = body.cells.unwrap_or_else(|| LoadCellId::ALL.to_vec());
+    let records = state.control.ask(|r| Request::Tare(cells, r)).await?;
+    Ok(Json(json!({ "tared": records })))
+}
+
+/// Body of `POST /rig/control`.
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct ControlBody {
+    /// How long to hold control (s, default from the config).
+    #[serde(default)]
+    pub ttl_s: Option<f64>,
+}
+
+/// `POST /rig/control`: take (or renew) control; 409 naming the holder if someone else has it.
+pub async fn take_control(
+    State(state): State<AppState>,
+    Operator(caller): Operator,
+    req: axum::extract::Request,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let body: ControlBody = optional_json(req, state.config.max_body_bytes).await?;
+    let ttl = body.ttl_s.unwrap_or(state.config.control_lease_s);
+    if !(ttl.is_finite() && ttl > 0.0 && ttl <= 86_400.0) {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_value",
+            format!("ttl_s = {ttl} must be in (0, 86400] s"),
+        )
+        .field("ttl_s"));
+    }
+    let lease = state
+        .lease
+        .take(&caller.name, Duration::from_secs_f64(ttl))?;
+    Ok(Json(json!({ "control": lease })))
+}
+
+/// `DELETE /rig/control`: give control back.
+pub async fn release_control(
+    State(state): State<AppState>,
+    Operator(caller): Operator,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    state.lease.release(&caller)?;
+    Ok(Json(json!({ "control": null })))
+}
+
+/// `GET /rig/control`: who holds control.
+pub async fn get_control(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+) -> Json<serde_json::Value> {
+    Json(json!({ "control": state.lease.current() }))
+}

@@ -1,0 +1,446 @@
+//! `/runs`: start or queue a protocol, list and read runs, control the running one, stream
+//! stored samples (CSV or JSON, never buffered whole), events, soft delete.
+
+use std::io::Write;
+
+use axum::Json;
+use axum::body::Body;
+use axum::extract::{Path, Query, Request, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use biax_protocols::plan::parse_and_validate;
+use serde::Deserialize;
+use serde_json::json;
+use tokio::sync::mpsc;
+
+use super::AppState;
+use super::error::{ApiError, body_text};
+use crate::auth::{Admin, Operator, Viewer};
+use crate::control::{Request as ControlRequest, RunAction};
+use crate::store::{RunFilter, RunId, RunStart, RunState, SampleRange};
+
+/// Run a blocking store call off the async threads.
+pub async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T, crate::store::StoreError> + Send + 'static,
+) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| ApiError::internal(format!("store task failed: {e}")))?
+        .map_err(ApiError::from)
+}
+
+/// Validate protocol JSON against the rig: 400 for malformed JSON or unknown fields, 422 for
+/// a protocol the rig cannot run — with every problem in `details`.
+pub fn validate_protocol(
+    state: &AppState,
+    text: &str,
+) -> Result<biax_protocols::plan::Plan, ApiError> {
+    parse_and_validate(text, &state.ctx).map_err(|errors| {
+        let first = errors.0.first().cloned();
+        let syntax = biax_protocols::spec::parse(text).is_err();
+        let (status, code) = if syntax {
+            (StatusCode::BAD_REQUEST, "invalid_protocol")
+        } else {
+            (StatusCode::UNPROCESSABLE_ENTITY, "protocol_violates_limits")
+        };
+        let mut e = ApiError::new(status, code, errors.to_string())
+            .details(serde_json::to_value(&errors.0).unwrap_or_default());
+        if let Some(f) = first {
+            e = e.field(f.path);
+        }
+        e
+    })
+}
+
+/// `POST /runs`: the body is a protocol; it is validated, stored and started (or queued
+/// behind the running one). 201 with the run's id.
+pub async fn create(
+    State(state): State<AppState>,
+    Operator(caller): Operator,
+    req: Request,
+) -> Result<Response, ApiError> {
+    state.lease.require(&caller)?;
+    let text = body_text(req, state.config.max_body_bytes).await?;
+    let plan = validate_protocol(&state, &text)?;
+    let snap = state.control.snapshot.borrow().clone();
+    let calibration_ids = match &snap.sample {
+        Some(s) => s
+            .load_cells
+            .iter()
+            .map(|r| format!("{} (tares: {})", r.calibration_id, r.tare_count))
+            .collect(),
+        None => state
+            .rig
+            .load_cells
+            .iter()
+            .map(|(c, _)| c.calibration.id.clone())
+            .collect(),
+    };
+    let p = &plan.protocol;
+    let start = RunStart {
+        name: p.metadata.name.clone(),
+        operator: if p.metadata.operator.is_empty() {
+            caller.name.clone()
+        } else {
+            format!("{} (token {})", p.metadata.operator, caller.name)
+        },
+        tags: p.metadata.tags.clone(),
+        backend: format!("{:?}", state.backend).to_lowercase(),
+        software_version: format!("biax {}", env!("CARGO_PKG_VERSION")),
+        protocol: serde_json::to_value(p).unwrap_or_default(),
+        rig_description: serde_json::to_value(&state.rig.description).unwrap_or_default(),
+        calibration_ids,
+        specimen: serde_json::to_value(&p.specimen).unwrap_or_default(),
+    };
+    let store = state.store.clone();
+    let id = blocking(move || store.create_run(&start)).await?;
+    let position = state
+        .control
+        .ask(|r| ControlRequest::Enqueue(id, Box::new(plan), r))
+        .await?;
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, format!("/api/v1/runs/{}", id.0))],
+        Json(
+            json!({ "id": id.0, "state": "queued", "queue_position": position, "links": {
+            "self": format!("/api/v1/runs/{}", id.0),
+            "samples": format!("/api/v1/runs/{}/samples", id.0),
+            "events": format!("/api/v1/runs/{}/events", id.0),
+        } }),
+        ),
+    )
+        .into_response())
+}
+
+/// Query of `GET /runs`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ListQuery {
+    state: Option<String>,
+    tag: Option<String>,
+    specimen: Option<String>,
+    /// Created at or after (RFC 3339 or YYYY-MM-DD).
+    from: Option<String>,
+    /// Created before (RFC 3339 or YYYY-MM-DD).
+    to: Option<String>,
+    limit: Option<u32>,
+    offset: Option<u64>,
+    include_deleted: Option<bool>,
+}
+
+fn parse_time(field: &str, s: &str) -> Result<chrono::DateTime<chrono::Utc>, ApiError> {
+    if let Ok(t) = chrono::DateTime::parse_from_rfc3339(s) {
+        return Ok(t.with_timezone(&chrono::Utc));
+    }
+    if let Ok(d) = chrono::NaiveDate::parse_from_str(s, "%Y-%m-%d")
+        && let Some(t) = d.and_hms_opt(0, 0, 0)
+    {
+        return Ok(t.and_utc());
+    }
+    Err(ApiError::bad_request(format!(
+        "{field} = `{s}` is not a date (YYYY-MM-DD) or an RFC 3339 time"
+    ))
+    .field(field))
+}
+
+/// `GET /runs`: filter by state, tag, specimen, date; paginated.
+pub async fn list(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+    q: Result<Query<ListQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
+    let run_state = match &q.state {
+        None => None,
+        Some(s) => Some(
+            RunState::ALL
+                .into_iter()
+                .find(|st| st.key() == s)
+                .ok_or_else(|| {
+                    ApiError::bad_request(format!(
+                        "state = `{s}` is not a run state: expected one of {}",
+                        RunState::ALL.map(|s| s.key()).join(", ")
+                    ))
+                    .field("state")
+                })?,
+        ),
+    };
+    let limit = q.limit.unwrap_or(50);
+    if limit == 0 || limit > RunFilter::MAX_LIMIT {
+        return Err(ApiError::bad_request(format!(
+            "limit = {limit} must be in 1..={}",
+            RunFilter::MAX_LIMIT
+        ))
+        .field("limit"));
+    }
+    let filter = RunFilter {
+        state: run_state,
+        tag: q.tag,
+        specimen: q.specimen,
+        created_from: q
+            .from
+            .as_deref()
+            .map(|s| parse_time("from", s))
+            .transpose()?,
+        created_to: q.to.as_deref().map(|s| parse_time("to", s)).transpose()?,
+        include_deleted: q.include_deleted.unwrap_or(false),
+        limit,
+        offset: q.offset.unwrap_or(0),
+    };
+    let store = state.store.clone();
+    let page = blocking(move || store.list_runs(&filter)).await?;
+    Ok(Json(serde_json::to_value(page).unwrap_or_default()))
+}
+
+fn run_id(id: &str) -> Result<RunId, ApiError> {
+    id.parse::<i64>()
+        .ok()
+        .filter(|v| *v > 0)
+        .map(RunId)
+        .ok_or_else(|| {
+            ApiError::bad_request(format!("`{id}` is not a run id (a positive integer)"))
+                .field("id")
+        })
+}
+
+/// `GET /runs/{id}`.
+pub async fn get_one(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let id = run_id(&id)?;
+    let store = state.store.clone();
+    let record = blocking(move || store.get_run(id)).await?;
+    let live = state
+        .control
+        .snapshot
+        .borrow()
+        .run
+        .clone()
+        .filter(|r| r.id == id.0);
+    let mut v = serde_json::to_value(record).unwrap_or_default();
+    v["live"] = serde_json::to_value(live).unwrap_or_default();
+    Ok(Json(v))
+}
+
+async fn control_run(
+    state: AppState,
+    caller: crate::auth::Caller,
+    id: String,
+    action: RunAction,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let id = run_id(&id)?;
+    state.lease.require(&caller)?;
+    let store = state.store.clone();
+    // 404 for runs that do not exist, 409 for runs that exist but are not running.
+    blocking(move || store.run_state(id)).await?;
+    let who = caller.name.clone();
+    state
+        .control
+        .ask(|r| ControlRequest::Run(id, action, who, r))
+        .await?;
+    Ok(Json(
+        json!({ "id": id.0, "requested": format!("{action:?}").to_lowercase() }),
+    ))
+}
+
+/// `POST /runs/{id}/pause`.
+pub async fn pause(
+    State(state): State<AppState>,
+    Operator(c): Operator,
+    Path(id): Path<String>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    control_run(state, c, id, RunAction::Pause).await
+}
+
+/// `POST /runs/{id}/resume`.
+pub async fn resume(
+    State(state): State<AppState>,
+    Operator(c): Operator,
+    Path(id): Path<String>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    control_run(state, c, id, RunAction::Resume).await
+}
+
+/// `POST /runs/{id}/abort`.
+pub async fn abort(
+    State(state): State<AppState>,
+    Operator(c): Operator,
+    Path(id): Path<String>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    control_run(state, c, id, RunAction::Abort).await
+}
+
+/// Query of `GET /runs/{id}/samples`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplesQuery {
+    /// `csv` (default) or `json`.
+    format: Option<String>,
+    /// From this time into the run (s, relative to its first sample).
+    from: Option<f64>,
+    /// To this time into the run (s).
+    to: Option<f64>,
+    /// Keep every n-th sample.
+    every: Option<u64>,
+}
+
+/// A `Write` that sends chunks into a channel: the response body streams while the store
+/// reads, so an export of any length uses constant memory.
+struct ChannelWriter {
+    tx: mpsc::Sender<Result<Vec<u8>, std::io::Error>>,
+    buf: Vec<u8>,
+}
+
+impl Write for ChannelWriter {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        self.buf.extend_from_slice(data);
+        if self.buf.len() >= 64 * 1024 {
+            self.flush()?;
+        }
+        Ok(data.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        if !self.buf.is_empty() {
+            let chunk = std::mem::take(&mut self.buf);
+            self.tx.blocking_send(Ok(chunk)).map_err(|_| {
+                std::io::Error::new(std::io::ErrorKind::BrokenPipe, "client went away")
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// `GET /runs/{id}/samples?format=csv|json&from=&to=&every=`: streamed.
+pub async fn samples(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+    Path(id): Path<String>,
+    q: Result<Query<SamplesQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
+    let id = run_id(&id)?;
+    let format = q.format.as_deref().unwrap_or("csv");
+    if format != "csv" && format != "json" {
+        return Err(
+            ApiError::bad_request(format!("format = `{format}`: expected csv or json"))
+                .field("format"),
+        );
+    }
+    let every = q.every.unwrap_or(1);
+    if every == 0 {
+        return Err(
+            ApiError::bad_request("every = 0: keep every n-th sample, n ≥ 1").field("every"),
+        );
+    }
+    for (name, v) in [("from", q.from), ("to", q.to)] {
+        if let Some(v) = v
+            && !v.is_finite()
+        {
+            return Err(
+                ApiError::bad_request(format!("{name} = {v} is not a number of seconds"))
+                    .field(name),
+            );
+        }
+    }
+    let store = state.store.clone();
+    let record = blocking(move || store.get_run(id)).await?;
+    let t0 = record.first_sample_time_s.unwrap_or(0.0);
+    let range = SampleRange {
+        from_time_s: q.from.map(|f| t0 + f),
+        to_time_s: q.to.map(|t| t0 + t),
+        from_sequence: None,
+        to_sequence: None,
+    };
+    let (tx, rx) = mpsc::channel::<Result<Vec<u8>, std::io::Error>>(8);
+    let store = state.store.clone();
+    let json = format == "json";
+    tokio::task::spawn_blocking(move || {
+        let mut w = ChannelWriter {
+            tx: tx.clone(),
+            buf: Vec::with_capacity(64 * 1024),
+        };
+        let r = if json {
+            store.write_json(id, range, every, &mut w)
+        } else {
+            store.write_csv(id, range, every, &mut w)
+        };
+        let r = r
+            .map_err(|e| std::io::Error::other(e.to_string()))
+            .and_then(|_| w.flush());
+        if let Err(e) = r {
+            let _ = tx.blocking_send(Err(e));
+        }
+    });
+    let stream = tokio_stream::wrappers::ReceiverStream::new(rx);
+    let (ctype, ext) = if json {
+        ("application/json", "json")
+    } else {
+        ("text/csv; charset=utf-8", "csv")
+    };
+    Ok((
+        [
+            (header::CONTENT_TYPE, ctype.to_string()),
+            (
+                header::CONTENT_DISPOSITION,
+                format!("attachment; filename=\"run-{}.{ext}\"", id.0),
+            ),
+        ],
+        Body::from_stream(stream),
+    )
+        .into_response())
+}
+
+/// `GET /runs/{id}/events`.
+pub async fn events(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+    Path(id): Path<String>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let id = run_id(&id)?;
+    let store = state.store.clone();
+    let events = blocking(move || {
+        store.get_run(id)?;
+        store.events(id)
+    })
+    .await?;
+    Ok(Json(json!({ "id": id.0, "events": events })))
+}
+
+/// Query of `DELETE /runs/{id}`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeleteQuery {
+    reason: Option<String>,
+}
+
+/// `DELETE /runs/{id}` (admin): soft delete, audited; the data stays.
+pub async fn delete(
+    State(state): State<AppState>,
+    Admin(caller): Admin,
+    Path(id): Path<String>,
+    q: Result<Query<DeleteQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
+    let id = run_id(&id)?;
+    if state
+        .control
+        .snapshot
+        .borrow()
+        .run
+        .as_ref()
+        .is_some_and(|r| r.id == id.0)
+    {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "run_active",
+            format!("run {} is running: abort it first", id.0),
+        ));
+    }
+    let store = state.store.clone();
+    let reason = q.reason.unwrap_or_else(|| "no reason given".into());
+    blocking(move || store.soft_delete(id, &caller.name, &reason)).await?;
+    Ok(Json(json!({ "id": id.0, "deleted": true })))
+}

@@ -1,0 +1,90 @@
+//! `GET /stream`: server-sent events. Samples are decimated to the client's rate (`rate_hz`,
+//! default 10); run state changes, supervisor events and alarms always pass. A client that
+//! falls behind gets a `dropped` message with the count and then resumes; it never slows the
+//! control loop or the other clients.
+
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use axum::extract::{Query, State};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use serde::Deserialize;
+use tokio_stream::StreamExt;
+use tokio_stream::wrappers::BroadcastStream;
+use tokio_stream::wrappers::errors::BroadcastStreamRecvError;
+
+use super::AppState;
+use super::error::ApiError;
+use crate::auth::Viewer;
+use crate::metrics::Metrics;
+use crate::stream::StreamBody;
+
+/// Query of `GET /stream`.
+#[derive(Debug, Deserialize)]
+pub struct StreamQuery {
+    /// Largest sample rate to forward (Hz, 0 < rate ≤ 1000; default 10).
+    rate_hz: Option<f64>,
+    /// Token, for clients that cannot set headers (EventSource).
+    #[allow(dead_code)]
+    access_token: Option<String>,
+}
+
+/// Counts a connected client while it lives.
+struct ClientGuard(Arc<Metrics>);
+
+impl Drop for ClientGuard {
+    fn drop(&mut self) {
+        self.0.stream_clients.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+/// `GET /stream`.
+pub async fn stream(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+    q: Result<Query<StreamQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Sse<impl tokio_stream::Stream<Item = Result<Event, Infallible>>>, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
+    let rate = q.rate_hz.unwrap_or(10.0);
+    if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) {
+        return Err(
+            ApiError::bad_request(format!("rate_hz = {rate}: must be in (0, 1000]"))
+                .field("rate_hz"),
+        );
+    }
+    let min_gap_s = 1.0 / rate;
+    let metrics = state.metrics.clone();
+    metrics.stream_clients.fetch_add(1, Ordering::Relaxed);
+    let guard = ClientGuard(metrics.clone());
+    let mut last_sample_t = f64::NEG_INFINITY;
+    let rx = state.control.stream.subscribe();
+    let hello = Event::default().event("hello").data(
+        serde_json::json!({ "rate_hz": rate, "message": "biax live stream: sample, run, supervisor, alarm, dropped" }).to_string(),
+    );
+    let events = BroadcastStream::new(rx).filter_map(move |msg| {
+        let _keep = &guard;
+        match msg {
+            Ok(m) => {
+                if let StreamBody::Sample(s, _) = &m.body {
+                    if s.time_s - last_sample_t < min_gap_s - 1e-9 {
+                        return None;
+                    }
+                    last_sample_t = s.time_s;
+                }
+                Some(Ok(Event::default()
+                    .event(m.kind())
+                    .id(m.seq.to_string())
+                    .data(m.data())))
+            }
+            Err(BroadcastStreamRecvError::Lagged(n)) => {
+                metrics.stream_drops.fetch_add(n, Ordering::Relaxed);
+                Some(Ok(Event::default()
+                    .event("dropped")
+                    .data(serde_json::json!({ "dropped": n }).to_string())))
+            }
+        }
+    });
+    let all = tokio_stream::once(Ok(hello)).chain(events);
+    Ok(Sse::new(all).keep_alive(KeepAlive::default()))
+}

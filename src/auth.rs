@@ -1,0 +1,257 @@
+//! Access control: tokens with roles, and the single operator who holds control of the rig.
+//!
+//! Anyone who can reach the daemon may press the e-stop; reading needs a viewer token; moving
+//! anything needs an operator token *and* holding control (one operator at a time, with an
+//! expiry); deleting runs and reading the audit log need an admin token.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use axum::extract::FromRequestParts;
+use axum::http::StatusCode;
+use axum::http::request::Parts;
+use serde::{Deserialize, Serialize};
+
+use crate::api::error::ApiError;
+use crate::config::TokenConfig;
+
+/// What a token may do; each role includes the ones before it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    /// Read everything, follow the stream.
+    Viewer,
+    /// Also run protocols, jog, tare, take control.
+    Operator,
+    /// Also delete runs, read the audit log.
+    Admin,
+}
+
+/// Who is calling, from their token.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Caller {
+    /// The token's name.
+    pub name: String,
+    /// Its role.
+    pub role: Role,
+}
+
+/// The token table.
+#[derive(Debug, Default)]
+pub struct Tokens {
+    by_secret: HashMap<String, Caller>,
+}
+
+impl Tokens {
+    /// From the configuration.
+    pub fn new(tokens: &[TokenConfig]) -> Self {
+        Tokens {
+            by_secret: tokens
+                .iter()
+                .map(|t| {
+                    (
+                        t.token.clone(),
+                        Caller {
+                            name: t.name.clone(),
+                            role: t.role,
+                        },
+                    )
+                })
+                .collect(),
+        }
+    }
+
+    /// Who holds this secret.
+    pub fn lookup(&self, secret: &str) -> Option<&Caller> {
+        self.by_secret.get(secret)
+    }
+}
+
+/// A fresh random token (URL-safe, 32 characters).
+pub fn generate_token() -> String {
+    use rand::Rng;
+    const CHARS: &[u8] = b"ABCDEFGHJKLMNPQRSTUVWXYZabcdefghijkmnopqrstuvwxyz23456789";
+    let mut rng = rand::rng();
+    (0..32)
+        .map(|_| CHARS[rng.random_range(0..CHARS.len())] as char)
+        .collect()
+}
+
+/// The caller's secret from `Authorization: Bearer`, or `access_token=` in the query (for
+/// EventSource, which cannot set headers).
+fn secret(parts: &Parts) -> Option<String> {
+    if let Some(h) = parts.headers.get(axum::http::header::AUTHORIZATION) {
+        let v = h.to_str().ok()?;
+        return v.strip_prefix("Bearer ").map(|s| s.trim().to_string());
+    }
+    parts.uri.query().and_then(|q| {
+        q.split('&')
+            .filter_map(|kv| kv.split_once('='))
+            .find(|(k, _)| *k == "access_token")
+            .map(|(_, v)| v.to_string())
+    })
+}
+
+/// Something that knows the token table (the app state).
+pub trait HasTokens {
+    /// The tokens.
+    fn tokens(&self) -> &Tokens;
+}
+
+/// Extractor: a caller with at least viewer rights (401 without a valid token).
+#[derive(Debug, Clone)]
+pub struct Viewer(pub Caller);
+/// Extractor: a caller with at least operator rights (403 for viewers).
+#[derive(Debug, Clone)]
+pub struct Operator(pub Caller);
+/// Extractor: an admin (403 otherwise).
+#[derive(Debug, Clone)]
+pub struct Admin(pub Caller);
+
+fn authenticate<S: HasTokens>(parts: &Parts, state: &S, need: Role) -> Result<Caller, ApiError> {
+    let Some(secret) = secret(parts) else {
+        return Err(ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthenticated",
+            "this needs a token: send `Authorization: Bearer <token>`",
+        ));
+    };
+    let Some(caller) = state.tokens().lookup(&secret) else {
+        return Err(ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthenticated",
+            "the token is not known to this daemon",
+        ));
+    };
+    if caller.role < need {
+        return Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            format!(
+                "{} has the {:?} role; this needs {:?}",
+                caller.name, caller.role, need
+            )
+            .to_lowercase(),
+        ));
+    }
+    Ok(caller.clone())
+}
+
+macro_rules! role_extractor {
+    ($ty:ident, $role:expr) => {
+        impl<S: HasTokens + Send + Sync> FromRequestParts<S> for $ty {
+            type Rejection = ApiError;
+            async fn from_request_parts(
+                parts: &mut Parts,
+                state: &S,
+            ) -> Result<Self, Self::Rejection> {
+                authenticate(parts, state, $role).map($ty)
+            }
+        }
+    };
+}
+role_extractor!(Viewer, Role::Viewer);
+role_extractor!(Operator, Role::Operator);
+role_extractor!(Admin, Role::Admin);
+
+/// Who holds control of the rig, until when.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Lease {
+    /// The holder's token name.
+    pub holder: String,
+    /// Seconds left.
+    pub expires_in_s: u64,
+}
+
+/// The control lease: one operator at a time.
+#[derive(Debug, Default)]
+pub struct ControlLease {
+    inner: Mutex<Option<(String, Instant)>>,
+}
+
+impl ControlLease {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Option<(String, Instant)>> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The current holder, if the lease has not expired.
+    pub fn current(&self) -> Option<Lease> {
+        let now = Instant::now();
+        self.lock()
+            .as_ref()
+            .filter(|(_, until)| *until > now)
+            .map(|(h, until)| Lease {
+                holder: h.clone(),
+                expires_in_s: until.duration_since(now).as_secs(),
+            })
+    }
+
+    /// Take (or renew) control; 409 naming the holder if someone else has it.
+    pub fn take(&self, who: &str, ttl: Duration) -> Result<Lease, ApiError> {
+        let now = Instant::now();
+        let mut g = self.lock();
+        if let Some((holder, until)) = g.as_ref()
+            && *until > now
+            && holder != who
+        {
+            {
+                return Err(ApiError::new(
+                    StatusCode::CONFLICT,
+                    "control_held",
+                    format!(
+                        "control is held by {holder} for another {} s",
+                        until.duration_since(now).as_secs()
+                    ),
+                ));
+            }
+        }
+        *g = Some((who.to_string(), now + ttl));
+        Ok(Lease {
+            holder: who.to_string(),
+            expires_in_s: ttl.as_secs(),
+        })
+    }
+
+    /// Give control back (the holder, or an admin).
+    pub fn release(&self, caller: &Caller) -> Result<(), ApiError> {
+        let mut g = self.lock();
+        match g.as_ref() {
+            Some((holder, until))
+                if *until > Instant::now()
+                    && holder != &caller.name
+                    && caller.role < Role::Admin =>
+            {
+                Err(ApiError::new(
+                    StatusCode::CONFLICT,
+                    "control_held",
+                    format!("control is held by {holder}; only they or an admin can release it"),
+                ))
+            }
+            _ => {
+                *g = None;
+                Ok(())
+            }
+        }
+    }
+
+    /// Check that `caller` holds control (for anything that moves).
+    pub fn require(&self, caller: &Caller) -> Result<(), ApiError> {
+        match self.current() {
+            Some(l) if l.holder == caller.name => Ok(()),
+            Some(l) => Err(ApiError::new(
+                StatusCode::CONFLICT,
+                "control_held",
+                format!(
+                    "control is held by {} for another {} s",
+                    l.holder, l.expires_in_s
+                ),
+            )),
+            None => Err(ApiError::new(
+                StatusCode::CONFLICT,
+                "control_not_held",
+                "take control first: POST /api/v1/rig/control",
+            )),
+        }
+    }
+}

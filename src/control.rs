@@ -1,0 +1,695 @@
+//! The control task: the one task that owns the rig. Each tick it samples, ticks the running
+//! protocol's executor, applies its commands through the safety supervisor, hands recorded
+//! samples to the store's writer (a non-blocking push into a bounded queue), publishes the
+//! snapshot and the stream — and never awaits the store or a client. Requests (jog, tare, run
+//! control) are served between ticks; the e-stop has its own signal that wakes the loop at once.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use biax_hardware::calibration::TareRecord;
+use biax_hardware::supervisor::{InterventionKind, SupervisedRig, SupervisorState};
+use biax_hardware::{AxisCommand, LoadCellId, PlateCommand, PlateId, Rig, Sample, SpecimenMass};
+use biax_protocols::executor::{ExecEvent, ExecState, Executor, ExecutorConfig};
+use biax_protocols::plan::{Plan, RigContext};
+use serde::Serialize;
+use serde_json::json;
+use tokio::sync::{Notify, broadcast, mpsc, oneshot, watch};
+use tracing::{error, info, warn};
+
+use crate::metrics::Metrics;
+use crate::store::{RunEvent, RunId, RunState, RunStop, RunWriter, Store, WriterConfig};
+use crate::stream::{StreamBody, StreamMsg};
+
+/// Why the control task refused a request.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControlError {
+    /// Not now (a run is active, the rig is stopped by the supervisor, ...): 409.
+    Conflict(String),
+    /// No such run: 404.
+    NotFound(String),
+    /// The rig refused (limits, faults): 422 with the rig's message.
+    Rig(String),
+    /// The control task is gone: 503.
+    Unavailable,
+}
+
+/// What an operator can do to a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunAction {
+    /// Pause.
+    Pause,
+    /// Resume.
+    Resume,
+    /// Abort (stop, keep data).
+    Abort,
+}
+
+type Reply<T> = oneshot::Sender<Result<T, ControlError>>;
+
+/// A request to the control task.
+#[derive(Debug)]
+pub enum Request {
+    /// Queue a validated run (already created in the store).
+    Enqueue(RunId, Box<Plan>, Reply<usize>),
+    /// Pause, resume or abort a run.
+    Run(RunId, RunAction, String, Reply<()>),
+    /// Move one plate at a velocity for a bounded time (no run may be active).
+    Jog(PlateId, f64, f64, Reply<()>),
+    /// Stop all plates (and abort nothing).
+    Stop(Reply<()>),
+    /// Reset the supervisor after a trip or an e-stop.
+    Reset(Reply<()>),
+    /// Tare load cells.
+    Tare(Vec<LoadCellId>, Reply<Vec<(LoadCellId, TareRecord)>>),
+    /// Stop motion, close the run as aborted ("shutdown"), flush, end the task.
+    Shutdown(Reply<()>),
+}
+
+/// The e-stop: a flag and a wake-up that bypass the request queue.
+#[derive(Debug, Default)]
+pub struct EstopSignal {
+    pending: AtomicBool,
+    notify: Notify,
+    requested_at: std::sync::Mutex<Option<Instant>>,
+    /// Bumped each time an e-stop has been carried out.
+    done: AtomicU64,
+    done_notify: Notify,
+}
+
+impl EstopSignal {
+    /// Ask for an emergency stop; returns once it has been commanded (or after `wait`).
+    pub async fn trigger(&self, wait: Duration) -> bool {
+        let before = self.done.load(Ordering::Acquire);
+        {
+            let mut at = self.requested_at.lock().unwrap_or_else(|e| e.into_inner());
+            at.get_or_insert_with(Instant::now);
+        }
+        self.pending.store(true, Ordering::Release);
+        self.notify.notify_one();
+        let deadline = tokio::time::Instant::now() + wait;
+        loop {
+            let notified = self.done_notify.notified();
+            if self.done.load(Ordering::Acquire) != before {
+                return true;
+            }
+            if tokio::time::timeout_at(deadline, notified).await.is_err() {
+                return self.done.load(Ordering::Acquire) != before;
+            }
+        }
+    }
+}
+
+/// The active run, as the snapshot shows it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunStatus {
+    /// The run.
+    pub id: i64,
+    /// The executor's state.
+    pub state: ExecState,
+    /// Index of the current step.
+    pub step: Option<usize>,
+    /// Its label.
+    pub step_label: Option<String>,
+    /// Samples handed to the store.
+    pub samples_recorded: u64,
+}
+
+/// What the control task publishes after every tick.
+#[derive(Debug, Clone, Serialize)]
+pub struct Snapshot {
+    /// The latest sample.
+    pub sample: Option<Arc<Sample>>,
+    /// The supervisor's state.
+    pub supervisor: SupervisorState,
+    /// The running run.
+    pub run: Option<RunStatus>,
+    /// Runs waiting, in order.
+    pub queue: Vec<i64>,
+    /// Ticks so far.
+    pub ticks: u64,
+    /// The last sampling error.
+    pub last_error: Option<String>,
+}
+
+/// Handles to the control task.
+#[derive(Debug, Clone)]
+pub struct ControlHandle {
+    /// The latest snapshot.
+    pub snapshot: watch::Receiver<Snapshot>,
+    /// Requests.
+    pub requests: mpsc::Sender<Request>,
+    /// The e-stop.
+    pub estop: Arc<EstopSignal>,
+    /// The stream.
+    pub stream: broadcast::Sender<StreamMsg>,
+}
+
+impl ControlHandle {
+    /// Send a request and wait for its answer.
+    pub async fn ask<T>(&self, make: impl FnOnce(Reply<T>) -> Request) -> Result<T, ControlError> {
+        let (tx, rx) = oneshot::channel();
+        self.requests
+            .send(make(tx))
+            .await
+            .map_err(|_| ControlError::Unavailable)?;
+        rx.await.map_err(|_| ControlError::Unavailable)?
+    }
+}
+
+/// Called when a run starts, with its plan: simulated backends fill the box with the run's
+/// specimen here.
+pub type RunStartHook = Box<dyn FnMut(&Plan) + Send>;
+
+struct ActiveRun {
+    id: RunId,
+    exec: Executor,
+    writer: RunWriter,
+    recorded: u64,
+}
+
+/// Start the control task.
+pub fn spawn<R: Rig + 'static>(
+    rig: SupervisedRig<R>,
+    rate_hz: f64,
+    stream_capacity: usize,
+    store: Store,
+    metrics: Arc<Metrics>,
+    mut on_run_start: Option<RunStartHook>,
+) -> (ControlHandle, tokio::task::JoinHandle<()>) {
+    let initial = Snapshot {
+        sample: None,
+        supervisor: rig.state().clone(),
+        run: None,
+        queue: Vec::new(),
+        ticks: 0,
+        last_error: None,
+    };
+    let (snap_tx, snap_rx) = watch::channel(initial);
+    let (req_tx, mut req_rx) = mpsc::channel::<Request>(256);
+    let (stream_tx, _) = broadcast::channel(stream_capacity);
+    let estop = Arc::new(EstopSignal::default());
+    *metrics.rate_hz.lock().unwrap_or_else(|e| e.into_inner()) = rate_hz;
+    let handle = ControlHandle {
+        snapshot: snap_rx,
+        requests: req_tx,
+        estop: estop.clone(),
+        stream: stream_tx.clone(),
+    };
+    let ctx = RigContext::from_rig(rig.description());
+    let backend = format!("{:?}", rig.description().description.rig.backend).to_lowercase();
+    let task = tokio::spawn(async move {
+        let mut rig = rig;
+        let period = Duration::from_secs_f64(1.0 / rate_hz);
+        let mut tick = tokio::time::interval(period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut seq = 0u64;
+        let mut publish = |body: StreamBody| {
+            seq += 1;
+            let _ = stream_tx.send(StreamMsg { seq, body });
+        };
+        let mut queue: VecDeque<(RunId, Box<Plan>)> = VecDeque::new();
+        let mut starting: Option<(
+            RunId,
+            Box<Plan>,
+            oneshot::Receiver<crate::store::Result<RunWriter>>,
+        )> = None;
+        let mut active: Option<ActiveRun> = None;
+        let mut finishing: Vec<tokio::task::JoinHandle<()>> = Vec::new();
+        let mut ticks = 0u64;
+        let mut last_error: Option<String> = None;
+        let mut last_sample: Option<Arc<Sample>> = None;
+        info!(message = "Control task started.", rate_hz, backend = %backend);
+
+        // Close a run in the store off the loop (flushing may take a moment).
+        let finish = |mut run: ActiveRun,
+                      stop: RunStop,
+                      finishing: &mut Vec<tokio::task::JoinHandle<()>>| {
+            let id = run.id;
+            finishing.push(tokio::task::spawn_blocking(move || {
+                if let Err(e) = run.writer.finish(stop) {
+                    error!(message = "Closing the run in the store failed.", run = id.0, error = %e);
+                }
+            }));
+        };
+
+        loop {
+            let scheduled = tokio::select! {
+                biased;
+                _ = estop.notify.notified() => None,
+                req = req_rx.recv() => {
+                    let Some(req) = req else { break };
+                    if let Request::Shutdown(reply) = req {
+                        // Motion first, then the run, then the store.
+                        let stops: Vec<PlateCommand> = PlateId::ALL.iter().map(|&plate| PlateCommand { plate, command: AxisCommand::Stop }).collect();
+                        if let Err(e) = rig.apply(&stops).await {
+                            warn!(message = "Stopping the plates at shutdown failed.", error = %e);
+                        }
+                        if let Some(run) = active.take() {
+                            if let Some(s) = &last_sample {
+                                let _ = run.writer.push((**s).clone());
+                            }
+                            let _ = run.writer.push_event(RunEvent::now(s_time(&last_sample), "shutdown", "daemon shut down: motion stopped, run closed", serde_json::Value::Null));
+                            finish(run, RunStop { state: RunState::Aborted, reason: "shutdown".into(), fault: None }, &mut finishing);
+                        }
+                        for (id, _) in queue.drain(..) {
+                            let st = store.clone();
+                            finishing.push(tokio::task::spawn_blocking(move || {
+                                let _ = st.stop_run(id, &RunStop { state: RunState::Aborted, reason: "shutdown before it started".into(), fault: None });
+                            }));
+                        }
+                        for h in finishing.drain(..) {
+                            let _ = h.await;
+                        }
+                        info!(message = "Control task stopped: motion halted, store flushed.");
+                        let _ = reply.send(Ok(()));
+                        return;
+                    }
+                    handle_request(req, &mut rig, &mut queue, &mut active, &mut publish).await;
+                    continue;
+                }
+                t = tick.tick() => Some(t),
+            };
+
+            // The e-stop, however we were woken.
+            if estop.pending.swap(false, Ordering::AcqRel) {
+                let r = rig.emergency_stop().await;
+                let requested = estop
+                    .requested_at
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .take();
+                if let Some(at) = requested {
+                    metrics.estop_latency.record_s(at.elapsed().as_secs_f64());
+                }
+                estop.done.fetch_add(1, Ordering::AcqRel);
+                estop.done_notify.notify_waiters();
+                warn!(message = "Emergency stop.", ok = r.is_ok());
+                publish(StreamBody::Event(
+                    "alarm",
+                    Arc::new(
+                        json!({ "alarm": "emergency_stop", "message": "emergency stop: all plates stopped" }),
+                    ),
+                ));
+                if let Some(run) = active.as_mut() {
+                    run.exec.fault("emergency stop");
+                }
+            }
+            let Some(scheduled) = scheduled else { continue };
+            metrics.loop_lag.record_s(scheduled.elapsed().as_secs_f64());
+            metrics.ticks.fetch_add(1, Ordering::Relaxed);
+            ticks += 1;
+
+            let sample = match rig.sample().await {
+                Ok(s) => {
+                    last_error = None;
+                    Arc::new(s)
+                }
+                Err(e) => {
+                    metrics.sample_errors.fetch_add(1, Ordering::Relaxed);
+                    let msg = format!("sampling the rig failed: {e}");
+                    if last_error.as_deref() != Some(msg.as_str()) {
+                        warn!(message = "Sampling failed.", error = %e);
+                    }
+                    last_error = Some(msg.clone());
+                    if let Some(run) = active.as_mut() {
+                        run.exec.fault(msg);
+                    }
+                    snap_publish(
+                        &snap_tx,
+                        &last_sample,
+                        &rig,
+                        &active,
+                        &queue,
+                        ticks,
+                        &last_error,
+                    );
+                    continue;
+                }
+            };
+            for ev in rig.take_events() {
+                publish(StreamBody::Event(
+                    "supervisor",
+                    Arc::new(serde_json::to_value(&ev).unwrap_or_default()),
+                ));
+                let trips = matches!(
+                    ev.kind,
+                    InterventionKind::ForceLimit
+                        | InterventionKind::FrozenLoadCell
+                        | InterventionKind::LoopStalled
+                        | InterventionKind::SampleFailed
+                );
+                if trips {
+                    publish(StreamBody::Event(
+                        "alarm",
+                        Arc::new(json!({ "alarm": ev.kind, "message": ev.reason })),
+                    ));
+                }
+                if let Some(run) = active.as_mut() {
+                    let _ = run.writer.push_event(RunEvent::now(
+                        ev.time_s,
+                        "supervisor",
+                        ev.reason.clone(),
+                        serde_json::to_value(&ev).unwrap_or_default(),
+                    ));
+                    if trips {
+                        run.exec.fault(format!("safety supervisor: {}", ev.reason));
+                    }
+                }
+            }
+
+            // The running protocol.
+            let mut ended = None;
+            if let Some(run) = active.as_mut() {
+                let out = run.exec.tick(&sample);
+                if out.record {
+                    match run.writer.push((*sample).clone()) {
+                        Ok(()) => {
+                            run.recorded += 1;
+                            metrics.samples_stored.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(e) => run.exec.fault(format!("the run store failed: {e}")),
+                    }
+                }
+                for ev in &out.events {
+                    let value = serde_json::to_value(ev).unwrap_or_default();
+                    let (kind, message, t) = describe(ev);
+                    let _ = run
+                        .writer
+                        .push_event(RunEvent::now(t, kind, message, value.clone()));
+                    publish(StreamBody::Event(
+                        "run",
+                        Arc::new(json!({ "run_id": run.id.0, "event": value })),
+                    ));
+                }
+                if out.emergency_stop {
+                    let _ = rig.emergency_stop().await;
+                }
+                if !out.commands.is_empty()
+                    && let Err(e) = rig.apply(&out.commands).await
+                {
+                    run.exec.fault(format!("command refused: {}", e.message()));
+                }
+                if run.exec.state().is_final() && out.commands.is_empty() {
+                    ended = Some(run.exec.state());
+                }
+            }
+            if let Some(state) = ended
+                && let Some(run) = active.take()
+            {
+                {
+                    let stop = RunStop {
+                        state: match state {
+                            ExecState::Done => RunState::Done,
+                            ExecState::Aborted => RunState::Aborted,
+                            _ => RunState::Faulted,
+                        },
+                        reason: match state {
+                            ExecState::Done => "all steps done".to_string(),
+                            ExecState::Aborted => "aborted".to_string(),
+                            _ => run.exec.fault_reason().unwrap_or("fault").to_string(),
+                        },
+                        fault: (state == ExecState::Faulted)
+                            .then(|| run.exec.fault_reason().unwrap_or("fault").to_string()),
+                    };
+                    info!(message = "Run ended.", run = run.id.0, state = ?stop.state, reason = %stop.reason);
+                    publish(StreamBody::Event(
+                        "run",
+                        Arc::new(
+                            json!({ "run_id": run.id.0, "state": stop.state, "reason": stop.reason, "fault": stop.fault }),
+                        ),
+                    ));
+                    rig.set_specimen(None);
+                    finish(run, stop, &mut finishing);
+                }
+            }
+            finishing.retain(|h| !h.is_finished());
+
+            // The next run: start its writer off the loop, then begin when it is ready.
+            if active.is_none() {
+                if let Some((_, _, rx)) = starting.as_mut() {
+                    match rx.try_recv() {
+                        Ok(result) => {
+                            if let Some((id, plan, _)) = starting.take() {
+                                match result {
+                                    Ok(writer) => {
+                                        let specimen = &plan.protocol.specimen;
+                                        rig.set_specimen(Some(SpecimenMass {
+                                            mass_kg: specimen.mass_kg,
+                                            particle_density_kg_per_m3: specimen
+                                                .particle_density_kg_per_m3,
+                                        }));
+                                        if let Some(hook) = on_run_start.as_mut() {
+                                            hook(&plan);
+                                        }
+                                        let mut exec = Executor::new(
+                                            *plan,
+                                            ctx.clone(),
+                                            ExecutorConfig::default(),
+                                        );
+                                        exec.start();
+                                        info!(message = "Run started.", run = id.0);
+                                        publish(StreamBody::Event(
+                                            "run",
+                                            Arc::new(json!({ "run_id": id.0, "state": "running" })),
+                                        ));
+                                        active = Some(ActiveRun {
+                                            id,
+                                            exec,
+                                            writer,
+                                            recorded: 0,
+                                        });
+                                    }
+                                    Err(e) => {
+                                        error!(message = "Starting the run's writer failed.", run = id.0, error = %e);
+                                        let st = store.clone();
+                                        let reason =
+                                            format!("the store could not start the run: {e}");
+                                        publish(StreamBody::Event(
+                                            "run",
+                                            Arc::new(
+                                                json!({ "run_id": id.0, "state": "faulted", "reason": reason }),
+                                            ),
+                                        ));
+                                        finishing.push(tokio::task::spawn_blocking(move || {
+                                            let _ = st.stop_run(
+                                                id,
+                                                &RunStop {
+                                                    state: RunState::Faulted,
+                                                    reason: reason.clone(),
+                                                    fault: Some(reason),
+                                                },
+                                            );
+                                        }));
+                                    }
+                                }
+                            }
+                        }
+                        Err(oneshot::error::TryRecvError::Empty) => {}
+                        Err(oneshot::error::TryRecvError::Closed) => starting = None,
+                    }
+                } else if let Some((id, plan)) = queue.pop_front() {
+                    let (tx, rx) = oneshot::channel();
+                    let st = store.clone();
+                    tokio::task::spawn_blocking(move || {
+                        let _ = tx.send(RunWriter::start(&st, id, WriterConfig::default()));
+                    });
+                    starting = Some((id, plan, rx));
+                }
+            }
+
+            publish(StreamBody::Sample(
+                sample.clone(),
+                active.as_ref().map(|r| r.id.0),
+            ));
+            last_sample = Some(sample);
+            snap_publish(
+                &snap_tx,
+                &last_sample,
+                &rig,
+                &active,
+                &queue,
+                ticks,
+                &last_error,
+            );
+        }
+    });
+    (handle, task)
+}
+
+fn s_time(s: &Option<Arc<Sample>>) -> f64 {
+    s.as_ref().map_or(0.0, |s| s.time_s)
+}
+
+fn describe(ev: &ExecEvent) -> (&'static str, String, f64) {
+    match ev {
+        ExecEvent::StateChanged {
+            time_s,
+            from,
+            to,
+            reason,
+        } => ("state", format!("{from:?} → {to:?}: {reason}"), *time_s),
+        ExecEvent::StepStarted {
+            time_s,
+            index,
+            path,
+            label,
+        } => (
+            "step_started",
+            format!("step {index} ({label}) started [{path}]"),
+            *time_s,
+        ),
+        ExecEvent::StepFinished {
+            time_s,
+            index,
+            reason,
+        } => (
+            "step_finished",
+            format!("step {index} finished: {reason}"),
+            *time_s,
+        ),
+        ExecEvent::Warning { time_s, message } => ("warning", message.clone(), *time_s),
+    }
+}
+
+fn snap_publish<R: Rig>(
+    tx: &watch::Sender<Snapshot>,
+    sample: &Option<Arc<Sample>>,
+    rig: &SupervisedRig<R>,
+    active: &Option<ActiveRun>,
+    queue: &VecDeque<(RunId, Box<Plan>)>,
+    ticks: u64,
+    last_error: &Option<String>,
+) {
+    tx.send_replace(Snapshot {
+        sample: sample.clone(),
+        supervisor: rig.state().clone(),
+        run: active.as_ref().map(|r| RunStatus {
+            id: r.id.0,
+            state: r.exec.state(),
+            step: r.exec.current_step(),
+            step_label: r
+                .exec
+                .current_step()
+                .map(|i| r.exec.plan().steps[i].label.clone()),
+            samples_recorded: r.recorded,
+        }),
+        queue: queue.iter().map(|(id, _)| id.0).collect(),
+        ticks,
+        last_error: last_error.clone(),
+    });
+}
+
+async fn handle_request<R: Rig>(
+    req: Request,
+    rig: &mut SupervisedRig<R>,
+    queue: &mut VecDeque<(RunId, Box<Plan>)>,
+    active: &mut Option<ActiveRun>,
+    publish: &mut impl FnMut(StreamBody),
+) {
+    let rig_err = |e: biax_hardware::Error| ControlError::Rig(e.message().to_string());
+    match req {
+        Request::Enqueue(id, plan, reply) => {
+            queue.push_back((id, plan));
+            publish(StreamBody::Event(
+                "run",
+                Arc::new(json!({ "run_id": id.0, "state": "queued" })),
+            ));
+            let _ = reply.send(Ok(queue.len() - 1 + usize::from(active.is_some())));
+        }
+        Request::Run(id, action, who, reply) => {
+            let r = match active.as_mut() {
+                Some(run) if run.id == id => {
+                    match action {
+                        RunAction::Pause => run.exec.pause(),
+                        RunAction::Resume => run.exec.resume(),
+                        RunAction::Abort => run.exec.abort(format!("by {who}")),
+                    }
+                    Ok(())
+                }
+                _ => {
+                    if let Some(pos) = queue.iter().position(|(q, _)| *q == id) {
+                        if action == RunAction::Abort {
+                            queue.remove(pos);
+                            publish(StreamBody::Event(
+                                "run",
+                                Arc::new(
+                                    json!({ "run_id": id.0, "state": "aborted", "reason": format!("removed from the queue by {who}") }),
+                                ),
+                            ));
+                            Ok(())
+                        } else {
+                            Err(ControlError::Conflict(format!(
+                                "run {} is queued, not running: it can only be aborted",
+                                id.0
+                            )))
+                        }
+                    } else {
+                        Err(ControlError::Conflict(format!(
+                            "run {} is neither running nor queued",
+                            id.0
+                        )))
+                    }
+                }
+            };
+            let _ = reply.send(r);
+        }
+        Request::Jog(plate, v, duration, reply) => {
+            let r = if active.is_some() {
+                Err(ControlError::Conflict(
+                    "a run is active: jogging is only possible between runs".into(),
+                ))
+            } else {
+                let lim = biax_hardware::limits::Limits::from_rig(rig.description());
+                let a = lim.plate(plate).max_acceleration_m_per_s2;
+                rig.apply(&[PlateCommand {
+                    plate,
+                    command: AxisCommand::Velocity {
+                        velocity_m_per_s: v,
+                        duration_s: duration,
+                        acceleration_m_per_s2: a,
+                    },
+                }])
+                .await
+                .map_err(rig_err)
+            };
+            let _ = reply.send(r);
+        }
+        Request::Stop(reply) => {
+            let stops: Vec<PlateCommand> = PlateId::ALL
+                .iter()
+                .map(|&plate| PlateCommand {
+                    plate,
+                    command: AxisCommand::Stop,
+                })
+                .collect();
+            if let Some(run) = active.as_mut() {
+                run.exec.abort("stop pressed");
+            }
+            let _ = reply.send(rig.apply(&stops).await.map_err(rig_err));
+        }
+        Request::Reset(reply) => {
+            let _ = reply.send(rig.reset().await.map_err(rig_err));
+        }
+        Request::Tare(cells, reply) => {
+            let r = rig.tare(&cells).await.map_err(rig_err);
+            if let (Ok(records), Some(run)) = (&r, active.as_mut()) {
+                let _ = run.writer.push_event(RunEvent::now(
+                    records.first().map_or(0.0, |(_, t)| t.time_s),
+                    "tare",
+                    format!(
+                        "tared {}",
+                        cells.iter().map(|c| c.key()).collect::<Vec<_>>().join(", ")
+                    ),
+                    serde_json::to_value(records).unwrap_or_default(),
+                ));
+            }
+            let _ = reply.send(r);
+        }
+        Request::Shutdown(reply) => {
+            let _ = reply.send(Ok(()));
+        }
+    }
+}

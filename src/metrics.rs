@@ -1,0 +1,147 @@
+//! Counters and latency histograms of the daemon, rendered as Prometheus text at `/metrics`.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use hdrhistogram::Histogram;
+
+/// A latency histogram in microseconds (1 µs to 100 s, 3 significant digits).
+#[derive(Debug)]
+pub struct Latency {
+    h: Mutex<Histogram<u64>>,
+}
+
+impl Default for Latency {
+    fn default() -> Self {
+        Latency {
+            h: Mutex::new(
+                Histogram::new_with_bounds(1, 100_000_000, 3).unwrap_or_else(|_| {
+                    Histogram::new(3).unwrap_or_else(|_| unreachable_histogram())
+                }),
+            ),
+        }
+    }
+}
+
+fn unreachable_histogram() -> Histogram<u64> {
+    // Both constructors above only fail for invalid bounds, which are constants here.
+    Histogram::new_with_max(1_000_000, 2)
+        .unwrap_or_else(|_| panic!("hdrhistogram rejected constant bounds"))
+}
+
+impl Latency {
+    /// Record one latency (s).
+    pub fn record_s(&self, s: f64) {
+        let us = (s * 1e6).round().clamp(1.0, 1e8) as u64;
+        let mut h = self.h.lock().unwrap_or_else(|e| e.into_inner());
+        let _ = h.record(us);
+    }
+
+    /// Quantile (0–1) in seconds; 0 when empty.
+    pub fn quantile_s(&self, q: f64) -> f64 {
+        let h = self.h.lock().unwrap_or_else(|e| e.into_inner());
+        if h.is_empty() {
+            0.0
+        } else {
+            h.value_at_quantile(q) as f64 * 1e-6
+        }
+    }
+
+    /// Number of values recorded.
+    pub fn count(&self) -> u64 {
+        self.h.lock().unwrap_or_else(|e| e.into_inner()).len()
+    }
+
+    /// Forget everything (benchmarks reset between phases).
+    pub fn reset(&self) {
+        self.h.lock().unwrap_or_else(|e| e.into_inner()).reset();
+    }
+}
+
+/// What the daemon counts.
+#[derive(Debug, Default)]
+pub struct Metrics {
+    /// Control loop ticks.
+    pub ticks: AtomicU64,
+    /// How late each tick started against its schedule.
+    pub loop_lag: Latency,
+    /// Time from an e-stop request arriving to the stop being commanded.
+    pub estop_latency: Latency,
+    /// Samples accepted for storage.
+    pub samples_stored: AtomicU64,
+    /// Stream clients connected now.
+    pub stream_clients: AtomicU64,
+    /// Stream messages dropped for lagging clients.
+    pub stream_drops: AtomicU64,
+    /// Control loop rate (Hz, configured).
+    pub rate_hz: Mutex<f64>,
+    /// Ticks in which sampling failed.
+    pub sample_errors: AtomicU64,
+}
+
+impl Metrics {
+    /// Prometheus text exposition.
+    pub fn render(&self) -> String {
+        let rate = *self.rate_hz.lock().unwrap_or_else(|e| e.into_inner());
+        let g = |n: &str, help: &str, kind: &str, v: f64| {
+            format!("# HELP {n} {help}\n# TYPE {n} {kind}\n{n} {v}\n")
+        };
+        let mut out = String::new();
+        out += &g(
+            "biax_loop_rate_hz",
+            "Configured control loop rate.",
+            "gauge",
+            rate,
+        );
+        out += &g(
+            "biax_loop_ticks_total",
+            "Control loop ticks.",
+            "counter",
+            self.ticks.load(Ordering::Relaxed) as f64,
+        );
+        out += "# HELP biax_loop_lag_seconds How late control ticks start.\n# TYPE biax_loop_lag_seconds summary\n";
+        for q in [0.5, 0.99, 0.999] {
+            out += &format!(
+                "biax_loop_lag_seconds{{quantile=\"{q}\"}} {}\n",
+                self.loop_lag.quantile_s(q)
+            );
+        }
+        out += &format!("biax_loop_lag_seconds_count {}\n", self.loop_lag.count());
+        out += "# HELP biax_estop_latency_seconds From e-stop request to stop commanded.\n# TYPE biax_estop_latency_seconds summary\n";
+        for q in [0.5, 0.99] {
+            out += &format!(
+                "biax_estop_latency_seconds{{quantile=\"{q}\"}} {}\n",
+                self.estop_latency.quantile_s(q)
+            );
+        }
+        out += &format!(
+            "biax_estop_latency_seconds_count {}\n",
+            self.estop_latency.count()
+        );
+        out += &g(
+            "biax_samples_stored_total",
+            "Samples accepted for storage.",
+            "counter",
+            self.samples_stored.load(Ordering::Relaxed) as f64,
+        );
+        out += &g(
+            "biax_stream_clients",
+            "Stream clients connected.",
+            "gauge",
+            self.stream_clients.load(Ordering::Relaxed) as f64,
+        );
+        out += &g(
+            "biax_stream_dropped_total",
+            "Stream messages dropped for lagging clients.",
+            "counter",
+            self.stream_drops.load(Ordering::Relaxed) as f64,
+        );
+        out += &g(
+            "biax_sample_errors_total",
+            "Control ticks whose sample failed.",
+            "counter",
+            self.sample_errors.load(Ordering::Relaxed) as f64,
+        );
+        out
+    }
+}
