@@ -47,6 +47,8 @@ pub(crate) struct PairContact {
     pub pn: f64,
     pub pt: f64,
     pub mr: f64,
+    /// 1 / mean radius, to weigh the rolling impulse in the norms.
+    pub inv_rm: f64,
     /// Persistent key (disc indices) and gap at the step start.
     pub key: u64,
     pub gap: f64,
@@ -147,7 +149,7 @@ pub(crate) fn solve_tangent_rolling_block(
 
 /// One local solve of a disc–disc contact: update its impulses and both bodies.
 #[inline(always)]
-pub(crate) fn contact_disc_disc(
+pub(crate) fn contact_disc_disc<const VELOCITY_NORMS: bool>(
     c: &mut PairContact,
     bodies: &mut [SolverBody],
     dt: f64,
@@ -209,21 +211,41 @@ pub(crate) fn contact_disc_disc(
         b.w += (-c.rb * dpt + dmr) * b.inv_i;
     }
 
-    let rm = 0.5 * (c.ra + c.rb);
-    norms.sum_dp += dpn.abs() + dpt.abs() + dmr.abs() / rm;
-    norms.sum_p += pn_new + pt_new.abs() + mr_new.abs() / rm;
-    let du2 = {
-        let a = c.wnn * dpn;
-        let b = c.wtt * dpt;
-        let d = c.wrr * dmr * rm;
-        a * a + b * b + d * d
-    };
-    norms.sum_du2 += du2;
-    norms.max_du2 = norms.max_du2.max(du2);
-    let un_new = un + c.wnn * dpn;
-    let ut_new = ut + c.wtt * dpt + c.wtr * dmr;
-    norms.sum_u2 += un_new * un_new + ut_new * ut_new;
+    norms.sum_dp += dpn.abs() + dpt.abs() + dmr.abs() * c.inv_rm;
+    norms.sum_p += pn_new + pt_new.abs() + mr_new.abs() * c.inv_rm;
     norms.count += 1;
+    if VELOCITY_NORMS {
+        let du2 = {
+            let a = c.wnn * dpn;
+            let b = c.wtt * dpt;
+            let d = c.wrr * dmr / c.inv_rm;
+            a * a + b * b + d * d
+        };
+        norms.sum_du2 += du2;
+        norms.max_du2 = norms.max_du2.max(du2);
+        let un_new = un + c.wnn * dpn;
+        let ut_new = ut + c.wtt * dpt + c.wtr * dmr;
+        norms.sum_u2 += un_new * un_new + ut_new * ut_new;
+    }
+}
+
+/// One Gauss–Seidel pass over `cs` (the C2 norms only when asked for).
+pub(crate) fn sweep_pairs(
+    cs: &mut [PairContact],
+    bodies: &mut [SolverBody],
+    dt: f64,
+    velocity_norms: bool,
+    norms: &mut SweepNorms,
+) {
+    if velocity_norms {
+        for c in cs.iter_mut() {
+            contact_disc_disc::<true>(c, bodies, dt, norms);
+        }
+    } else {
+        for c in cs.iter_mut() {
+            contact_disc_disc::<false>(c, bodies, dt, norms);
+        }
+    }
 }
 
 /// A disc–wall candidate contact. The wall is body "i" (no rotation), the disc body "j".

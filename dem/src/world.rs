@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::broadphase::{CellList, Period};
 use crate::contact::{
-    PairContact, SolverBody, SolverWall, StoredImpulse, SweepNorms, WallContact, contact_disc_disc,
-    contact_disc_wall, pair_key, wall_key,
+    PairContact, SolverBody, SolverWall, StoredImpulse, SweepNorms, WallContact, contact_disc_wall,
+    pair_key, sweep_pairs, wall_key,
 };
 use crate::error::{DemError, Result, finite, positive};
 use crate::measure::StaticCriteria;
@@ -672,6 +672,7 @@ impl World {
                     pn: 0.0,
                     pt: 0.0,
                     mr: 0.0,
+                    inv_rm: 2.0 / (ra + rb),
                     key,
                     gap,
                 };
@@ -850,6 +851,7 @@ impl World {
         let total_contacts = sc.pairs.len() + sc.wall_contacts.len();
         let mut iterations = 0u32;
         let mut converged = total_contacts == 0;
+        let c2 = conv.velocity_norm != VelocityNorm::Off;
         while !converged && iterations < self.solver.max_iterations {
             if order == SweepOrder::ShuffledPerIteration && iterations > 0 {
                 shuffle(sc, &mut rngs);
@@ -858,9 +860,7 @@ impl World {
             let (strip_pairs, serial_pairs) = sc.pairs.split_at_mut(sc.group_bounds[strips]);
             if strips == 1 {
                 let b = &mut sc.bodies[sc.strip_bodies[0]..sc.strip_bodies[1]];
-                for c in strip_pairs.iter_mut() {
-                    contact_disc_disc(c, b, dt, &mut norms);
-                }
+                sweep_pairs(strip_pairs, b, dt, c2, &mut norms);
             } else {
                 let mut jobs = Vec::with_capacity(strips);
                 let mut rest_b: &mut [SolverBody] = &mut sc.bodies[..];
@@ -878,9 +878,7 @@ impl World {
                     .into_par_iter()
                     .map(|(b, cs)| {
                         let mut nrm = SweepNorms::default();
-                        for c in cs.iter_mut() {
-                            contact_disc_disc(c, b, dt, &mut nrm);
-                        }
+                        sweep_pairs(cs, b, dt, c2, &mut nrm);
                         nrm
                     })
                     .collect();
@@ -888,9 +886,7 @@ impl World {
                     norms.merge(p);
                 }
             }
-            for c in serial_pairs.iter_mut() {
-                contact_disc_disc(c, &mut sc.bodies, dt, &mut norms);
-            }
+            sweep_pairs(serial_pairs, &mut sc.bodies, dt, c2, &mut norms);
             for c in sc.wall_contacts.iter_mut() {
                 contact_disc_wall(c, &mut sc.bodies, &mut sc.solver_walls, dt, &mut norms);
             }

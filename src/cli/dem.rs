@@ -404,7 +404,9 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
             );
             let mut reports = Vec::new();
             for threads in [1, all] {
+                let cpu0 = process_cpu_s();
                 let r = bench::run(&problem, threads)?;
+                let cpu = process_cpu_s().zip(cpu0).map(|(b, a)| b - a);
                 println!(
                     "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1}, updates {:.3e}, \
                      updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4}, {:.0} B/disc, hash {}",
@@ -420,6 +422,14 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
                     r.bytes_per_disc,
                     &r.state_hash[..16]
                 );
+                if let Some(cpu) = cpu {
+                    // CPU time is robust against other load on a shared machine; wall time is not.
+                    println!(
+                        "            process CPU {:8.2} s, updates per CPU-second {:.3e}",
+                        cpu,
+                        r.contact_updates as f64 / cpu.max(1e-9)
+                    );
+                }
                 reports.push(r);
                 if all == 1 {
                     break;
@@ -436,6 +446,16 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// CPU time of this process (user + system, s) from `/proc/self/stat` (Linux; USER_HZ = 100).
+fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
 }
 
 fn report_configuration(c: &Configuration) {
