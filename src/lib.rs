@@ -9,5 +9,6 @@ pub mod config;
 pub mod control;
 pub mod daemon;
 pub mod metrics;
+pub mod openapi;
 pub mod store;
 pub mod stream;

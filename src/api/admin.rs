@@ -13,6 +13,7 @@ use super::runs::blocking;
 use crate::auth::Admin;
 
 /// `GET /healthz`: 200 while the control loop produces samples, 503 otherwise.
+#[utoipa::path(get, path = "/healthz", tag = "admin", responses((status = 200, description = "The control loop is producing samples (503 otherwise)", body = Object), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)))]
 pub async fn healthz(State(state): State<AppState>) -> Response {
     let snap = state.control.snapshot.borrow().clone();
     let ok = snap.sample.is_some() && snap.last_error.is_none();
@@ -34,6 +35,7 @@ pub async fn healthz(State(state): State<AppState>) -> Response {
 }
 
 /// `GET /metrics`: Prometheus text.
+#[utoipa::path(get, path = "/metrics", tag = "admin", responses((status = 200, description = "Prometheus text", content_type = "text/plain", body = String)))]
 pub async fn metrics(State(state): State<AppState>) -> Response {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
@@ -47,10 +49,11 @@ pub async fn metrics(State(state): State<AppState>) -> Response {
 #[serde(deny_unknown_fields)]
 pub struct AuditQuery {
     limit: Option<u32>,
-    offset: Option<u64>,
+    offset: Option<i64>,
 }
 
 /// `GET /audit` (admin): the append-only audit log, newest first.
+#[utoipa::path(get, path = "/api/v1/audit", tag = "admin", responses((status = 200, description = "The audit log, newest first", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("limit" = Option<u32>, Query, minimum = 1, maximum = 1000), ("offset" = Option<i64>, Query, minimum = 0)))]
 pub async fn audit(
     State(state): State<AppState>,
     Admin(_): Admin,
@@ -66,7 +69,8 @@ pub async fn audit(
         .field("limit"));
     }
     let store = state.store.clone();
-    let offset = q.offset.unwrap_or(0);
+    let offset = u64::try_from(q.offset.unwrap_or(0))
+        .map_err(|_| ApiError::bad_request("offset must be ≥ 0").field("offset"))?;
     let page = blocking(move || store.audit_list(limit, offset)).await?;
     Ok(Json(serde_json::to_value(page).unwrap_or_default()))
 }

@@ -11,6 +11,27 @@ use serde_json::{Value, json};
 
 use crate::control::ControlError;
 
+/// The error envelope, as documented in the OpenAPI description.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct ErrorEnvelope {
+    /// The error.
+    pub error: ErrorDetail,
+}
+
+/// The body of the error envelope.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub struct ErrorDetail {
+    /// A stable machine-readable code.
+    pub code: String,
+    /// What was wrong and what to do.
+    pub message: String,
+    /// The offending field.
+    pub field: Option<String>,
+    /// More structure (every validation problem).
+    #[schema(value_type = Option<Value>)]
+    pub details: Option<serde_json::Value>,
+}
+
 /// An API error.
 #[derive(Debug, Clone)]
 pub struct ApiError {
@@ -120,8 +141,11 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        match Json::<T>::from_request(req, state).await {
-            Ok(Json(v)) => Ok(ApiJson(v)),
+        match Json::<Value>::from_request(req, state).await {
+            Ok(Json(v)) if v.is_object() => serde_json::from_value(v)
+                .map(ApiJson)
+                .map_err(|e| ApiError::bad_request(format!("invalid body: {e}"))),
+            Ok(Json(_)) => Err(ApiError::bad_request("the body must be a JSON object")),
             Err(rej) => Err(json_rejection(rej)),
         }
     }
@@ -149,11 +173,20 @@ pub async fn optional_json<T: DeserializeOwned + Default>(
     limit: usize,
 ) -> Result<T, ApiError> {
     let text = body_text(req, limit).await?;
-    if text.trim().is_empty() {
+    if text.trim().is_empty() || text.trim() == "null" {
         return Ok(T::default());
     }
-    serde_json::from_str(&text)
-        .map_err(|e| ApiError::bad_request(format!("invalid JSON body: {e}")))
+    parse_object(&text)
+}
+
+/// Parse a JSON object (not an array: serde would otherwise read a struct from a list).
+pub fn parse_object<T: DeserializeOwned>(text: &str) -> Result<T, ApiError> {
+    let v: Value = serde_json::from_str(text)
+        .map_err(|e| ApiError::bad_request(format!("invalid JSON body: {e}")))?;
+    if !v.is_object() {
+        return Err(ApiError::bad_request("the body must be a JSON object"));
+    }
+    serde_json::from_value(v).map_err(|e| ApiError::bad_request(format!("invalid body: {e}")))
 }
 
 /// Read a body as bytes within the limit (for protocols, which carry their own parser).

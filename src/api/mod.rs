@@ -88,7 +88,8 @@ pub fn app(state: AppState) -> Router {
         .route("/protocols/dry-run", post(protocols::dry_run))
         .route("/protocols/schema", get(protocols::schema))
         .route("/stream", get(stream::stream))
-        .route("/audit", get(admin::audit));
+        .route("/audit", get(admin::audit))
+        .route("/openapi.json", get(crate::openapi::openapi_json));
     Router::new()
         .route("/healthz", get(admin::healthz))
         .route("/metrics", get(admin::metrics))

@@ -36,6 +36,7 @@ fn saved_dir(state: &AppState) -> std::path::PathBuf {
 }
 
 /// `GET /protocols`: the examples plus saved ones.
+#[utoipa::path(get, path = "/api/v1/protocols", tag = "protocols", responses((status = 200, description = "Examples and saved protocols", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn list(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -72,6 +73,7 @@ pub async fn list(
 }
 
 /// `POST /protocols?name=NAME`: validate and save a protocol under a name.
+#[utoipa::path(post, path = "/api/v1/protocols", tag = "protocols", responses((status = 201, description = "Saved", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("name" = String, Query, pattern = "^[A-Za-z0-9_-]{1,64}$", description = "1-64 letters, digits, _ or -")), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
 pub async fn save(
     State(state): State<AppState>,
     Operator(_): Operator,
@@ -135,6 +137,7 @@ pub async fn save(
 }
 
 /// `POST /protocols/validate`: 200 with a summary, or the errors (400/422).
+#[utoipa::path(post, path = "/api/v1/protocols/validate", tag = "protocols", responses((status = 200, description = "Valid", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
 pub async fn validate(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -153,6 +156,7 @@ pub async fn validate(
 
 /// `POST /protocols/dry-run`: run it on the kinematic simulator (stepped clock) and report
 /// predicted duration, peak stresses, final void ratio and limit hits.
+#[utoipa::path(post, path = "/api/v1/protocols/dry-run", tag = "protocols", responses((status = 200, description = "Predicted outcome on the kinematic simulator", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
 pub async fn dry_run(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -177,6 +181,7 @@ pub async fn dry_run(
 }
 
 /// `GET /protocols/schema`: the JSON Schema of the protocol language.
+#[utoipa::path(get, path = "/api/v1/protocols/schema", tag = "protocols", responses((status = 200, description = "JSON Schema of the protocol language", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn schema(Viewer(_): Viewer) -> Json<Value> {
     Json(biax_protocols::spec::json_schema())
 }

@@ -17,6 +17,7 @@ use crate::control::Request;
 
 /// `GET /rig`: description summary with provenance, the live sample, supervisor state, who
 /// holds control, the active run.
+#[utoipa::path(get, path = "/api/v1/rig", tag = "rig", responses((status = 200, description = "Rig summary with provenance and the live sample", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn get_rig(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -87,6 +88,7 @@ pub async fn get_rig(
 }
 
 /// `POST /rig/estop`: anyone may press it; no token needed. Bypasses every queue.
+#[utoipa::path(post, path = "/api/v1/rig/estop", tag = "rig", responses((status = 200, description = "Stopped (202: requested, not yet confirmed)", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope)))]
 pub async fn estop(State(state): State<AppState>) -> Response {
     let done = state.control.estop.trigger(Duration::from_secs(2)).await;
     if done {
@@ -102,6 +104,7 @@ pub async fn estop(State(state): State<AppState>) -> Response {
 }
 
 /// `POST /rig/reset`: clear an e-stop or a supervisor trip (operator holding control).
+#[utoipa::path(post, path = "/api/v1/rig/reset", tag = "rig", responses((status = 200, description = "Reset", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn reset(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -112,14 +115,16 @@ pub async fn reset(
 }
 
 /// Body of `POST /rig/jog`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JogBody {
-    /// The plate.
+    /// The plate: x_minus, x_plus, y_minus or y_plus.
+    #[schema(value_type = String, pattern = "^(x_minus|x_plus|y_minus|y_plus)$")]
     pub plate: PlateId,
     /// Signed velocity along its axis (m/s).
     pub velocity_m_per_s: f64,
     /// How long (s, at most 10).
+    #[schema(exclusive_minimum = 0, maximum = 10)]
     pub duration_s: f64,
 }
 
@@ -127,6 +132,7 @@ pub struct JogBody {
 pub const MAX_JOG_S: f64 = 10.0;
 
 /// `POST /rig/jog`: one plate, a velocity, a bounded duration.
+#[utoipa::path(post, path = "/api/v1/rig/jog", tag = "rig", responses((status = 200, description = "Jogging", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body = JogBody)]
 pub async fn jog(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -166,6 +172,7 @@ pub async fn jog(
 }
 
 /// `POST /rig/stop`: stop all plates (aborts a running run).
+#[utoipa::path(post, path = "/api/v1/rig/stop", tag = "rig", responses((status = 200, description = "Stopped", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn stop(
     State(state): State<AppState>,
     Operator(_): Operator,
@@ -175,15 +182,17 @@ pub async fn stop(
 }
 
 /// Body of `POST /rig/tare`.
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize, Default, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TareBody {
-    /// Cells to tare (default all).
+    /// Cells to tare: lc1, lc2, lc3 (default all).
     #[serde(default)]
+    #[schema(value_type = Option<Vec<String>>)]
     pub cells: Option<Vec<LoadCellId>>,
 }
 
 /// `POST /rig/tare`: zero the load cells (recorded in the audit log and the run).
+#[utoipa::path(post, path = "/api/v1/rig/tare", tag = "rig", responses((status = 200, description = "Tared", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Option<TareBody>, content_type = "application/json"))]
 pub async fn tare(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -197,15 +206,17 @@ pub async fn tare(
 }
 
 /// Body of `POST /rig/control`.
-#[derive(Debug, Deserialize, Default)]
+#[derive(Debug, Deserialize, Default, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControlBody {
     /// How long to hold control (s, default from the config).
     #[serde(default)]
+    #[schema(exclusive_minimum = 0, maximum = 86400)]
     pub ttl_s: Option<f64>,
 }
 
 /// `POST /rig/control`: take (or renew) control; 409 naming the holder if someone else has it.
+#[utoipa::path(post, path = "/api/v1/rig/control", tag = "rig", responses((status = 200, description = "Control taken or renewed", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Option<ControlBody>, content_type = "application/json"))]
 pub async fn take_control(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -228,6 +239,7 @@ pub async fn take_control(
 }
 
 /// `DELETE /rig/control`: give control back.
+#[utoipa::path(delete, path = "/api/v1/rig/control", tag = "rig", responses((status = 200, description = "Released", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn release_control(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -237,6 +249,7 @@ pub async fn release_control(
 }
 
 /// `GET /rig/control`: who holds control.
+#[utoipa::path(get, path = "/api/v1/rig/control", tag = "rig", responses((status = 200, description = "Who holds control", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn get_control(
     State(state): State<AppState>,
     Viewer(_): Viewer,

@@ -54,6 +54,7 @@ pub fn validate_protocol(
 
 /// `POST /runs`: the body is a protocol; it is validated, stored and started (or queued
 /// behind the running one). 201 with the run's id.
+#[utoipa::path(post, path = "/api/v1/runs", tag = "runs", responses((status = 201, description = "Run created and queued", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
 pub async fn create(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -124,8 +125,38 @@ pub struct ListQuery {
     /// Created before (RFC 3339 or YYYY-MM-DD).
     to: Option<String>,
     limit: Option<u32>,
-    offset: Option<u64>,
+    offset: Option<i64>,
     include_deleted: Option<bool>,
+}
+
+/// Run states, as the `state` query parameter takes them.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+#[allow(dead_code)]
+pub enum RunStateParam {
+    /// Created, waiting.
+    Queued,
+    /// Acquiring.
+    Running,
+    /// Finished as planned.
+    Done,
+    /// Stopped by an operator.
+    Aborted,
+    /// Stopped by a fault.
+    Faulted,
+    /// The daemon stopped without closing it.
+    Interrupted,
+}
+
+/// Export formats.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+#[allow(dead_code)]
+pub enum FormatParam {
+    /// CSV with units in the header.
+    Csv,
+    /// One JSON document.
+    Json,
 }
 
 fn parse_time(field: &str, s: &str) -> Result<chrono::DateTime<chrono::Utc>, ApiError> {
@@ -144,6 +175,7 @@ fn parse_time(field: &str, s: &str) -> Result<chrono::DateTime<chrono::Utc>, Api
 }
 
 /// `GET /runs`: filter by state, tag, specimen, date; paginated.
+#[utoipa::path(get, path = "/api/v1/runs", tag = "runs", responses((status = 200, description = "A page of runs", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("state" = Option<RunStateParam>, Query, description = "Only runs in this state"), ("tag" = Option<String>, Query), ("specimen" = Option<String>, Query, description = "Substring of the powder name"), ("from" = Option<String>, Query, description = "Created at or after (YYYY-MM-DD or RFC 3339)"), ("to" = Option<String>, Query, description = "Created before"), ("limit" = Option<u32>, Query, minimum = 1, maximum = 1000), ("offset" = Option<i64>, Query, minimum = 0), ("include_deleted" = Option<bool>, Query)))]
 pub async fn list(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -185,7 +217,8 @@ pub async fn list(
         created_to: q.to.as_deref().map(|s| parse_time("to", s)).transpose()?,
         include_deleted: q.include_deleted.unwrap_or(false),
         limit,
-        offset: q.offset.unwrap_or(0),
+        offset: u64::try_from(q.offset.unwrap_or(0))
+            .map_err(|_| ApiError::bad_request("offset must be ≥ 0").field("offset"))?,
     };
     let store = state.store.clone();
     let page = blocking(move || store.list_runs(&filter)).await?;
@@ -204,6 +237,7 @@ fn run_id(id: &str) -> Result<RunId, ApiError> {
 }
 
 /// `GET /runs/{id}`.
+#[utoipa::path(get, path = "/api/v1/runs/{id}", tag = "runs", responses((status = 200, description = "The run", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
 pub async fn get_one(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -246,6 +280,7 @@ async fn control_run(
 }
 
 /// `POST /runs/{id}/pause`.
+#[utoipa::path(post, path = "/api/v1/runs/{id}/pause", tag = "runs", responses((status = 200, description = "Pause requested", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
 pub async fn pause(
     State(state): State<AppState>,
     Operator(c): Operator,
@@ -255,6 +290,7 @@ pub async fn pause(
 }
 
 /// `POST /runs/{id}/resume`.
+#[utoipa::path(post, path = "/api/v1/runs/{id}/resume", tag = "runs", responses((status = 200, description = "Resume requested", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
 pub async fn resume(
     State(state): State<AppState>,
     Operator(c): Operator,
@@ -264,6 +300,7 @@ pub async fn resume(
 }
 
 /// `POST /runs/{id}/abort`.
+#[utoipa::path(post, path = "/api/v1/runs/{id}/abort", tag = "runs", responses((status = 200, description = "Abort requested", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
 pub async fn abort(
     State(state): State<AppState>,
     Operator(c): Operator,
@@ -283,7 +320,7 @@ pub struct SamplesQuery {
     /// To this time into the run (s).
     to: Option<f64>,
     /// Keep every n-th sample.
-    every: Option<u64>,
+    every: Option<i64>,
 }
 
 /// A `Write` that sends chunks into a channel: the response body streams while the store
@@ -314,6 +351,7 @@ impl Write for ChannelWriter {
 }
 
 /// `GET /runs/{id}/samples?format=csv|json&from=&to=&every=`: streamed.
+#[utoipa::path(get, path = "/api/v1/runs/{id}/samples", tag = "runs", responses((status = 200, description = "The samples, streamed (CSV with units in the header, or JSON)", content_type = "text/csv", body = String), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id"), ("format" = Option<FormatParam>, Query, description = "csv (default) or json"), ("from" = Option<f64>, Query, description = "From this time into the run (s)"), ("to" = Option<f64>, Query, description = "To this time into the run (s)"), ("every" = Option<i64>, Query, minimum = 1, description = "Keep every n-th sample")))]
 pub async fn samples(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -330,6 +368,9 @@ pub async fn samples(
         );
     }
     let every = q.every.unwrap_or(1);
+    let Ok(every) = u64::try_from(every) else {
+        return Err(ApiError::bad_request("every must be ≥ 1").field("every"));
+    };
     if every == 0 {
         return Err(
             ApiError::bad_request("every = 0: keep every n-th sample, n ≥ 1").field("every"),
@@ -394,6 +435,7 @@ pub async fn samples(
 }
 
 /// `GET /runs/{id}/events`.
+#[utoipa::path(get, path = "/api/v1/runs/{id}/events", tag = "runs", responses((status = 200, description = "The run's events", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
 pub async fn events(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -417,6 +459,7 @@ pub struct DeleteQuery {
 }
 
 /// `DELETE /runs/{id}` (admin): soft delete, audited; the data stays.
+#[utoipa::path(delete, path = "/api/v1/runs/{id}", tag = "runs", responses((status = 200, description = "Soft-deleted (audited)", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id"), ("reason" = Option<String>, Query)))]
 pub async fn delete(
     State(state): State<AppState>,
     Admin(caller): Admin,

@@ -40,6 +40,7 @@ impl Drop for ClientGuard {
 }
 
 /// `GET /stream`.
+#[utoipa::path(get, path = "/api/v1/stream", tag = "stream", responses((status = 200, description = "Server-sent events: hello, sample, run, supervisor, alarm, dropped", content_type = "text/event-stream", body = String), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("rate_hz" = Option<f64>, Query, exclusive_minimum = 0, maximum = 1000, description = "Largest sample rate forwarded (Hz)"), ("access_token" = Option<String>, Query, description = "Token, for EventSource")))]
 pub async fn stream(
     State(state): State<AppState>,
     Viewer(_): Viewer,

@@ -1,6 +1,7 @@
 //! Command-line front end: one module per subcommand group.
 
 pub mod dem;
+pub mod export;
 pub mod protocol;
 pub mod rig;
 pub mod serve;

@@ -187,6 +187,53 @@ async fn a_body_over_the_limit_is_413() {
 }
 
 #[tokio::test]
+async fn the_openapi_description_covers_every_route() {
+    let d = common::start("api-openapi").await;
+    let (s, v) = send(&d.state, "GET", "/api/v1/openapi.json", None, "").await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(v["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = v["paths"].as_object().unwrap();
+    for p in [
+        "/api/v1/rig",
+        "/api/v1/rig/estop",
+        "/api/v1/rig/reset",
+        "/api/v1/rig/jog",
+        "/api/v1/rig/stop",
+        "/api/v1/rig/tare",
+        "/api/v1/rig/control",
+        "/api/v1/runs",
+        "/api/v1/runs/{id}",
+        "/api/v1/runs/{id}/pause",
+        "/api/v1/runs/{id}/resume",
+        "/api/v1/runs/{id}/abort",
+        "/api/v1/runs/{id}/samples",
+        "/api/v1/runs/{id}/events",
+        "/api/v1/protocols",
+        "/api/v1/protocols/validate",
+        "/api/v1/protocols/dry-run",
+        "/api/v1/protocols/schema",
+        "/api/v1/stream",
+        "/api/v1/audit",
+        "/api/v1/openapi.json",
+        "/healthz",
+        "/metrics",
+    ] {
+        assert!(
+            paths.contains_key(p),
+            "{p} missing from the OpenAPI description"
+        );
+    }
+    // Protocol bodies carry the protocol language's own schema.
+    assert_eq!(
+        v["paths"]["/api/v1/runs"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+            ["$ref"],
+        "#/components/schemas/Protocol"
+    );
+    assert!(v["components"]["schemas"]["ProtocolSpecimen"].is_object());
+    d.shutdown().await.unwrap();
+}
+
+#[tokio::test]
 async fn health_and_metrics_are_open() {
     let d = common::start("api-metrics").await;
     let (s, v) = send(&d.state, "GET", "/healthz", None, "").await;

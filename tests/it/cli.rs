@@ -91,6 +91,16 @@ fn rig_check_names_an_unreadable_file() {
 }
 
 #[test]
+fn export_names_a_missing_run_and_data_dir() {
+    let out = biax()
+        .args(["export", "7", "--data-dir", "/nonexistent/biax-data"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/biax-data"));
+}
+
+#[test]
 fn help_is_available_everywhere() {
     for args in [
         &["--help"][..],
