@@ -17,6 +17,7 @@
 
 // Index loops over several parallel arrays (structure of arrays) read better than zipped iterators.
 #![allow(clippy::needless_range_loop)]
+#![warn(missing_docs)]
 
 pub mod bench;
 pub(crate) mod broadphase;

@@ -447,6 +447,32 @@ impl World {
         Ok(())
     }
 
+    /// Command a kinematic wall to reach `position` at the end of the next step (sets its
+    /// velocity to `(position − current) / Δt`): the twin's position-driven plates.
+    pub fn set_wall_target_position(&mut self, index: usize, position: f64) -> Result<()> {
+        finite("wall.target_position", position)?;
+        let current = self
+            .walls
+            .get(index)
+            .map(|w| w.position)
+            .ok_or_else(|| DemError::InvalidConfiguration(format!("no wall {index}")))?;
+        self.set_wall_velocity(index, (position - current) / self.solver.time_step)
+    }
+
+    /// Set the stress (force per length) on a piston wall, from the next step.
+    pub fn set_piston_stress(&mut self, index: usize, stress: f64) -> Result<()> {
+        finite("wall.piston.stress", stress)?;
+        match self.walls.get_mut(index).map(|w| &mut w.kind) {
+            Some(WallKind::Piston { stress: s, .. }) => {
+                *s = stress;
+                Ok(())
+            }
+            _ => Err(DemError::InvalidConfiguration(format!(
+                "wall {index} is not a piston"
+            ))),
+        }
+    }
+
     /// Index of the first wall on `side`.
     pub fn wall_on(&self, side: Side) -> Option<usize> {
         self.walls.iter().position(|w| w.side == side)

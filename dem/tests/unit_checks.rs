@@ -278,6 +278,11 @@ fn kinematic_walls_report_forces_and_moments() {
         "width {width}"
     );
     assert!(max_force > 0.0, "the plates never felt the packing");
+    // Position-driven plates reach the commanded position after one step.
+    let target = w.walls[left].position + 1e-3;
+    w.set_wall_target_position(left, target).unwrap();
+    w.step().unwrap();
+    assert!((w.walls[left].position - target).abs() < 1e-12);
     // Frictionless walls: no tangential force.
     assert!(w.wall_forces(left).tangential_force.abs() < 1e-12);
 }
