@@ -27,6 +27,26 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let generate_per_s = 100_000.0 / t.elapsed().as_secs_f64();
     std::hint::black_box(checksum);
 
+    // The codec alone: what the writer thread spends per batch before SQLite sees it.
+    let mut generator = SampleGenerator::new(3);
+    let batch: Vec<_> = (0..1000).map(|_| generator.next_sample()).collect();
+    let mut encoder = biax::store::codec::Encoder::default();
+    let mut blob = Vec::new();
+    let t = Instant::now();
+    for _ in 0..100 {
+        encoder.encode(&batch, &mut blob);
+    }
+    let encode_per_s = 100_000.0 / t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let mut decoded = 0u64;
+    for _ in 0..100 {
+        biax::store::codec::decode(&blob, |_| {
+            decoded += 1;
+            true
+        })?;
+    }
+    let decode_per_s = decoded as f64 / t.elapsed().as_secs_f64();
+
     let start = RunStart {
         name: "bench".into(),
         operator: "bench".into(),
@@ -86,6 +106,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         samples as f64 / ingest_s,
         stats.batches_stored,
         stats.commits
+    );
+    println!(
+        "  codec:     {encode_per_s:>10.0} samples/s encode, {decode_per_s:.0} decode (alone)"
     );
     println!("  producer:  {generate_per_s:>10.0} samples/s  (generating alone, for reference)");
     println!(

@@ -53,7 +53,7 @@ struct Inner {
 
 impl Store {
     /// Opens (creating if needed) the store in `data_dir`: creates the directory and
-    /// `biax.sqlite`, sets WAL mode and `synchronous = NORMAL`, runs the migrations, and marks
+    /// `biax.sqlite`, sets WAL mode and `synchronous = FULL`, runs the migrations, and marks
     /// every run still `running` or `queued` as `interrupted` (see
     /// [`Store::interrupted_at_open`]). Only the daemon should open a store this way: the
     /// recovery assumes nobody else is writing. Tools use [`Store::open_read_only`].
@@ -256,9 +256,12 @@ fn open_connection(db_path: &Path, read_only: bool) -> Result<Connection> {
         conn.pragma_update(None, "journal_size_limit", 64 * 1024 * 1024)
             .map_err(err("limiting the WAL size"))?;
     }
-    // WAL + NORMAL: a commit survives a process crash at once and a power loss from the next
-    // checkpoint on; the commit itself costs no fsync, which is what the ingest rate needs.
-    conn.pragma_update(None, "synchronous", "NORMAL")
+    // WAL + FULL: a commit survives a process crash at once (it is in the WAL file) and a
+    // power loss too (the WAL is fsynced at each commit). NORMAL would skip that fsync and
+    // could lose everything since the last checkpoint (up to 16 MB of WAL, ~50 s at 1 kHz)
+    // on power loss; with the writer committing at most 5 times a second, the fsync costs
+    // no measurable ingest rate (see benches/store_ingest.rs).
+    conn.pragma_update(None, "synchronous", "FULL")
         .map_err(err("setting synchronous"))?;
     conn.pragma_update(None, "foreign_keys", true)
         .map_err(err("enabling foreign keys"))?;

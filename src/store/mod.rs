@@ -1,7 +1,7 @@
 //! The run store (embedded SQLite): run documents, events, samples, audit log, export.
 //!
 //! One SQLite database, `biax.sqlite`, in a data directory (default `./biax-data`), opened
-//! with [`Store::open`] by the daemon. WAL journaling, `synchronous = NORMAL`, foreign keys,
+//! with [`Store::open`] by the daemon. WAL journaling, `synchronous = FULL`, foreign keys,
 //! versioned migrations ([`schema`]).
 //!
 //! | module | job |
@@ -27,10 +27,11 @@
 //!    lossless to the bit, about 2× smaller than raw `f64`s on real data, no dependency,
 //!    and versioned per row.
 //! 2. **Durability.** The writer commits at least every 200 ms; with WAL a committed batch
-//!    survives `kill -9` at once, so a crash loses at most the last interval. WAL + `NORMAL`
-//!    skips the fsync per commit; a power loss can lose back to the last checkpoint (at most
-//!    a few MB of WAL). [`Store::open`] marks runs left `running`/`queued` as
-//!    [`RunState::Interrupted`]; their samples stay readable.
+//!    survives `kill -9` at once, so a crash loses at most the last interval. `synchronous =
+//!    FULL` (not the usual `NORMAL`) fsyncs the WAL at each commit, so a power loss loses no
+//!    more than a crash; at ≤ 5 commits/s that costs nothing measurable. [`Store::open`]
+//!    marks runs left `running`/`queued` as [`RunState::Interrupted`]; their samples stay
+//!    readable.
 //! 3. **Lossless queue.** [`RunWriter::push`] never blocks and never drops: a full queue or
 //!    a failed writer (full disk: [`StoreError::is_disk_full`]) is an error the run task turns
 //!    into a fault that stops motion. Samples committed before the failure are kept.

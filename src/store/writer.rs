@@ -12,7 +12,7 @@
 //! commits all pending rows, events and the run's counters in one transaction at least
 //! every [`WriterConfig::commit_interval`] (200 ms). In WAL mode a commit is in the OS's
 //! hands at once, so a `kill -9` loses at most the samples of the last interval; with
-//! `synchronous = NORMAL` a power loss can lose back to the last checkpoint.
+//! `synchronous = FULL` so does a power loss. Keep the interval well under a second.
 //!
 //! **Decision (failure).** A commit that fails is rolled back and its samples are kept in
 //! memory; the thread retries every interval (space may be freed) and keeps draining the
