@@ -95,6 +95,29 @@ impl Discs {
     }
 
     fn validate(&self) -> Result<()> {
+        self.check_lengths()?;
+        let n = self.x.len();
+        for i in 0..n {
+            positive("disc.radius", self.radius[i])?;
+            positive("disc.mass", self.mass[i])?;
+            for (name, v) in [
+                ("disc.x", self.x[i]),
+                ("disc.y", self.y[i]),
+                ("disc.vx", self.vx[i]),
+                ("disc.vy", self.vy[i]),
+                ("disc.omega", self.omega[i]),
+                ("disc.force_x", self.force_x[i]),
+                ("disc.force_y", self.force_y[i]),
+                ("disc.torque", self.torque[i]),
+            ] {
+                finite(name, v)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Check that all arrays have one entry per disc (O(1)).
+    fn check_lengths(&self) -> Result<()> {
         let n = self.x.len();
         let lens = [
             self.y.len(),
@@ -112,22 +135,6 @@ impl Discs {
             return Err(DemError::InvalidConfiguration(
                 "disc arrays have different lengths".into(),
             ));
-        }
-        for i in 0..n {
-            positive("disc.radius", self.radius[i])?;
-            positive("disc.mass", self.mass[i])?;
-            for (name, v) in [
-                ("disc.x", self.x[i]),
-                ("disc.y", self.y[i]),
-                ("disc.vx", self.vx[i]),
-                ("disc.vy", self.vy[i]),
-                ("disc.omega", self.omega[i]),
-                ("disc.force_x", self.force_x[i]),
-                ("disc.force_y", self.force_y[i]),
-                ("disc.torque", self.torque[i]),
-            ] {
-                finite(name, v)?;
-            }
         }
         Ok(())
     }
@@ -554,6 +561,7 @@ impl World {
     /// Advance by one time step.
     pub fn step(&mut self) -> Result<StepStats> {
         self.validate_parameters()?;
+        self.discs.check_lengths()?;
         let t0 = Instant::now();
         let n = self.discs.len();
         let dt = self.solver.time_step;

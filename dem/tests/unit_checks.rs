@@ -157,7 +157,20 @@ fn s3_rolling_bound_includes_cohesion() {
 #[test]
 fn s4_static_column_carries_sigma_l() {
     let sigma = 0.5;
-    for &(width, fc) in &[(2.0, 0.0), (2.0, 1.0), (10.0, 1.0)] {
+    use biax_dem::{SweepOrder, VelocityNorm};
+    let variants = [
+        (2.0, 0.0, SweepOrder::ShuffledPerStep, VelocityNorm::Off),
+        (2.0, 1.0, SweepOrder::ShuffledPerStep, VelocityNorm::Off),
+        (10.0, 1.0, SweepOrder::ShuffledPerStep, VelocityNorm::Off),
+        (
+            10.0,
+            1.0,
+            SweepOrder::ShuffledPerIteration,
+            VelocityNorm::Quad,
+        ),
+        (10.0, 1.0, SweepOrder::Spatial, VelocityNorm::Maxm),
+    ];
+    for &(width, fc, order, norm) in &variants {
         let per = PeriodicX {
             x_min: 0.0,
             length: width,
