@@ -723,3 +723,57 @@ fn a_reader_sees_a_live_run_and_a_read_only_store_recovers_nothing() {
     writer.finish(done()).expect("finish");
     assert_eq!(tool.run_state(writer.run()).expect("state"), RunState::Done);
 }
+
+#[test]
+fn reads_and_document_writes_run_beside_a_live_writer_without_busy_errors() {
+    let (_dir, store) = open_scratch("concurrent");
+    let data = samples(10_000, 12);
+    let mut writer = store
+        .begin_run(&start("busy", &["live"], "cip"), quick())
+        .expect("begins");
+    let run = writer.run();
+    let stop_readers = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let readers: Vec<_> = (0..2)
+        .map(|k| {
+            let store = store.clone();
+            let stop = stop_readers.clone();
+            std::thread::spawn(move || -> Result<u64> {
+                let mut rounds = 0;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let seen = store.for_each_sample(run, SampleRange::ALL, 97, |_| Ok(()))?;
+                    let record = store.get_run(run)?;
+                    // A reader never sees more than was committed when it looked.
+                    assert!(seen <= store.get_run(run)?.sample_count.div_ceil(97));
+                    assert!(record.sample_count <= 10_000);
+                    store.list_runs(&RunFilter::default())?;
+                    if k == 0 {
+                        store.audit_append(&AuditEntry {
+                            who: "reader".into(),
+                            action: "poll".into(),
+                            target: format!("run {run}"),
+                            outcome: "ok".into(),
+                            detail: json!(rounds),
+                        })?;
+                    }
+                    rounds += 1;
+                }
+                Ok(rounds)
+            })
+        })
+        .collect();
+    for sample in &data {
+        writer.push_blocking(sample.clone()).expect("push");
+    }
+    let stats = writer.finish(done()).expect("finish");
+    stop_readers.store(true, std::sync::atomic::Ordering::Relaxed);
+    for reader in readers {
+        let rounds = reader
+            .join()
+            .expect("reader thread")
+            .expect("no store errors");
+        assert!(rounds > 0);
+    }
+    assert_eq!(stats.samples_stored, 10_000);
+    assert_eq!(stats.error, None);
+    assert!(read_all(&store, run, SampleRange::ALL, 1) == data);
+}
