@@ -159,6 +159,9 @@ impl ControlHandle {
     }
 }
 
+/// tokio's timer grain: the loop wakes this long before a deadline and sleeps the rest precisely.
+const TIMER_GRAIN: Duration = Duration::from_millis(2);
+
 /// Called when a run starts, with its plan: simulated backends fill the box with the run's
 /// specimen here.
 pub type RunStartHook = Box<dyn FnMut(&Plan) + Send>;
@@ -178,7 +181,7 @@ pub fn spawn<R: Rig + 'static>(
     store: Store,
     metrics: Arc<Metrics>,
     mut on_run_start: Option<RunStartHook>,
-) -> (ControlHandle, tokio::task::JoinHandle<()>) {
+) -> (ControlHandle, std::thread::JoinHandle<()>) {
     let initial = Snapshot {
         sample: None,
         supervisor: rig.state().clone(),
@@ -200,11 +203,16 @@ pub fn spawn<R: Rig + 'static>(
     };
     let ctx = RigContext::from_rig(rig.description());
     let backend = format!("{:?}", rig.description().description.rig.backend).to_lowercase();
-    let task = tokio::spawn(async move {
+    // The loop gets a thread and a runtime of its own: HTTP handlers and stream clients on the
+    // daemon's runtime can never delay a tick by occupying its workers.
+    let thread = std::thread::Builder::new().name("biax-control".into());
+    let body = async move {
         let mut rig = rig;
         let period = Duration::from_secs_f64(1.0 / rate_hz);
-        let mut tick = tokio::time::interval(period);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        // Ticks are scheduled on absolute deadlines. tokio's timer has a 1 ms grain, so the
+        // loop sleeps on it until just before the deadline and then on the OS clock (tens of
+        // µs) for the rest; a missed deadline is skipped, not caught up.
+        let mut next_tick = Instant::now() + period;
         let mut seq = 0u64;
         let mut publish = |body: StreamBody| {
             seq += 1;
@@ -270,7 +278,19 @@ pub fn spawn<R: Rig + 'static>(
                     handle_request(req, &mut rig, &mut queue, &mut active, &mut publish).await;
                     continue;
                 }
-                t = tick.tick() => Some(t),
+                _ = tokio::time::sleep_until(tokio::time::Instant::from_std(next_tick.checked_sub(TIMER_GRAIN).unwrap_or(next_tick))) => {
+                    let now = Instant::now();
+                    if next_tick > now {
+                        std::thread::sleep(next_tick - now);
+                    }
+                    let scheduled = next_tick;
+                    next_tick += period;
+                    let now = Instant::now();
+                    if next_tick <= now {
+                        next_tick = now + period;
+                    }
+                    Some(scheduled)
+                }
             };
 
             // The e-stop, however we were woken.
@@ -515,7 +535,18 @@ pub fn spawn<R: Rig + 'static>(
                 &last_error,
             );
         }
-    });
+    };
+    let task = thread
+        .spawn(move || {
+            match tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt.block_on(body),
+                Err(e) => error!(message = "Cannot start the control loop's runtime.", error = %e),
+            }
+        })
+        .unwrap_or_else(|e| panic!("cannot start the control thread: {e}"));
     (handle, task)
 }
 

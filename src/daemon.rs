@@ -39,7 +39,7 @@ pub struct Daemon {
     pub state: AppState,
     deadline: Duration,
     shutdown_http: Option<oneshot::Sender<()>>,
-    control_task: tokio::task::JoinHandle<()>,
+    control_task: Option<std::thread::JoinHandle<()>>,
     http_task: tokio::task::JoinHandle<std::io::Result<()>>,
 }
 
@@ -161,7 +161,7 @@ pub async fn start(
         state,
         deadline: Duration::from_secs_f64(config.shutdown_deadline_s),
         shutdown_http: Some(http_tx),
-        control_task,
+        control_task: Some(control_task),
         http_task,
     })
 }
@@ -173,7 +173,9 @@ impl Daemon {
         let control = self.control.clone();
         let stopped = tokio::time::timeout(self.deadline, async {
             let _ = control.ask(Request::Shutdown).await;
-            let _ = (&mut self.control_task).await;
+            if let Some(t) = self.control_task.take() {
+                let _ = tokio::task::spawn_blocking(move || t.join()).await;
+            }
         })
         .await;
         if stopped.is_err() {
@@ -181,7 +183,7 @@ impl Daemon {
                 message = "The control task did not stop within the deadline.",
                 deadline_s = self.deadline.as_secs_f64()
             );
-            self.control_task.abort();
+            // The thread ends when its request channel closes, once the daemon is dropped.
         }
         if let Some(tx) = self.shutdown_http.take() {
             let _ = tx.send(());
