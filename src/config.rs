@@ -31,6 +31,10 @@ pub struct DaemonConfig {
     pub shutdown_deadline_s: f64,
     /// Messages the live stream buffers per client before a slow client starts missing them.
     pub stream_capacity: usize,
+    /// Test knob: let each run's database writes grow the file by only this many pages, to
+    /// simulate a full disk. Not read from files.
+    #[serde(skip)]
+    pub test_store_page_limit: Option<u64>,
 }
 
 /// One access token.
@@ -57,6 +61,7 @@ impl Default for DaemonConfig {
             tokens: Vec::new(),
             shutdown_deadline_s: 10.0,
             stream_capacity: crate::stream::STREAM_CAPACITY,
+            test_store_page_limit: None,
         }
     }
 }

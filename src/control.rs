@@ -178,6 +178,7 @@ pub fn spawn<R: Rig + 'static>(
     rig: SupervisedRig<R>,
     rate_hz: f64,
     stream_capacity: usize,
+    writer_config: WriterConfig,
     store: Store,
     metrics: Arc<Metrics>,
     mut on_run_start: Option<RunStartHook>,
@@ -383,6 +384,11 @@ pub fn spawn<R: Rig + 'static>(
             // The running protocol.
             let mut ended = None;
             if let Some(run) = active.as_mut() {
+                // A writer that failed between pushes (a full disk during a commit) faults the
+                // run now, before another tick of motion.
+                if let Some(e) = run.writer.error() {
+                    run.exec.fault(format!("the run store failed: {e}"));
+                }
                 let out = run.exec.tick(&sample);
                 if out.record {
                     match run.writer.push((*sample).clone()) {
@@ -513,8 +519,9 @@ pub fn spawn<R: Rig + 'static>(
                 } else if let Some((id, plan)) = queue.pop_front() {
                     let (tx, rx) = oneshot::channel();
                     let st = store.clone();
+                    let wc = writer_config.clone();
                     tokio::task::spawn_blocking(move || {
-                        let _ = tx.send(RunWriter::start(&st, id, WriterConfig::default()));
+                        let _ = tx.send(RunWriter::start(&st, id, wc));
                     });
                     starting = Some((id, plan, rx));
                 }

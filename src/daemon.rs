@@ -116,6 +116,10 @@ pub async fn start(
                 SupervisedRig::new(sim, supervisor_cfg),
                 rate,
                 config.stream_capacity,
+                crate::store::WriterConfig {
+                    test_disk_limit_extra_pages: config.test_store_page_limit,
+                    ..crate::store::WriterConfig::default()
+                },
                 store.clone(),
                 metrics.clone(),
                 Some(hook),

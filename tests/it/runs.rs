@@ -257,6 +257,35 @@ async fn estop_needs_no_token_stops_motion_faults_the_run_and_needs_a_reset() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_disk_faults_the_run_stops_motion_and_keeps_what_was_stored() {
+    let mut cfg = common::config("runs-diskfull");
+    cfg.test_store_page_limit = Some(8);
+    let d = common::start_with(cfg).await;
+    let base = format!("http://{}", d.local_addr);
+    tokio::task::spawn_blocking(move || {
+        take_control(&base);
+        let (_, b) = call("POST", &format!("{base}/api/v1/runs"), Some(OPERATOR), Some(&common::short_protocol(60.0)));
+        let id = json(&b)["id"].as_i64().unwrap();
+        let run = wait_for_run(&base, id, 60.0);
+        assert_eq!(run["state"], "faulted", "{run}");
+        let fault = run["stop"]["fault"].as_str().unwrap();
+        assert!(fault.contains("the run store failed") && fault.contains("full"), "{fault}");
+        let pos = |base: &str| json(&call("GET", &format!("{base}/api/v1/rig"), Some(VIEWER), None).1)["sample"]["axes"][1]["position_m"].as_f64().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        let p1 = pos(&base);
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        assert!((pos(&base) - p1).abs() < 2e-6, "motion after the store failed");
+        // What was committed before the disk filled is still readable.
+        let (s, csv_text) = call("GET", &format!("{base}/api/v1/runs/{id}/samples"), Some(VIEWER), None);
+        assert_eq!(s, 200);
+        assert_eq!(csv_text.lines().count() as u64 - 1, run["sample_count"].as_u64().unwrap());
+    })
+    .await
+    .unwrap();
+    d.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn shutdown_closes_the_running_run_as_aborted() {
     let cfg = common::config("runs-shutdown");
     let dir = cfg.data_dir.clone();
