@@ -12,3 +12,4 @@ pub mod metrics;
 pub mod openapi;
 pub mod store;
 pub mod stream;
+pub mod web;

@@ -73,7 +73,8 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         let daemon = biax::daemon::start(config, rig, backend).await?;
         let addr = daemon.local_addr;
         eprintln!("biax: serving the {backend:?} rig on http://{addr}/  (API: http://{addr}/api/v1/rig)");
-        if let Some((name, _)) = &daemon.generated_token {
+        if let Some((name, token)) = &daemon.generated_token {
+            eprintln!("biax: dashboard: http://{addr}/?token={token}");
             eprintln!(
                 "biax: no tokens configured; the admin token `{name}` is in {}/admin.token",
                 data_dir.display()

@@ -20,7 +20,7 @@ use crate::control::Request;
 #[utoipa::path(get, path = "/api/v1/rig", tag = "rig", responses((status = 200, description = "Rig summary with provenance and the live sample", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn get_rig(
     State(state): State<AppState>,
-    Viewer(_): Viewer,
+    Viewer(caller): Viewer,
 ) -> Result<Response, ApiError> {
     let snap = state.control.snapshot.borrow().clone();
     let Some(sample) = snap.sample.clone() else {
@@ -64,6 +64,7 @@ pub async fn get_rig(
         .collect();
     Ok(Json(json!({
         "name": d.rig.name,
+        "you": { "name": caller.name, "role": caller.role },
         "backend": state.backend,
         "control_rate_hz": state.ctx.control_rate_hz,
         "geometry": {

@@ -234,6 +234,31 @@ async fn the_openapi_description_covers_every_route() {
 }
 
 #[tokio::test]
+async fn the_dashboard_and_its_chart_library_are_served_by_the_daemon() {
+    let d = common::start("api-web").await;
+    for (path, ctype, needle) in [
+        ("/", "text/html", "E-STOP"),
+        ("/app.js", "javascript", "EventSource"),
+        ("/style.css", "text/css", "estop"),
+        ("/vendor/uPlot.iife.min.js", "javascript", "uPlot"),
+        ("/vendor/uPlot.min.css", "text/css", "uplot"),
+    ] {
+        let resp = app(d.state.clone())
+            .oneshot(Request::get(path).body(Body::empty()).unwrap())
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), StatusCode::OK, "{path}");
+        let ct = resp.headers()["content-type"].to_str().unwrap().to_string();
+        assert!(ct.contains(ctype), "{path}: {ct}");
+        let body = axum::body::to_bytes(resp.into_body(), 1 << 22)
+            .await
+            .unwrap();
+        assert!(String::from_utf8_lossy(&body).contains(needle), "{path}");
+    }
+    d.shutdown().await.unwrap();
+}
+
+#[tokio::test]
 async fn health_and_metrics_are_open() {
     let d = common::start("api-metrics").await;
     let (s, v) = send(&d.state, "GET", "/healthz", None, "").await;

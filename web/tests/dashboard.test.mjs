@@ -1,0 +1,199 @@
+// The dashboard in a real browser (Debian's chromium, driven by playwright-core) against a
+// real daemon on the simulated rig. Screenshots of each view go to target/dashboard/.
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn } from 'node:child_process';
+import { mkdtempSync, writeFileSync, mkdirSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join, resolve } from 'node:path';
+import { chromium } from 'playwright-core';
+
+const ROOT = resolve(import.meta.dirname, '..', '..');
+const BIN = process.env.BIAX_BIN || join(ROOT, 'target', 'debug', 'biax');
+const SHOTS = join(ROOT, 'target', 'dashboard');
+const OPERATOR = 'dash-operator-token-0000001';
+const VIEWER = 'dash-viewer-token-00000001';
+let daemon, base, browser;
+
+const SHORT = {
+  metadata: { name: 'dashboard test', tags: ['dashboard'] },
+  specimen: {
+    powder: 'carbonyl iron powder, median 1.94 µm', mass_kg: 1.35, particle_density_kg_per_m3: 7800, median_diameter_m: 1.94e-6,
+    preparation: { sieving: { mesh_m: 0.0005, method: 'by hand' }, precompaction_z: { kind: 'none' }, grease: true, membranes: true },
+  },
+  steps: [
+    { label: 'approach', approach: { plates: ['x_minus', 'x_plus'], speed_m_per_s: 0.002, contact_force_n: 2.0 } },
+    { label: 'compact', sample_rate_hz: 50, compact: { axis: 'x', drive: { mode: 'velocity', speed_m_per_s: 0.004 } }, until: { time_s: 2.0 } },
+    { label: 'open', move: { positions_m: { x_minus: -0.065, x_plus: 0.065 }, speed_m_per_s: 0.002 } },
+  ],
+};
+
+async function apiCall(method, path, token, body) {
+  const r = await fetch(base + path, {
+    method,
+    headers: { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' },
+    body: body === undefined ? undefined : JSON.stringify(body),
+  });
+  return { status: r.status, body: await r.json().catch(() => null) };
+}
+
+async function waitFor(fn, timeoutMs, what) {
+  const t0 = Date.now();
+  for (;;) {
+    const v = await fn();
+    if (v) return v;
+    if (Date.now() - t0 > timeoutMs) throw new Error(`timed out waiting for ${what}`);
+    await new Promise((r) => setTimeout(r, 100));
+  }
+}
+
+async function waitRunEnd(id) {
+  return waitFor(async () => {
+    const r = await apiCall('GET', `/api/v1/runs/${id}`, VIEWER);
+    return ['done', 'aborted', 'faulted'].includes(r.body.state) ? r.body : null;
+  }, 60000, `run ${id} to end`);
+}
+
+async function openPage(token) {
+  const page = await browser.newPage({ viewport: { width: 1366, height: 900 } });
+  const errors = [];
+  page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
+  page.on('pageerror', (e) => errors.push(String(e)));
+  await page.goto(`${base}/?token=${token}`);
+  await page.waitForFunction(() => window.biax && window.biax.state.last !== null, null, { timeout: 15000 });
+  return { page, errors };
+}
+
+before(async () => {
+  mkdirSync(SHOTS, { recursive: true });
+  const dir = mkdtempSync(join(tmpdir(), 'biax-dash-'));
+  const cfg = join(dir, 'biax.toml');
+  writeFileSync(cfg, `listen = "127.0.0.1:0"\ndata_dir = "${join(dir, 'data')}"\n` +
+    `[[tokens]]\nname = "olga"\ntoken = "${OPERATOR}"\nrole = "operator"\n` +
+    `[[tokens]]\nname = "vera"\ntoken = "${VIEWER}"\nrole = "viewer"\n`);
+  daemon = spawn(BIN, ['serve', '--config', cfg], { stdio: ['ignore', 'ignore', 'pipe'], env: { ...process.env, RUST_LOG: 'warn' } });
+  base = await new Promise((res, rej) => {
+    let buf = '';
+    daemon.stderr.on('data', (d) => {
+      buf += d;
+      const m = buf.match(/on http:\/\/([0-9.:]+)\//);
+      if (m) res(`http://${m[1]}`);
+    });
+    daemon.on('exit', (c) => rej(new Error(`daemon exited ${c}: ${buf}`)));
+    setTimeout(() => rej(new Error(`daemon did not start: ${buf}`)), 30000);
+  });
+  browser = await chromium.launch({
+    executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
+    args: ['--no-sandbox', '--disable-gpu', '--disable-background-networking', '--disable-component-update', '--no-first-run', '--disable-sync', '--disable-quic'],
+  });
+});
+
+after(async () => {
+  if (browser) await browser.close();
+  if (daemon) daemon.kill('SIGTERM');
+});
+
+test('the live view loads with no console errors and its numbers change', async () => {
+  const { page, errors } = await openPage(OPERATOR);
+  const seq1 = await page.textContent('#seq');
+  await page.waitForFunction((s) => document.querySelector('#seq').textContent !== s, seq1, { timeout: 5000 });
+  assert.match(await page.textContent('#lx'), /^1[23]\d\.\d\d$/);
+  assert.equal(await page.isVisible('#estop'), true);
+  await page.screenshot({ path: join(SHOTS, 'live.png'), fullPage: true });
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test('a compaction started from the form grows the charts; pause, resume and abort show', async () => {
+  const { page, errors } = await openPage(OPERATOR);
+  await page.click('[data-view=control]');
+  await page.click('#take');
+  await page.waitForFunction(() => document.querySelector('#holder').textContent.startsWith('olga'), null, { timeout: 5000 });
+  const long = structuredClone(SHORT);
+  long.steps[1].until.time_s = 30;
+  await page.click('#view-control details summary');
+  await page.fill('#protojson', JSON.stringify(long));
+  await page.dispatchEvent('#protojson', 'change');
+  // The generated form shows the required specimen fields.
+  assert.equal(await page.inputValue('[data-path="specimen.mass_kg"]'), '1.35');
+  await page.click('#dryrun');
+  await page.waitForFunction(() => document.querySelector('#protoresult').textContent.includes('predicted duration'), null, { timeout: 20000 })
+    .catch(async (e) => { throw new Error(`dry run: ${await page.textContent('#protoresult')} (${e.message})`); });
+  await page.screenshot({ path: join(SHOTS, 'control.png'), fullPage: true });
+  await page.click('#start');
+  await page.waitForFunction(() => document.querySelector('#protoresult').textContent.includes('created'), null, { timeout: 5000 });
+  await page.click('[data-view=live]');
+  const n0 = await page.evaluate(() => window.biax.state.live.sxe.length);
+  await page.waitForFunction((n) => window.biax.state.live.sxe.length > n + 10, n0, { timeout: 20000 });
+  await page.waitForFunction(() => document.querySelector('#runstate').textContent.includes('running'), null, { timeout: 10000 });
+  await page.screenshot({ path: join(SHOTS, 'live-running.png'), fullPage: true });
+  await page.click('[data-view=control]');
+  await page.click('#pause');
+  await page.waitForFunction(() => document.querySelector('#runstate').textContent.includes('paused'), null, { timeout: 5000 });
+  await page.click('#resume');
+  await page.waitForFunction(() => document.querySelector('#runstate').textContent.includes('running'), null, { timeout: 5000 });
+  await page.click('#abort');
+  await page.waitForFunction(() => /aborted|no run/.test(document.querySelector('#runstate').textContent), null, { timeout: 10000 });
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test('e-stop by button and by the Escape key stops the rig', async () => {
+  const { page } = await openPage(OPERATOR);
+  await page.click('#estop');
+  await waitFor(async () => (await apiCall('GET', '/api/v1/rig', VIEWER)).body.estopped, 5000, 'e-stop by button');
+  await page.waitForFunction(() => document.querySelector('#supervisor').textContent.includes('E-STOPPED'), null, { timeout: 5000 });
+  await page.screenshot({ path: join(SHOTS, 'estopped.png') });
+  await apiCall('POST', '/api/v1/rig/control', OPERATOR);
+  assert.equal((await apiCall('POST', '/api/v1/rig/reset', OPERATOR)).status, 200);
+  await waitFor(async () => !(await apiCall('GET', '/api/v1/rig', VIEWER)).body.estopped, 5000, 'reset');
+  await page.keyboard.press('Escape');
+  await waitFor(async () => (await apiCall('GET', '/api/v1/rig', VIEWER)).body.estopped, 5000, 'e-stop by Escape');
+  assert.equal((await apiCall('POST', '/api/v1/rig/reset', OPERATOR)).status, 200);
+  await page.close();
+});
+
+test('a viewer sees everything but cannot start a run', async () => {
+  const { page, errors } = await openPage(VIEWER);
+  await page.click('[data-view=control]');
+  assert.equal(await page.isDisabled('#start'), true);
+  assert.match(await page.getAttribute('#start', 'title'), /viewer/);
+  assert.equal(await page.isDisabled('#estop'), false, 'anyone may press the e-stop');
+  assert.equal(await page.isDisabled('#validate'), false);
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test('completed runs are listed, download as CSV, and compare as two series', async () => {
+  await apiCall('POST', '/api/v1/rig/control', OPERATOR);
+  const ids = [];
+  for (let i = 0; i < 2; i++) {
+    const r = await apiCall('POST', '/api/v1/runs', OPERATOR, SHORT);
+    assert.equal(r.status, 201, JSON.stringify(r.body));
+    ids.push(r.body.id);
+  }
+  for (const id of ids) assert.equal((await waitRunEnd(id)).state, 'done');
+  const { page, errors } = await openPage(VIEWER);
+  await page.click('[data-view=runs]');
+  await page.waitForSelector(`tr[data-id="${ids[1]}"]`, { timeout: 5000 });
+  await page.click(`tr[data-id="${ids[0]}"] td:nth-child(3)`);
+  await page.waitForFunction(() => !document.querySelector('#rundetail').hidden && window.biax.state.charts.run, null, { timeout: 10000 });
+  const [download] = await Promise.all([page.waitForEvent('download'), page.click('#dlcsv')]);
+  const path = join(SHOTS, 'run.csv');
+  await download.saveAs(path);
+  const { readFileSync } = await import('node:fs');
+  const lines = readFileSync(path, 'utf8').trim().split('\n');
+  const header = lines[0].split(',');
+  assert.ok(header.includes('void_ratio') && header.includes('stress_x_pa'), header.join(','));
+  const rec = (await apiCall('GET', `/api/v1/runs/${ids[0]}`, VIEWER)).body;
+  assert.equal(lines.length - 1, rec.sample_count);
+  await page.check(`input[data-id="${ids[0]}"]`);
+  await page.check(`input[data-id="${ids[1]}"]`);
+  await page.check('#align');
+  await page.click('#compare');
+  await page.waitForFunction(() => window.biax.state.charts.cmp && window.biax.state.charts.cmp.series.length === 3, null, { timeout: 10000 });
+  assert.match(await page.textContent('#cmpnote'), /aligned/);
+  await page.screenshot({ path: join(SHOTS, 'runs-compare.png'), fullPage: true });
+  assert.deepEqual(errors, []);
+  await page.close();
+});
