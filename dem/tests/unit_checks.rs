@@ -186,6 +186,11 @@ fn s4_static_column_carries_sigma_l() {
             SolverParams {
                 time_step: 5e-3,
                 max_iterations: 1000,
+                sweep_order: order,
+                convergence: biax_dem::Convergence {
+                    velocity_norm: norm,
+                    ..Default::default()
+                },
                 ..Default::default()
             },
         )

@@ -138,17 +138,37 @@ test('a compaction started from the form grows the charts; pause, resume and abo
   await page.close();
 });
 
+async function xPlus() {
+  return (await apiCall('GET', '/api/v1/rig', VIEWER)).body.sample.axes[1].position_m;
+}
+
+async function assertStill() {
+  await new Promise((r) => setTimeout(r, 300));
+  const a = await xPlus();
+  await new Promise((r) => setTimeout(r, 500));
+  assert.ok(Math.abs((await xPlus()) - a) < 2e-6, 'a plate still moves after the e-stop');
+}
+
 test('e-stop by button and by the Escape key stops the rig', async () => {
   const { page } = await openPage(OPERATOR);
+  await apiCall('POST', '/api/v1/rig/control', OPERATOR);
+  const jog = { plate: 'x_plus', velocity_m_per_s: -0.001, duration_s: 5 };
+  assert.equal((await apiCall('POST', '/api/v1/rig/jog', OPERATOR, jog)).status, 200);
+  await new Promise((r) => setTimeout(r, 300));
   await page.click('#estop');
   await waitFor(async () => (await apiCall('GET', '/api/v1/rig', VIEWER)).body.estopped, 5000, 'e-stop by button');
+  await assertStill();
   await page.waitForFunction(() => document.querySelector('#supervisor').textContent.includes('E-STOPPED'), null, { timeout: 5000 });
   await page.screenshot({ path: join(SHOTS, 'estopped.png') });
   await apiCall('POST', '/api/v1/rig/control', OPERATOR);
   assert.equal((await apiCall('POST', '/api/v1/rig/reset', OPERATOR)).status, 200);
   await waitFor(async () => !(await apiCall('GET', '/api/v1/rig', VIEWER)).body.estopped, 5000, 'reset');
+  jog.velocity_m_per_s = -0.001; // inward again: outward would leave the travel (422)
+  assert.equal((await apiCall('POST', '/api/v1/rig/jog', OPERATOR, jog)).status, 200);
+  await new Promise((r) => setTimeout(r, 300));
   await page.keyboard.press('Escape');
   await waitFor(async () => (await apiCall('GET', '/api/v1/rig', VIEWER)).body.estopped, 5000, 'e-stop by Escape');
+  await assertStill();
   assert.equal((await apiCall('POST', '/api/v1/rig/reset', OPERATOR)).status, 200);
   await page.close();
 });
