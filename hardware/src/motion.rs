@@ -277,6 +277,47 @@ pub fn plan_velocity(
     b.finish(start_s, p0_m, v0_m_per_s)
 }
 
+/// The trajectory an axis command produces from a plate's state (`stop_accel_m_per_s2` is the
+/// deceleration of a `Stop`): the one mapping shared by the limit checker, the simulator and the
+/// executor's progress watch. The command's numbers are not checked here ([`crate::limits`]
+/// does that).
+pub fn plan_command(
+    start_s: f64,
+    p0_m: f64,
+    v0_m_per_s: f64,
+    command: &crate::types::AxisCommand,
+    stop_accel_m_per_s2: f64,
+) -> Trajectory {
+    use crate::types::AxisCommand;
+    match *command {
+        AxisCommand::MoveTo {
+            position_m,
+            velocity_m_per_s,
+            acceleration_m_per_s2,
+        } => plan_move(
+            start_s,
+            p0_m,
+            v0_m_per_s,
+            position_m,
+            velocity_m_per_s,
+            acceleration_m_per_s2,
+        ),
+        AxisCommand::Velocity {
+            velocity_m_per_s,
+            duration_s,
+            acceleration_m_per_s2,
+        } => plan_velocity(
+            start_s,
+            p0_m,
+            v0_m_per_s,
+            velocity_m_per_s,
+            duration_s,
+            acceleration_m_per_s2,
+        ),
+        AxisCommand::Stop => plan_stop(start_s, p0_m, v0_m_per_s, stop_accel_m_per_s2),
+    }
+}
+
 /// Minimum and maximum of `sign_a·a(t) + sign_b·b(t)` over the union of both trajectories'
 /// durations, from `now_s` on: exact, because the combination is quadratic between the merged
 /// breakpoints, so its extremes lie at a breakpoint or at a vertex.

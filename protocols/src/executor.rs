@@ -575,33 +575,7 @@ impl Executor {
             let i = c.plate.index();
             let (p, v) = (o.pos[i], o.vel[i]);
             let a_max = self.rig.limits.plates[i].max_acceleration_m_per_s2;
-            self.watch.traj[i] = Some(match c.command {
-                AxisCommand::MoveTo {
-                    position_m,
-                    velocity_m_per_s,
-                    acceleration_m_per_s2,
-                } => motion::plan_move(
-                    o.t,
-                    p,
-                    v,
-                    position_m,
-                    velocity_m_per_s,
-                    acceleration_m_per_s2,
-                ),
-                AxisCommand::Velocity {
-                    velocity_m_per_s,
-                    duration_s,
-                    acceleration_m_per_s2,
-                } => motion::plan_velocity(
-                    o.t,
-                    p,
-                    v,
-                    velocity_m_per_s,
-                    duration_s,
-                    acceleration_m_per_s2,
-                ),
-                AxisCommand::Stop => motion::plan_stop(o.t, p, v, a_max),
-            });
+            self.watch.traj[i] = Some(motion::plan_command(o.t, p, v, &c.command, a_max));
         }
     }
 

@@ -1,10 +1,7 @@
 //! Access control on every state-changing route, for every role: e-stop for anyone; moving
 //! needs an operator holding control; deleting needs an admin. Plus the control lease.
 
-use axum::body::Body;
-use axum::http::{Request, StatusCode};
-use biax::api::app;
-use tower::ServiceExt;
+use axum::http::StatusCode;
 
 use crate::common::{self, ADMIN, OPERATOR, OPERATOR2, VIEWER};
 
@@ -15,22 +12,7 @@ async fn status(
     token: Option<&str>,
     body: &str,
 ) -> (StatusCode, String) {
-    let mut req = Request::builder()
-        .method(method)
-        .uri(uri)
-        .header("content-type", "application/json");
-    if let Some(t) = token {
-        req = req.header("authorization", format!("Bearer {t}"));
-    }
-    let resp = app(state.clone())
-        .oneshot(req.body(Body::from(body.to_string())).unwrap())
-        .await
-        .unwrap();
-    let s = resp.status();
-    let b = axum::body::to_bytes(resp.into_body(), 1 << 24)
-        .await
-        .unwrap();
-    (s, String::from_utf8_lossy(&b).to_string())
+    common::oneshot(state, method, uri, token, body).await
 }
 
 #[derive(Clone, Copy, PartialEq)]

@@ -154,3 +154,30 @@ pub fn wait_for_run(base: &str, id: i64, timeout_s: f64) -> serde_json::Value {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
 }
+
+/// A request through the router with `oneshot` (no TCP): (status, body text).
+pub async fn oneshot(
+    state: &biax::api::AppState,
+    method: &str,
+    uri: &str,
+    token: Option<&str>,
+    body: &str,
+) -> (axum::http::StatusCode, String) {
+    use tower::ServiceExt;
+    let mut req = axum::http::Request::builder()
+        .method(method)
+        .uri(uri)
+        .header("content-type", "application/json");
+    if let Some(t) = token {
+        req = req.header("authorization", format!("Bearer {t}"));
+    }
+    let resp = biax::api::app(state.clone())
+        .oneshot(req.body(axum::body::Body::from(body.to_string())).unwrap())
+        .await
+        .unwrap();
+    let status = resp.status();
+    let bytes = axum::body::to_bytes(resp.into_body(), 1 << 24)
+        .await
+        .unwrap();
+    (status, String::from_utf8_lossy(&bytes).to_string())
+}

@@ -205,33 +205,8 @@ impl Axis for SimAxis {
             return Ok(());
         }
         let lim = *w.limits.plate(self.plate);
-        w.trajectories[i] = match command {
-            AxisCommand::MoveTo {
-                position_m,
-                velocity_m_per_s,
-                acceleration_m_per_s2,
-            } => motion::plan_move(
-                now,
-                p,
-                v,
-                position_m,
-                velocity_m_per_s,
-                acceleration_m_per_s2,
-            ),
-            AxisCommand::Velocity {
-                velocity_m_per_s,
-                duration_s,
-                acceleration_m_per_s2,
-            } => motion::plan_velocity(
-                now,
-                p,
-                v,
-                velocity_m_per_s,
-                duration_s,
-                acceleration_m_per_s2,
-            ),
-            AxisCommand::Stop => motion::plan_stop(now, p, v, lim.max_acceleration_m_per_s2),
-        };
+        w.trajectories[i] =
+            motion::plan_command(now, p, v, &command, lim.max_acceleration_m_per_s2);
         Ok(())
     }
 
