@@ -16,6 +16,7 @@ pub mod description;
 pub mod error;
 pub mod geometry;
 pub mod limits;
+pub mod modbus;
 pub mod motion;
 pub mod sim;
 pub mod supervisor;
