@@ -39,9 +39,11 @@ async fn a_slow_client_gets_dropped_counts_and_slows_nobody() {
         }
         let ticks = snap.borrow().ticks - ticks0;
         let elapsed = t0.elapsed().as_secs_f64();
-        // The loop kept its rate (500 Hz) and the fast client got ~50 Hz.
-        assert!(ticks as f64 > 0.8 * 500.0 * elapsed, "loop slowed: {ticks} ticks in {elapsed} s");
-        assert!(fast_samples as f64 > 0.7 * 50.0 * 3.0, "fast client starved: {fast_samples}");
+        // The loop was not held up by the slow client (it would stop dead if a send waited on
+        // it), and the fast client kept receiving. Loose bounds: this checks blocking, not speed
+        // (the benchmark measures speed), on a machine that may be busy with other tests.
+        assert!(ticks as f64 > 0.5 * 500.0 * elapsed, "loop held up: {ticks} ticks in {elapsed} s");
+        assert!(fast_samples as f64 > 0.5 * 50.0 * 3.0, "fast client starved: {fast_samples}");
         // Now the slow client reads: it must find a `dropped` message with a count.
         slow.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
         let mut buf = Vec::new();
