@@ -151,6 +151,7 @@ function onSample(msg) {
   $('#e').textContent = d.void_ratio == null ? '—' : d.void_ratio.toFixed(4);
   $('#lx').textContent = (d.lx_m * 1e3).toFixed(2);
   $('#ly').textContent = (d.ly_m * 1e3).toFixed(2);
+  $('#lzbig').textContent = (d.lz_m * 1e3).toFixed(1);
   $('#vol').textContent = (d.volume_m3 * 1e6).toFixed(1);
   drawBox(s);
   if (!S.frozen) drawCharts();
@@ -180,12 +181,59 @@ function drawBox(s) {
 }
 
 // ---------- Charts ----------
+// Wheel zooms the x axis around the cursor; shift-drag (or a middle-button drag) pans it.
+// Works on linear and log axes (it zooms in the axis' own space). Double-click resets (uPlot).
+// A chart the operator has zoomed or panned keeps its x range while live data flows in
+// (`u.keepX`), until a double-click resets it.
+function wheelPanPlugin() {
+  return {
+    hooks: {
+      setSelect: (u) => { if (u.select.width > 0) u.keepX = true; },
+      ready: (u) => {
+        u.over.addEventListener('dblclick', () => { u.keepX = false; });
+        const over = u.over;
+        const log = u.scales.x.distr === 3;
+        const fwd = (v) => (log ? Math.log10(v) : v);
+        const back = (v) => (log ? 10 ** v : v);
+        over.addEventListener('wheel', (e) => {
+          e.preventDefault();
+          const { min, max } = u.scales.x;
+          if (min == null || max == null) return;
+          const at = fwd(u.posToVal(e.offsetX, 'x'));
+          const k = e.deltaY < 0 ? 0.8 : 1.25;
+          const lo = at - (at - fwd(min)) * k;
+          const hi = at + (fwd(max) - at) * k;
+          u.keepX = true;
+          u.setScale('x', { min: back(lo), max: back(hi) });
+        }, { passive: false });
+        over.addEventListener('mousedown', (e) => {
+          if (!(e.shiftKey || e.button === 1)) return;
+          e.preventDefault();
+          e.stopPropagation();
+          const x0 = e.clientX;
+          const { min, max } = u.scales.x;
+          const span = fwd(max) - fwd(min);
+          u.keepX = true;
+          const move = (m) => {
+            const d = ((m.clientX - x0) / over.clientWidth) * span;
+            u.setScale('x', { min: back(fwd(min) - d), max: back(fwd(max) - d) });
+          };
+          const up = () => { window.removeEventListener('mousemove', move); window.removeEventListener('mouseup', up); };
+          window.addEventListener('mousemove', move);
+          window.addEventListener('mouseup', up);
+        }, true);
+      },
+    },
+  };
+}
+
 function chartOpts(el, title, series, xlog = false, points = false) {
   const width = Math.max(300, el.clientWidth || 420);
   return {
     width,
     height: 240,
     title: '',
+    plugins: [wheelPanPlugin()],
     scales: { x: xlog ? { time: false, distr: 3, log: 10 } : { time: false } },
     axes: [{ label: title[0] }, { label: title[1] }],
     series: [{}, ...series.map((name, i) => ({
@@ -229,9 +277,10 @@ function drawCharts() {
   const L = S.live;
   const t0 = L.t.length ? L.t[0] : 0;
   const t = L.t.map((x) => x - t0);
-  S.charts.stress.setData([t, L.sx, L.sy, L.sz]);
-  S.charts.pos.setData([t, ...L.p]);
-  S.charts.evs.setData(sortedPairs(L.sxe, L.e));
+  const set = (c, data) => c.setData(data, !c.keepX);
+  set(S.charts.stress, [t, L.sx, L.sy, L.sz]);
+  set(S.charts.pos, [t, ...L.p]);
+  set(S.charts.evs, sortedPairs(L.sxe, L.e));
 }
 
 // ---------- Polling the rig summary (supervisor, control holder, run) ----------

@@ -217,3 +217,30 @@ test('completed runs are listed, download as CSV, and compare as two series', as
   assert.deepEqual(errors, []);
   await page.close();
 });
+
+test('the charts zoom with the wheel and pan with shift-drag', async () => {
+  const { page, errors } = await openPage(VIEWER);
+  await page.waitForFunction(() => window.biax.state.live.t.length > 20, null, { timeout: 10000 });
+  await page.click('#freeze');
+  const box = await page.locator('#c-stress .u-over').boundingBox();
+  const span = () => page.evaluate(() => { const s = window.biax.state.charts.stress.scales.x; return [s.min, s.max]; });
+  const [a0, b0] = await span();
+  await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+  await page.mouse.wheel(0, -300);
+  const [a1, b1] = await span();
+  assert.ok(b1 - a1 < b0 - a0, `wheel did not zoom: ${b0 - a0} → ${b1 - a1}`);
+  await page.keyboard.down('Shift');
+  await page.mouse.down();
+  await page.mouse.move(box.x + box.width / 2 + 100, box.y + box.height / 2);
+  await page.mouse.up();
+  await page.keyboard.up('Shift');
+  const [a2, b2] = await span();
+  assert.ok(a2 < a1 && Math.abs((b2 - a2) - (b1 - a1)) < 1e-6 * (b1 - a1 + 1), `shift-drag did not pan: ${a1}..${b1} → ${a2}..${b2}`);
+  // Live data keeps flowing without undoing the operator's view.
+  await page.click('#freeze');
+  await page.waitForTimeout(500);
+  const [a3, b3] = await span();
+  assert.ok(Math.abs(a3 - a2) < 1e-9 && Math.abs(b3 - b2) < 1e-9, 'live updates reset the zoom');
+  assert.deepEqual(errors, []);
+  await page.close();
+});
