@@ -216,8 +216,10 @@ pub fn geometric_coordination(world: &World, tolerance: f64, y0: f64, y1: f64) -
     if m == 0 { 0.0 } else { s as f64 / m as f64 }
 }
 
-/// Contact stress tensor `σ_ab = (1/A) Σ f_a l_b` (force per length in 2D; compression > 0)
-/// from the disc–disc forces of the last step, over the box area `L · H`.
+/// Contact stress tensor `σ_ab = (1/A) Σ f_a l_b` (force per length in 2D; compression > 0) of
+/// the last step over the box area `L · H`: disc–disc contacts with their branch vectors, plus
+/// disc–wall contacts with the vector from the disc centre to the contact point. In a static
+/// packing under a piston σ, `σ_yy = σ` (the virial theorem).
 pub fn stress_tensor(world: &World) -> Result<[[f64; 2]; 2]> {
     let width = world
         .box_width()
@@ -237,6 +239,15 @@ pub fn stress_tensor(world: &World) -> Result<[[f64; 2]; 2]> {
         for a in 0..2 {
             for b in 0..2 {
                 s[a][b] += f[a] * c.branch[b];
+            }
+        }
+    }
+    let d = &world.discs;
+    for c in world.wall_contact_forces() {
+        let l = [c.point[0] - d.x[c.disc], c.point[1] - d.y[c.disc]];
+        for a in 0..2 {
+            for b in 0..2 {
+                s[a][b] += c.force[a] * l[b];
             }
         }
     }

@@ -236,5 +236,15 @@ fn ramp_and_independent_sweeps_and_the_svg() {
     assert!(
         (f - 14.0).abs() < 1e-3 * 14.0,
         "floor force {f} vs σ L = 14"
+    ); // The contact stress tensor of the static packing: σ_yy = σ, symmetric.
+    let st = biax_dem::measure::stress_tensor(&w).unwrap();
+    println!("stress tensor {st:?}");
+    assert!(
+        (st[1][1] - 1.0).abs() < 0.01,
+        "σ_yy = {} vs σ = 1",
+        st[1][1]
     );
+    assert!((st[0][1] - st[1][0]).abs() < 0.01, "asymmetric {st:?}");
+    let cs = biax_dem::measure::contact_stats(&w);
+    assert!(cs.coordination > 2.5 && cs.coordination < 4.5, "{cs:?}");
 }
