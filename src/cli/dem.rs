@@ -33,6 +33,22 @@ pub enum DemCommand {
     Sweep(SweepArgs),
     /// The standard benchmark: 10⁴ discs compacted at x = 1, on one thread and on all threads.
     Bench(BenchArgs),
+    /// Continue a saved world (from `compact --world-out` or a previous resume) bit-identically.
+    Resume(ResumeArgs),
+}
+
+/// Parameters of a resumed run.
+#[derive(Debug, Args)]
+pub struct ResumeArgs {
+    /// Saved world (JSON).
+    #[arg(long)]
+    world: PathBuf,
+    /// Steps to run.
+    #[arg(long, default_value_t = 1000)]
+    steps: u64,
+    /// Where to write the world afterwards (JSON).
+    #[arg(long, default_value = "world.json")]
+    out: PathBuf,
 }
 
 /// Parameters of the deposit generator.
@@ -380,6 +396,25 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
             }
         }
         DemCommand::Sweep(a) => sweep(a)?,
+        DemCommand::Resume(a) => {
+            let text = std::fs::read_to_string(&a.world)
+                .with_context(|| format!("reading the world {}", a.world.display()))?;
+            let mut world = biax_dem::World::from_json(&text)
+                .with_context(|| format!("parsing {}", a.world.display()))?;
+            for _ in 0..a.steps {
+                world.step()?;
+            }
+            let t = world.totals();
+            println!(
+                "{} steps to t = {:.6}, {} sweeps, state hash {}",
+                t.steps,
+                world.time,
+                t.iterations,
+                world.state_hash()
+            );
+            std::fs::write(&a.out, world.to_json()?)
+                .with_context(|| format!("writing {}", a.out.display()))?;
+        }
         DemCommand::Bench(a) => {
             let mut problem = BenchProblem::default();
             problem.deposit.count = a.count;
