@@ -25,6 +25,8 @@ enum Command {
     /// Rig description files.
     #[command(subcommand)]
     Rig(biax::cli::rig::RigCommand),
+    /// Serve the simulated plate drives over Modbus TCP.
+    SimDevices(biax::cli::sim_devices::SimDevicesArgs),
     /// Export a stored run's samples (CSV or JSON).
     Export(biax::cli::export::ExportArgs),
     /// Test protocols: check, dry-run, schema.
@@ -48,6 +50,7 @@ fn main() -> ExitCode {
         Command::Rig(command) => return ExitCode::from(biax::cli::rig::run(command) as u8),
         Command::Dem(command) => biax::cli::dem::run(command),
         Command::Export(args) => biax::cli::export::run(args),
+        Command::SimDevices(args) => biax::cli::sim_devices::run(args),
         Command::Protocol(command) => match biax::cli::protocol::run(command) {
             Ok(code) => return ExitCode::from(code as u8),
             Err(e) => Err(e),

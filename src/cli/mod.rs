@@ -5,3 +5,4 @@ pub mod export;
 pub mod protocol;
 pub mod rig;
 pub mod serve;
+pub mod sim_devices;

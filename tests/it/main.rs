@@ -6,5 +6,6 @@ mod api;
 mod auth;
 mod cli;
 mod crash;
+mod modbus;
 mod runs;
 mod stream;

@@ -2,3 +2,4 @@
 //! drivers and the simulated devices follow.
 
 pub mod map;
+pub mod sim_device;

@@ -1,0 +1,314 @@
+//! Simulated drives behind a real Modbus TCP server (tokio-modbus): four plate drives (unit ids
+//! 1–4 in [`PlateId::ALL`] order) laid out by a [`DriveMap`], each following the same
+//! trapezoidal motion model as the kinematic simulator, so real drivers and independent Modbus
+//! tools (mbpoll, pymodbus) can talk to a rig that is not there.
+//!
+//! Behaviour of a drive: setpoint registers (target, profile velocity and acceleration, the
+//! control word) are stored as written; a rising `start_move` bit starts a move to the target
+//! (or, with `velocity_mode`, a run at the signed profile velocity to the end of the travel);
+//! `stop` decelerates; `enable` must be set for motion; `fault_reset` clears a fault. Readback
+//! registers (status word, actual position and velocity, fault code) are computed at read time.
+//! An unmapped address is an `IllegalDataAddress` exception, a setpoint the drive cannot take
+//! (zero speed, beyond its limits) is `IllegalDataValue`, writing a read-only register is
+//! `IllegalFunction`.
+
+use std::collections::BTreeMap;
+use std::future;
+use std::sync::{Arc, Mutex};
+
+use tokio_modbus::prelude::{ExceptionCode, Request, Response, SlaveRequest};
+
+use crate::clock::Clock;
+use crate::limits::PlateLimits;
+use crate::modbus::map::{DriveMap, Table, decode, encode};
+use crate::motion::{self, Trajectory};
+use crate::types::PlateId;
+
+/// One simulated drive.
+#[derive(Debug)]
+pub struct SimDrive {
+    map: DriveMap,
+    limits: PlateLimits,
+    clock: Clock,
+    traj: Trajectory,
+    /// Holding registers as written (setpoints and the control word).
+    holding: BTreeMap<u16, u16>,
+    fault_code: Option<u16>,
+    last_control: u16,
+}
+
+impl SimDrive {
+    /// A drive at rest at `position_m`.
+    pub fn new(map: DriveMap, limits: PlateLimits, clock: Clock, position_m: f64) -> Self {
+        let now = clock.now_s();
+        SimDrive {
+            map,
+            limits,
+            clock,
+            traj: Trajectory::at_rest(now, position_m),
+            holding: BTreeMap::new(),
+            fault_code: None,
+            last_control: 0,
+        }
+    }
+
+    /// Make the drive report a fault (fault injection); it stops.
+    pub fn inject_fault(&mut self, code: u16) {
+        let now = self.clock.now_s();
+        let (p, _) = self.traj.state_at(now);
+        self.traj = Trajectory::at_rest(now, p);
+        self.fault_code = Some(code);
+    }
+
+    /// True position now (m).
+    pub fn position_m(&self) -> f64 {
+        self.traj.state_at(self.clock.now_s()).0
+    }
+
+    fn bit(&self, section: &str, name: &str) -> u16 {
+        let bits = if section == "control" {
+            &self.map.control_bits
+        } else {
+            &self.map.status_bits
+        };
+        bits.get(name).map_or(0, |b| 1u16 << b)
+    }
+
+    fn setpoint(&self, role: &str) -> f64 {
+        let Some(reg) = self.map.register(role) else {
+            return 0.0;
+        };
+        let words: Vec<u16> = (0..reg.value_type.width())
+            .map(|k| self.holding.get(&(reg.address + k)).copied().unwrap_or(0))
+            .collect();
+        decode(reg, self.map.drive.word_order, &words).unwrap_or(0.0)
+    }
+
+    /// The value of one register address in a table now, or `None` if unmapped.
+    fn word(&self, table: Table, address: u16) -> Option<u16> {
+        let now = self.clock.now_s();
+        let (p, v) = self.traj.state_at(now);
+        for (role, reg) in &self.map.registers {
+            if reg.table != table
+                || address < reg.address
+                || address >= reg.address + reg.value_type.width()
+            {
+                continue;
+            }
+            let k = (address - reg.address) as usize;
+            let live = |value: f64| {
+                encode(reg, self.map.drive.word_order, value)
+                    .ok()
+                    .map(|w| w[k])
+            };
+            return match role.as_str() {
+                "actual_position" => live(p),
+                "actual_velocity" => live(v),
+                "fault_code" => Some(self.fault_code.unwrap_or(0)),
+                "status_word" => {
+                    let mut s = 0;
+                    let enabled = self.last_control & self.bit("control", "enable") != 0;
+                    if enabled && self.fault_code.is_none() {
+                        s |= self.bit("status", "ready");
+                    }
+                    if self.traj.is_moving_at(now) {
+                        s |= self.bit("status", "moving");
+                    } else if (p - self.setpoint("target_position")).abs() < 1e-6 {
+                        s |= self.bit("status", "target_reached");
+                    }
+                    if self.fault_code.is_some() {
+                        s |= self.bit("status", "fault");
+                    }
+                    Some(s)
+                }
+                _ => Some(self.holding.get(&address).copied().unwrap_or(0)),
+            };
+        }
+        None
+    }
+
+    /// Read `quantity` registers from `address`.
+    pub fn read(
+        &self,
+        table: Table,
+        address: u16,
+        quantity: u16,
+    ) -> Result<Vec<u16>, ExceptionCode> {
+        if quantity == 0 || quantity > 125 {
+            return Err(ExceptionCode::IllegalDataValue);
+        }
+        (0..quantity)
+            .map(|k| {
+                address
+                    .checked_add(k)
+                    .and_then(|a| self.word(table, a))
+                    .ok_or(ExceptionCode::IllegalDataAddress)
+            })
+            .collect()
+    }
+
+    /// Write holding registers from `address`.
+    pub fn write(&mut self, address: u16, words: &[u16]) -> Result<(), ExceptionCode> {
+        const WRITABLE: [&str; 4] = [
+            "control_word",
+            "target_position",
+            "profile_velocity",
+            "profile_acceleration",
+        ];
+        for (k, w) in words.iter().enumerate() {
+            let a = address
+                .checked_add(k as u16)
+                .ok_or(ExceptionCode::IllegalDataAddress)?;
+            let role = self
+                .map
+                .registers
+                .iter()
+                .find(|(_, r)| {
+                    r.table == Table::Holding
+                        && a >= r.address
+                        && a < r.address + r.value_type.width()
+                })
+                .map(|(n, _)| n.clone())
+                .ok_or(ExceptionCode::IllegalDataAddress)?;
+            if !WRITABLE.contains(&role.as_str()) {
+                return Err(ExceptionCode::IllegalFunction);
+            }
+            self.holding.insert(a, *w);
+        }
+        if let Some(cw) = self.map.register("control_word").map(|r| r.address)
+            && address <= cw
+            && (cw as usize) < address as usize + words.len()
+        {
+            let control = self.holding.get(&cw).copied().unwrap_or(0);
+            self.on_control(control)?;
+        }
+        Ok(())
+    }
+
+    fn on_control(&mut self, control: u16) -> Result<(), ExceptionCode> {
+        let rising = control & !self.last_control;
+        self.last_control = control;
+        let now = self.clock.now_s();
+        let (p, v) = self.traj.state_at(now);
+        if rising & self.bit("control", "fault_reset") != 0 {
+            self.fault_code = None;
+        }
+        let enabled = control & self.bit("control", "enable") != 0;
+        if control & self.bit("control", "stop") != 0 || !enabled {
+            self.traj = motion::plan_stop(now, p, v, self.limits.max_acceleration_m_per_s2);
+            return Ok(());
+        }
+        if rising & self.bit("control", "start_move") == 0 || self.fault_code.is_some() {
+            return Ok(());
+        }
+        let speed = self.setpoint("profile_velocity");
+        let accel = self.setpoint("profile_acceleration");
+        let ok = |x: f64, max: f64| x.is_finite() && x.abs() > 0.0 && x.abs() <= max * (1.0 + 1e-9);
+        if !ok(speed, self.limits.max_speed_m_per_s)
+            || !ok(accel, self.limits.max_acceleration_m_per_s2)
+            || accel < 0.0
+        {
+            return Err(ExceptionCode::IllegalDataValue);
+        }
+        if control & self.bit("control", "velocity_mode") != 0 {
+            // Run at the signed speed until the end of the travel (the drive's own limit).
+            let end = if speed > 0.0 {
+                self.limits.travel_max_m
+            } else {
+                self.limits.travel_min_m
+            };
+            self.traj = motion::plan_move(now, p, v, end, speed.abs(), accel);
+        } else {
+            let target = self.setpoint("target_position");
+            if target < self.limits.travel_min_m || target > self.limits.travel_max_m {
+                return Err(ExceptionCode::IllegalDataValue);
+            }
+            self.traj = motion::plan_move(now, p, v, target, speed.abs(), accel);
+        }
+        Ok(())
+    }
+}
+
+/// The four drives, shared with the server.
+#[derive(Debug, Clone)]
+pub struct SimDevices {
+    /// In [`PlateId::ALL`] order; unit id = index + 1.
+    pub drives: Arc<[Mutex<SimDrive>; 4]>,
+}
+
+impl SimDevices {
+    /// Four drives with one map, at the given positions, with per-plate limits.
+    pub fn new(
+        map: &DriveMap,
+        limits: [PlateLimits; 4],
+        clock: &Clock,
+        positions_m: [f64; 4],
+    ) -> Self {
+        SimDevices {
+            drives: Arc::new(std::array::from_fn(|i| {
+                Mutex::new(SimDrive::new(
+                    map.clone(),
+                    limits[i],
+                    clock.clone(),
+                    positions_m[i],
+                ))
+            })),
+        }
+    }
+
+    /// The drive of a plate.
+    pub fn drive(&self, plate: PlateId) -> std::sync::MutexGuard<'_, SimDrive> {
+        self.drives[plate.index()]
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn handle(&self, req: SlaveRequest<'static>) -> Result<Response, ExceptionCode> {
+        let unit = req.slave as usize;
+        if !(1..=4).contains(&unit) {
+            return Err(ExceptionCode::GatewayTargetDevice);
+        }
+        let mut d = self.drives[unit - 1]
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        match req.request {
+            Request::ReadHoldingRegisters(a, q) => d
+                .read(Table::Holding, a, q)
+                .map(Response::ReadHoldingRegisters),
+            Request::ReadInputRegisters(a, q) => {
+                d.read(Table::Input, a, q).map(Response::ReadInputRegisters)
+            }
+            Request::WriteSingleRegister(a, w) => d
+                .write(a, &[w])
+                .map(|()| Response::WriteSingleRegister(a, w)),
+            Request::WriteMultipleRegisters(a, ws) => d
+                .write(a, &ws)
+                .map(|()| Response::WriteMultipleRegisters(a, ws.len() as u16)),
+            _ => Err(ExceptionCode::IllegalFunction),
+        }
+    }
+}
+
+impl tokio_modbus::server::Service for SimDevices {
+    type Request = SlaveRequest<'static>;
+    type Response = Response;
+    type Exception = ExceptionCode;
+    type Future = future::Ready<Result<Response, ExceptionCode>>;
+
+    fn call(&self, req: Self::Request) -> Self::Future {
+        future::ready(self.handle(req))
+    }
+}
+
+/// Serve the devices on a TCP listener until the future is dropped.
+pub async fn serve_tcp(
+    listener: tokio::net::TcpListener,
+    devices: SimDevices,
+) -> std::io::Result<()> {
+    use tokio_modbus::server::tcp::{Server, accept_tcp_connection};
+    let server = Server::new(listener);
+    let new_service = |_addr| Ok(Some(devices.clone()));
+    let on_connected =
+        |stream, addr| async move { accept_tcp_connection(stream, addr, new_service) };
+    server.serve(&on_connected, |_err| {}).await
+}
