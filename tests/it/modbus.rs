@@ -66,7 +66,7 @@ fn write(port: u16, reference: &str, kind: &str, values: &[&str]) -> String {
     text
 }
 
-/// The value mbpoll printed for a reference, e.g. `[3]: 	650000`.
+/// The value mbpoll printed for a reference, e.g. `[3]: 650000` (a tab after the colon).
 fn value(text: &str, reference: u32) -> i64 {
     let tag = format!("[{reference}]:");
     let line = text
