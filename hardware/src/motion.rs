@@ -155,6 +155,16 @@ struct Builder {
 }
 
 impl Builder {
+    /// A trajectory under construction, starting (relative time 0) at this state.
+    fn new(p0_m: f64, v0_m_per_s: f64) -> Self {
+        Builder {
+            t_s: 0.0,
+            p_m: p0_m,
+            v_m_per_s: v0_m_per_s,
+            segments: Vec::new(),
+        }
+    }
+
     fn push(&mut self, duration_s: f64, a_m_per_s2: f64) {
         if duration_s.is_nan() || duration_s <= 0.0 {
             return;
@@ -200,12 +210,7 @@ impl Builder {
 
 /// The trajectory that stops a plate moving at `v0` from `p0` with deceleration `a`.
 pub fn plan_stop(start_s: f64, p0_m: f64, v0_m_per_s: f64, a_m_per_s2: f64) -> Trajectory {
-    let mut b = Builder {
-        t_s: 0.0,
-        p_m: p0_m,
-        v_m_per_s: v0_m_per_s,
-        segments: Vec::new(),
-    };
+    let mut b = Builder::new(p0_m, v0_m_per_s);
     b.ramp_to(0.0, a_m_per_s2);
     b.finish(start_s, p0_m, v0_m_per_s)
 }
@@ -221,12 +226,7 @@ pub fn plan_move(
     v_max: f64,
     a: f64,
 ) -> Trajectory {
-    let mut b = Builder {
-        t_s: 0.0,
-        p_m: p0_m,
-        v_m_per_s: v0_m_per_s,
-        segments: Vec::new(),
-    };
+    let mut b = Builder::new(p0_m, v0_m_per_s);
     let d = target_m - b.p_m;
     let dir = if d >= 0.0 { 1.0 } else { -1.0 };
     let v_along = b.v_m_per_s * dir;
@@ -264,12 +264,7 @@ pub fn plan_velocity(
     duration_s: f64,
     a: f64,
 ) -> Trajectory {
-    let mut b = Builder {
-        t_s: 0.0,
-        p_m: p0_m,
-        v_m_per_s: v0_m_per_s,
-        segments: Vec::new(),
-    };
+    let mut b = Builder::new(p0_m, v0_m_per_s);
     b.ramp_to(v_m_per_s, a);
     let hold = duration_s - b.t_s;
     b.push(hold, 0.0);
