@@ -276,7 +276,7 @@ pub fn spawn<R: Rig + 'static>(
                         let _ = reply.send(Ok(()));
                         return;
                     }
-                    handle_request(req, &mut rig, &mut queue, &mut active, &mut publish).await;
+                    handle_request(req, &mut rig, &mut queue, &mut active, &mut publish, &store).await;
                     continue;
                 }
                 _ = tokio::time::sleep_until(tokio::time::Instant::from_std(next_tick.checked_sub(TIMER_GRAIN).unwrap_or(next_tick))) => {
@@ -626,6 +626,7 @@ async fn handle_request<R: Rig>(
     queue: &mut VecDeque<(RunId, Box<Plan>)>,
     active: &mut Option<ActiveRun>,
     publish: &mut impl FnMut(StreamBody),
+    store: &Store,
 ) {
     let rig_err = |e: biax_hardware::Error| ControlError::Rig(e.message().to_string());
     match req {
@@ -651,6 +652,21 @@ async fn handle_request<R: Rig>(
                     if let Some(pos) = queue.iter().position(|(q, _)| *q == id) {
                         if action == RunAction::Abort {
                             queue.remove(pos);
+                            // The run never started: close its document in the store, off the loop.
+                            let st = store.clone();
+                            let reason = format!("removed from the queue by {who}");
+                            tokio::task::spawn_blocking(move || {
+                                if let Err(e) = st.stop_run(
+                                    id,
+                                    &RunStop {
+                                        state: RunState::Aborted,
+                                        reason,
+                                        fault: None,
+                                    },
+                                ) {
+                                    error!(message = "Closing a dequeued run failed.", run = id.0, error = %e);
+                                }
+                            });
                             publish(StreamBody::Event(
                                 "run",
                                 Arc::new(

@@ -112,6 +112,45 @@ async fn a_protocol_runs_to_done_is_stored_and_exports_as_csv_and_json() {
         // The queued run followed.
         let run2 = wait_for_run(&base, id2, 60.0);
         assert_eq!(run2["state"], "done");
+        // A run aborted while still queued is closed in the store, never started.
+        let (_, b) = call(
+            "POST",
+            &format!("{base}/api/v1/runs"),
+            Some(OPERATOR),
+            Some(&common::short_protocol(30.0)),
+        );
+        let id3 = json(&b)["id"].as_i64().unwrap();
+        let (_, b) = call(
+            "POST",
+            &format!("{base}/api/v1/runs"),
+            Some(OPERATOR),
+            Some(&common::short_protocol(0.5)),
+        );
+        let id4 = json(&b)["id"].as_i64().unwrap();
+        let (s, b) = call(
+            "POST",
+            &format!("{base}/api/v1/runs/{id4}/abort"),
+            Some(OPERATOR),
+            None,
+        );
+        assert_eq!(s, 200, "{b}");
+        let run4 = wait_for_run(&base, id4, 10.0);
+        assert_eq!(run4["state"], "aborted");
+        assert_eq!(run4["sample_count"], 0);
+        assert!(
+            run4["stop"]["reason"]
+                .as_str()
+                .unwrap()
+                .contains("removed from the queue by olga"),
+            "{run4}"
+        );
+        call(
+            "POST",
+            &format!("{base}/api/v1/runs/{id3}/abort"),
+            Some(OPERATOR),
+            None,
+        );
+        assert_eq!(wait_for_run(&base, id3, 10.0)["state"], "aborted");
         // Lists and filters.
         let (_, l) = call(
             "GET",
@@ -120,7 +159,7 @@ async fn a_protocol_runs_to_done_is_stored_and_exports_as_csv_and_json() {
             None,
         );
         let l = json(&l);
-        assert_eq!(l["total"], 2);
+        assert_eq!(l["total"], 2, "{l}");
         assert_eq!(l["items"].as_array().unwrap().len(), 1);
         assert_eq!(l["next_offset"], 1);
         // Soft delete (admin), audited, hidden from lists.
