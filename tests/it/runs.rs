@@ -112,12 +112,16 @@ async fn a_protocol_runs_to_done_is_stored_and_exports_as_csv_and_json() {
         // The queued run followed.
         let run2 = wait_for_run(&base, id2, 60.0);
         assert_eq!(run2["state"], "done");
-        // A run aborted while still queued is closed in the store, never started.
+        // A run aborted while still queued is closed in the store, never started. The run
+        // ahead of it only holds (a long compaction could end on a limit before the abort).
+        let holding =
+            common::short_protocol(0.1).replace("\"duration_s\":0.3", "\"duration_s\":60.0");
+        assert!(holding.contains("60.0"));
         let (_, b) = call(
             "POST",
             &format!("{base}/api/v1/runs"),
             Some(OPERATOR),
-            Some(&common::short_protocol(30.0)),
+            Some(&holding),
         );
         let id3 = json(&b)["id"].as_i64().unwrap();
         let (_, b) = call(
