@@ -226,6 +226,9 @@ pub fn spawn<R: Rig + 'static>(
             oneshot::Receiver<crate::store::Result<RunWriter>>,
         )> = None;
         let mut active: Option<ActiveRun> = None;
+        // An operator's pause or abort that arrived while the run's writer was being started:
+        // applied as soon as the executor exists.
+        let mut pending: Option<(RunId, RunAction, String)> = None;
         let mut finishing: Vec<tokio::task::JoinHandle<()>> = Vec::new();
         let mut ticks = 0u64;
         let mut last_error: Option<String> = None;
@@ -276,7 +279,8 @@ pub fn spawn<R: Rig + 'static>(
                         let _ = reply.send(Ok(()));
                         return;
                     }
-                    handle_request(req, &mut rig, &mut queue, &mut active, &mut publish, &store).await;
+                    let starting_id = starting.as_ref().map(|s| s.0);
+                    handle_request(req, &mut rig, &mut queue, &mut active, &mut publish, &store, (starting_id, &mut pending)).await;
                     continue;
                 }
                 _ = tokio::time::sleep_until(tokio::time::Instant::from_std(next_tick.checked_sub(TIMER_GRAIN).unwrap_or(next_tick))) => {
@@ -476,6 +480,15 @@ pub fn spawn<R: Rig + 'static>(
                                             ExecutorConfig::default(),
                                         );
                                         exec.start();
+                                        if let Some((_, action, who)) =
+                                            pending.take().filter(|p| p.0 == id)
+                                        {
+                                            match action {
+                                                RunAction::Pause => exec.pause(),
+                                                RunAction::Resume => exec.resume(),
+                                                RunAction::Abort => exec.abort(format!("by {who}")),
+                                            }
+                                        }
                                         info!(message = "Run started.", run = id.0);
                                         publish(StreamBody::Event(
                                             "run",
@@ -627,6 +640,7 @@ async fn handle_request<R: Rig>(
     active: &mut Option<ActiveRun>,
     publish: &mut impl FnMut(StreamBody),
     store: &Store,
+    (starting_id, pending): (Option<RunId>, &mut Option<(RunId, RunAction, String)>),
 ) {
     let rig_err = |e: biax_hardware::Error| ControlError::Rig(e.message().to_string());
     match req {
@@ -646,6 +660,10 @@ async fn handle_request<R: Rig>(
                         RunAction::Resume => run.exec.resume(),
                         RunAction::Abort => run.exec.abort(format!("by {who}")),
                     }
+                    Ok(())
+                }
+                _ if starting_id == Some(id) => {
+                    *pending = Some((id, action, who));
                     Ok(())
                 }
                 _ => {

@@ -148,12 +148,13 @@ async fn a_protocol_runs_to_done_is_stored_and_exports_as_csv_and_json() {
                 .contains("removed from the queue by olga"),
             "{run4}"
         );
-        call(
+        let (s, b) = call(
             "POST",
             &format!("{base}/api/v1/runs/{id3}/abort"),
             Some(OPERATOR),
             None,
         );
+        assert_eq!(s, 200, "{b}");
         assert_eq!(wait_for_run(&base, id3, 10.0)["state"], "aborted");
         // Lists and filters.
         let (_, l) = call(
