@@ -58,6 +58,15 @@ impl Latency {
     }
 }
 
+/// One latency histogram as a Prometheus summary: quantiles and a count.
+fn summary(name: &str, help: &str, latency: &Latency, quantiles: &[f64]) -> String {
+    let mut out = format!("# HELP {name} {help}\n# TYPE {name} summary\n");
+    for q in quantiles {
+        out += &format!("{name}{{quantile=\"{q}\"}} {}\n", latency.quantile_s(*q));
+    }
+    out + &format!("{name}_count {}\n", latency.count())
+}
+
 /// What the daemon counts.
 #[derive(Debug, Default)]
 pub struct Metrics {
@@ -99,24 +108,17 @@ impl Metrics {
             "counter",
             self.ticks.load(Ordering::Relaxed) as f64,
         );
-        out += "# HELP biax_loop_lag_seconds How late control ticks start.\n# TYPE biax_loop_lag_seconds summary\n";
-        for q in [0.5, 0.99, 0.999] {
-            out += &format!(
-                "biax_loop_lag_seconds{{quantile=\"{q}\"}} {}\n",
-                self.loop_lag.quantile_s(q)
-            );
-        }
-        out += &format!("biax_loop_lag_seconds_count {}\n", self.loop_lag.count());
-        out += "# HELP biax_estop_latency_seconds From e-stop request to stop commanded.\n# TYPE biax_estop_latency_seconds summary\n";
-        for q in [0.5, 0.99] {
-            out += &format!(
-                "biax_estop_latency_seconds{{quantile=\"{q}\"}} {}\n",
-                self.estop_latency.quantile_s(q)
-            );
-        }
-        out += &format!(
-            "biax_estop_latency_seconds_count {}\n",
-            self.estop_latency.count()
+        out += &summary(
+            "biax_loop_lag_seconds",
+            "How late control ticks start.",
+            &self.loop_lag,
+            &[0.5, 0.99, 0.999],
+        );
+        out += &summary(
+            "biax_estop_latency_seconds",
+            "From e-stop request to stop commanded.",
+            &self.estop_latency,
+            &[0.5, 0.99],
         );
         out += &g(
             "biax_samples_stored_total",

@@ -330,13 +330,9 @@ impl ValidRig {
 
     /// Read, parse and validate a file.
     pub fn from_file(path: &Path) -> Result<Self, DescriptionError> {
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| DescriptionError {
-            source_name: name.clone(),
-            problems: vec![Problem {
-                key: "(file)".into(),
-                message: format!("cannot be read: {e}"),
-            }],
+        let (name, text) = read_text(path).map_err(|(source_name, p)| DescriptionError {
+            source_name,
+            problems: vec![p],
         })?;
         Self::from_toml(&text, &name)
     }
@@ -415,6 +411,22 @@ impl ValidRig {
             push(format!("load_cells.{k}.max_moment_nm"), &c.max_moment_nm);
         }
         out
+    }
+}
+
+/// A configuration file's name (for messages) and text, or the problem of reading it: shared
+/// by every kind of TOML file the hardware layer reads.
+pub(crate) fn read_text(path: &Path) -> Result<(String, String), (String, Problem)> {
+    let name = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok((name, text)),
+        Err(e) => Err((
+            name,
+            Problem {
+                key: "(file)".into(),
+                message: format!("cannot be read: {e}"),
+            },
+        )),
     }
 }
 

@@ -162,14 +162,11 @@ impl DriveMap {
 
     /// Read, parse and validate a file.
     pub fn from_file(path: &Path) -> Result<Self, MapError> {
-        let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| MapError {
-            source_name: name.clone(),
-            problems: vec![Problem {
-                key: "(file)".into(),
-                message: format!("cannot be read: {e}"),
-            }],
-        })?;
+        let (name, text) =
+            crate::description::read_text(path).map_err(|(source_name, p)| MapError {
+                source_name,
+                problems: vec![p],
+            })?;
         Self::from_toml(&text, &name)
     }
 
