@@ -162,9 +162,30 @@ impl ControlHandle {
 /// tokio's timer grain: the loop wakes this long before a deadline and sleeps the rest precisely.
 const TIMER_GRAIN: Duration = Duration::from_millis(2);
 
-/// Called when a run starts, with its plan: simulated backends fill the box with the run's
-/// specimen here.
-pub type RunStartHook = Box<dyn FnMut(&Plan) + Send>;
+/// Prepares a run's specimen off the control loop, while its writer starts (simulated backends
+/// fill the box here; the twin builds and precompacts a DEM packing, which takes seconds). An
+/// error faults the run with its message before any motion.
+pub type RunPrepare = Arc<dyn Fn(RunId, &Plan) -> Result<PreparedRun, String> + Send + Sync>;
+
+/// What [`RunPrepare`] made, applied on the loop when the run starts.
+pub struct PreparedRun {
+    /// Fills the box (quick: swaps the prepared specimen in).
+    pub install: Box<dyn FnOnce() + Send>,
+    /// The mass of powder in the box where the backend determines it (the twin's packing),
+    /// instead of the protocol's stated mass.
+    pub mass: Option<SpecimenMass>,
+    /// Events for the run's record: (kind, message, value).
+    pub events: Vec<(String, String, serde_json::Value)>,
+}
+
+impl std::fmt::Debug for PreparedRun {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PreparedRun")
+            .field("mass", &self.mass)
+            .field("events", &self.events)
+            .finish_non_exhaustive()
+    }
+}
 
 struct ActiveRun {
     id: RunId,
@@ -181,7 +202,7 @@ pub fn spawn<R: Rig + 'static>(
     writer_config: WriterConfig,
     store: Store,
     metrics: Arc<Metrics>,
-    mut on_run_start: Option<RunStartHook>,
+    prepare: Option<RunPrepare>,
 ) -> (ControlHandle, std::thread::JoinHandle<()>) {
     let initial = Snapshot {
         sample: None,
@@ -220,11 +241,8 @@ pub fn spawn<R: Rig + 'static>(
             let _ = stream_tx.send(StreamMsg { seq, body });
         };
         let mut queue: VecDeque<(RunId, Box<Plan>)> = VecDeque::new();
-        let mut starting: Option<(
-            RunId,
-            Box<Plan>,
-            oneshot::Receiver<crate::store::Result<RunWriter>>,
-        )> = None;
+        type Started = Result<(RunWriter, Option<PreparedRun>), String>;
+        let mut starting: Option<(RunId, Box<Plan>, oneshot::Receiver<Started>)> = None;
         let mut active: Option<ActiveRun> = None;
         // An operator's pause or abort that arrived while the run's writer was being started:
         // applied as soon as the executor exists.
@@ -464,16 +482,26 @@ pub fn spawn<R: Rig + 'static>(
                         Ok(result) => {
                             if let Some((id, plan, _)) = starting.take() {
                                 match result {
-                                    Ok(writer) => {
+                                    Ok((writer, prepared)) => {
                                         let specimen = &plan.protocol.specimen;
-                                        rig.set_specimen(Some(SpecimenMass {
+                                        let mut mass = SpecimenMass {
                                             mass_kg: specimen.mass_kg,
                                             particle_density_kg_per_m3: specimen
                                                 .particle_density_kg_per_m3,
-                                        }));
-                                        if let Some(hook) = on_run_start.as_mut() {
-                                            hook(&plan);
+                                        };
+                                        if let Some(p) = prepared {
+                                            (p.install)();
+                                            if let Some(m) = p.mass {
+                                                mass = m;
+                                            }
+                                            let t = s_time(&last_sample);
+                                            for (kind, message, value) in p.events {
+                                                let _ = writer.push_event(RunEvent::now(
+                                                    t, &kind, &message, value,
+                                                ));
+                                            }
                                         }
+                                        rig.set_specimen(Some(mass));
                                         let mut exec = Executor::new(
                                             *plan,
                                             ctx.clone(),
@@ -504,8 +532,7 @@ pub fn spawn<R: Rig + 'static>(
                                     Err(e) => {
                                         error!(message = "Starting the run's writer failed.", run = id.0, error = %e);
                                         let st = store.clone();
-                                        let reason =
-                                            format!("the store could not start the run: {e}");
+                                        let reason = e;
                                         publish(StreamBody::Event(
                                             "run",
                                             Arc::new(
@@ -533,8 +560,27 @@ pub fn spawn<R: Rig + 'static>(
                     let (tx, rx) = oneshot::channel();
                     let st = store.clone();
                     let wc = writer_config.clone();
+                    let prep = prepare.clone();
+                    let plan_for_prep = plan.clone();
                     tokio::task::spawn_blocking(move || {
-                        let _ = tx.send(RunWriter::start(&st, id, wc));
+                        let started = RunWriter::start(&st, id, wc)
+                            .map_err(|e| format!("the store could not start the run: {e}"))
+                            .and_then(|mut writer| match prep {
+                                None => Ok((writer, None)),
+                                Some(p) => match p(id, &plan_for_prep) {
+                                    Ok(prepared) => Ok((writer, Some(prepared))),
+                                    Err(e) => {
+                                        let reason = format!("preparing the specimen failed: {e}");
+                                        let _ = writer.finish(RunStop {
+                                            state: RunState::Faulted,
+                                            reason: reason.clone(),
+                                            fault: Some(reason.clone()),
+                                        });
+                                        Err(reason)
+                                    }
+                                },
+                            });
+                        let _ = tx.send(started);
                     });
                     starting = Some((id, plan, rx));
                 }

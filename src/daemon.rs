@@ -97,36 +97,61 @@ pub async fn start(
         generated_token = Some(("local-admin".to_string(), token));
     }
     let mut rig = rig;
+    // The control task and the run records name the backend actually running.
+    rig.description.rig.backend = backend;
     if let Some(rate) = config.control_rate_hz {
         rig.description.control.control_rate_hz = rate;
     }
     let rate = rig.description.control.control_rate_hz;
     let metrics = Arc::new(Metrics::default());
     let supervisor_cfg = rig.description.control.supervisor;
+    let writer_config = crate::store::WriterConfig {
+        test_disk_limit_extra_pages: config.test_store_page_limit,
+        ..crate::store::WriterConfig::default()
+    };
     let (handle, control_task) = match backend {
         Backend::Kinematic => {
             let (sim, sim_handle) = biax_hardware::sim::kinematic_rig(rig.clone(), Clock::real())
                 .context("starting the kinematic simulator")?;
             let base_powder = rig.description.sim.powder.clone();
             // Each run fills the simulated box with its own specimen.
-            let hook: control::RunStartHook = Box::new(move |plan| {
-                sim_handle.refill(biax_protocols::dry_run::sim_powder_for(plan, &base_powder));
+            let prepare: control::RunPrepare = Arc::new(move |_, plan| {
+                let powder = biax_protocols::dry_run::sim_powder_for(plan, &base_powder);
+                let h = sim_handle.clone();
+                Ok(control::PreparedRun {
+                    install: Box::new(move || h.refill(powder)),
+                    mass: None,
+                    events: Vec::new(),
+                })
             });
             control::spawn(
                 SupervisedRig::new(sim, supervisor_cfg),
                 rate,
                 config.stream_capacity,
-                crate::store::WriterConfig {
-                    test_disk_limit_extra_pages: config.test_store_page_limit,
-                    ..crate::store::WriterConfig::default()
-                },
+                writer_config,
                 store.clone(),
                 metrics.clone(),
-                Some(hook),
+                Some(prepare),
             )
         }
-        Backend::Twin | Backend::Real => {
-            anyhow::bail!("backend {backend:?} is not part of this build yet; use --rig kinematic")
+        Backend::Twin => {
+            let (sim, sim_handle) = biax_hardware::sim::twin::twin_rig(rig.clone(), Clock::real())
+                .context("starting the twin")?;
+            let prepare = crate::twin::run_prepare(&rig, sim_handle, config.data_dir.clone());
+            control::spawn(
+                SupervisedRig::new(sim, supervisor_cfg),
+                rate,
+                config.stream_capacity,
+                writer_config,
+                store.clone(),
+                metrics.clone(),
+                Some(prepare),
+            )
+        }
+        Backend::Real => {
+            anyhow::bail!(
+                "backend {backend:?} is not part of this build yet; use --rig kinematic or --rig twin"
+            )
         }
     };
     let ctx = RigContext::from_rig(&rig);

@@ -12,4 +12,5 @@ pub mod metrics;
 pub mod openapi;
 pub mod store;
 pub mod stream;
+pub mod twin;
 pub mod web;

@@ -84,6 +84,9 @@ pub struct RigDescription {
     /// Settings of the simulated backends.
     #[serde(default)]
     pub sim: SimConfig,
+    /// Settings of the DEM-backed twin.
+    #[serde(default)]
+    pub twin: crate::sim::twin::TwinConfig,
 }
 
 /// Identification of the rig.
@@ -736,6 +739,9 @@ fn validate(description: RigDescription, source_name: &str) -> Result<ValidRig, 
             "sim.powder.lateral_stress_ratio".into(),
             "must be at most 1".into(),
         );
+    }
+    for p in description.twin.problems() {
+        bad(p.key, p.message);
     }
 
     if !problems.is_empty() {

@@ -107,7 +107,7 @@ fn compaction_in_x_loads_the_x_cell_and_void_ratio_falls() {
         "{} vs {sigma}",
         d.stress_x_pa
     );
-    assert!((handle.preconsolidation_pa() / sigma - 1.0).abs() < 1e-3);
+    assert!((handle.preconsolidation_pa().unwrap() / sigma - 1.0).abs() < 1e-3);
     // Void ratio falls monotonically while stress rises (beyond noise).
     let loaded: Vec<_> = samples
         .iter()

@@ -16,11 +16,11 @@ use crate::error::{Error, ErrorKind};
 use crate::geometry::BoxGeometry;
 use crate::limits::Limits;
 use crate::motion::{self, Trajectory};
-use crate::sim::powder::AnalyticPowder;
+use crate::sim::specimen::{AnalyticSpecimen, BoxState, SpecimenModel};
 use crate::traits::{Axis, LoadCell, Rig};
 use crate::types::{
-    AxisCommand, AxisState, AxisStatus, BoxAxis, LoadCellId, LoadCellLocation, LoadCellReading,
-    PlateId, SpecimenMass, Wrench5,
+    AxisCommand, AxisState, AxisStatus, LoadCellId, LoadCellLocation, LoadCellReading, PlateId,
+    SpecimenMass, Wrench5,
 };
 
 /// The kinematic simulated rig.
@@ -48,8 +48,7 @@ struct World {
     filled_positions_m: [f64; 4],
     trajectories: [Trajectory; 4],
     enabled: [bool; 4],
-    powder: AnalyticPowder,
-    solid_volume_m3: f64,
+    specimen: Box<dyn SpecimenModel>,
     faults: SimFaults,
     last_raw: [Option<[f64; 5]>; 3],
 }
@@ -61,40 +60,13 @@ impl World {
 
     /// The true wrench on each load cell now.
     fn true_wrenches(&mut self, now_s: f64, locations: &[LoadCellLocation; 3]) -> [Wrench5; 3] {
-        let p = self.true_positions_m(now_s);
-        let g = BoxGeometry::new(p, self.lz_m);
-        let f = &self.filled_positions_m;
-        let strain = |minus: PlateId, plus: PlateId, l: f64| {
-            let l0 = f[plus.index()] - f[minus.index()];
-            if l > 0.0 && l0 > 0.0 {
-                (l0 / l).ln()
-            } else {
-                0.0
-            }
+        let state = BoxState {
+            geometry: BoxGeometry::new(self.true_positions_m(now_s), self.lz_m),
+            filled_positions_m: self.filled_positions_m,
+            locations,
+            time_s: now_s,
         };
-        let ex = strain(PlateId::XMinus, PlateId::XPlus, g.lx_m());
-        let ey = strain(PlateId::YMinus, PlateId::YPlus, g.ly_m());
-        let [sx, sy, sz] = self
-            .powder
-            .stresses_pa(g.volume_m3(), self.solid_volume_m3, ex, ey);
-        let [xc, yc] = g.centre_m();
-        locations.map(|loc| {
-            let (force, offset) = match loc {
-                LoadCellLocation::Bottom => (sz * g.lx_m() * g.ly_m(), [xc, yc]),
-                LoadCellLocation::Plate(pl) => match pl.axis() {
-                    BoxAxis::X => (sx * g.ly_m() * g.lz_m, [yc, 0.0]),
-                    BoxAxis::Y => (sy * g.lx_m() * g.lz_m, [xc, 0.0]),
-                },
-            };
-            // Uniform pressure: the centre of pressure is the centre of the contact area.
-            Wrench5 {
-                normal_force_n: force,
-                shear_force_1_n: 0.0,
-                shear_force_2_n: 0.0,
-                moment_1_nm: force * offset[1],
-                moment_2_nm: -force * offset[0],
-            }
-        })
+        self.specimen.wrenches(&state)
     }
 }
 
@@ -121,18 +93,43 @@ impl SimHandle {
         f(&mut lock(&self.world).faults);
     }
 
-    /// Fill a fresh specimen at the current plate positions.
+    /// Fill a fresh analytic specimen at the current plate positions.
     pub fn refill(&self, powder: crate::description::SimPowder) {
+        self.install(Box::new(AnalyticSpecimen::new(powder)));
+    }
+
+    /// Fill the box with `specimen` at the current plate positions (strains count from here).
+    pub fn install(&self, specimen: Box<dyn SpecimenModel>) {
         let mut w = lock(&self.world);
         let now = w.clock.now_s();
         w.filled_positions_m = w.true_positions_m(now);
-        w.solid_volume_m3 = powder.mass_kg / powder.particle_density_kg_per_m3;
-        w.powder = AnalyticPowder::new(powder);
+        w.specimen = specimen;
+        w.last_raw = [None; 3];
     }
 
-    /// The powder's current preconsolidation pressure (Pa).
-    pub fn preconsolidation_pa(&self) -> f64 {
-        lock(&self.world).powder.preconsolidation_pa()
+    /// Run `f` on the specimen in the box.
+    pub fn with_specimen<T>(&self, f: impl FnOnce(&mut dyn SpecimenModel) -> T) -> T {
+        f(lock(&self.world).specimen.as_mut())
+    }
+
+    /// The analytic powder's current preconsolidation pressure (Pa); `None` when the box holds
+    /// another kind of specimen.
+    pub fn preconsolidation_pa(&self) -> Option<f64> {
+        self.with_specimen(|s| {
+            s.as_any()
+                .downcast_ref::<AnalyticSpecimen>()
+                .map(|a| a.powder.preconsolidation_pa())
+        })
+    }
+
+    /// Plate positions when the specimen was filled in (m).
+    pub fn filled_positions_m(&self) -> [f64; 4] {
+        lock(&self.world).filled_positions_m
+    }
+
+    /// The rig's clock.
+    pub fn clock(&self) -> Clock {
+        lock(&self.world).clock.clone()
     }
 
     /// True plate positions (without readback noise) now (m).
@@ -294,8 +291,30 @@ impl LoadCell for SimLoadCell {
     }
 }
 
-/// Build the kinematic simulated rig from a validated description, on a clock.
+/// Build the kinematic simulated rig from a validated description, on a clock: the box holds
+/// the description's analytic powder.
 pub fn kinematic_rig(rig: ValidRig, clock: Clock) -> Result<(KinematicRig, SimHandle), Error> {
+    let powder = rig.description.sim.powder.clone();
+    let specimen = SpecimenMass {
+        mass_kg: powder.mass_kg,
+        particle_density_kg_per_m3: powder.particle_density_kg_per_m3,
+    };
+    sim_rig(
+        rig,
+        clock,
+        Box::new(AnalyticSpecimen::new(powder)),
+        Some(specimen),
+    )
+}
+
+/// Build a simulated rig (drives, noisy calibrated load cells, fault switches) whose box holds
+/// `specimen`; `mass` is the specimen mass the rig starts with (for void ratios).
+pub fn sim_rig(
+    rig: ValidRig,
+    clock: Clock,
+    specimen: Box<dyn SpecimenModel>,
+    mass: Option<SpecimenMass>,
+) -> Result<(KinematicRig, SimHandle), Error> {
     let sim = rig.description.sim.clone();
     let limits = Limits::from_rig(&rig);
     let home = rig.home_positions_m();
@@ -307,8 +326,7 @@ pub fn kinematic_rig(rig: ValidRig, clock: Clock) -> Result<(KinematicRig, SimHa
         filled_positions_m: home,
         trajectories: std::array::from_fn(|i| Trajectory::at_rest(now, home[i])),
         enabled: [true; 4],
-        solid_volume_m3: sim.powder.mass_kg / sim.powder.particle_density_kg_per_m3,
-        powder: AnalyticPowder::new(sim.powder.clone()),
+        specimen,
         faults: SimFaults::default(),
         last_raw: [None; 3],
     }));
@@ -348,9 +366,6 @@ pub fn kinematic_rig(rig: ValidRig, clock: Clock) -> Result<(KinematicRig, SimHa
         }
     });
     let mut composed = ComposedRig::new(rig, clock, axes, cells)?;
-    composed.set_specimen(Some(SpecimenMass {
-        mass_kg: sim.powder.mass_kg,
-        particle_density_kg_per_m3: sim.powder.particle_density_kg_per_m3,
-    }));
+    composed.set_specimen(mass);
     Ok((composed, SimHandle { world }))
 }

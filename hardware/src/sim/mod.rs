@@ -1,7 +1,10 @@
-//! Simulated rigs: the kinematic simulator (trapezoidal motion, an analytic powder) and, later,
-//! the DEM-backed twin.
+//! Simulated rigs: the drives follow the limit checker's own trajectories, the load cells read
+//! a [`specimen::SpecimenModel`] through the inverse of their calibration. The kinematic
+//! simulator fills the box with an analytic powder; the twin ([`twin`]) with a DEM packing.
 
 pub mod kinematic;
 pub mod powder;
+pub mod specimen;
+pub mod twin;
 
 pub use kinematic::{KinematicRig, SimFaults, SimHandle, kinematic_rig};

@@ -1,0 +1,101 @@
+//! The daemon's side of the twin: a run's specimen history becomes a twin recipe, the slice is
+//! prepared off the control loop, its initial DEM state is saved next to the store (so a twin
+//! run can be reproduced from its record), and the preparation is written to the run's events.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use biax_hardware::SpecimenMass;
+use biax_hardware::ValidRig;
+use biax_hardware::sim::SimHandle;
+use biax_hardware::sim::twin::{TwinPrecompaction, TwinRecipe, prepare_specimen, recipe_at};
+use biax_protocols::plan::Plan;
+use biax_protocols::spec::PrecompactionZ;
+use serde_json::json;
+
+use crate::control::{PreparedRun, RunPrepare};
+
+/// The twin recipe for a plan's specimen, in a box at `positions_m`.
+pub fn recipe_for(rig: &ValidRig, plan: &Plan, positions_m: [f64; 4]) -> TwinRecipe {
+    let sp = &plan.protocol.specimen;
+    let precompaction = match sp.preparation.precompaction_z {
+        PrecompactionZ::None => TwinPrecompaction::None,
+        PrecompactionZ::Stress { stress_pa, .. } => TwinPrecompaction::Stress { stress_pa },
+        PrecompactionZ::Displacement { displacement_m } => {
+            TwinPrecompaction::Displacement { displacement_m }
+        }
+    };
+    recipe_at(
+        rig,
+        positions_m,
+        sp.median_diameter_m,
+        sp.particle_density_kg_per_m3,
+        Some(sp.mass_kg),
+        precompaction,
+    )
+}
+
+/// Where the initial slice of run `id` is saved.
+pub fn slice_path(data_dir: &std::path::Path, id: i64) -> PathBuf {
+    data_dir
+        .join("twin")
+        .join(format!("run-{id}-initial-slice.json"))
+}
+
+/// The run preparation of the twin backend.
+pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunPrepare {
+    let rig = rig.clone();
+    Arc::new(move |id, plan| {
+        let config = rig.description.twin.clone();
+        let recipe = recipe_for(&rig, plan, handle.true_positions_m());
+        let prepared = prepare_specimen(&config, &recipe)?;
+        let path = slice_path(&data_dir, id.0);
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
+        }
+        let record = json!({
+            "recipe": recipe,
+            "twin": config,
+            "report": prepared.specimen.report(),
+            "world": serde_json::from_str::<serde_json::Value>(&prepared.initial_world_json)
+                .map_err(|e| format!("twin slice JSON: {e}"))?,
+        });
+        std::fs::write(&path, record.to_string())
+            .map_err(|e| format!("saving the twin's slice to {}: {e}", path.display()))?;
+        let report = prepared.specimen.report().clone();
+        let mut events = vec![(
+            "twin".to_string(),
+            format!(
+                "twin specimen: {} discs, {}; solid fraction {:.3} (void ratio {:.3}), {:.4} kg in the box; σ0 = {:.4e} Pa (F_C = {:.3e} N, r = {:.3e} m); σy is modelled (plane strain), not simulated; slice saved to {}",
+                report.discs,
+                report.configuration,
+                report.solid_fraction,
+                report.void_ratio,
+                report.mass_kg,
+                report.units.sigma0_pa,
+                report.units.cohesion_force_n,
+                report.units.radius_m,
+                path.display()
+            ),
+            json!({ "report": report, "slice_file": path.display().to_string() }),
+        )];
+        for w in &report.warnings {
+            events.push((
+                "twin_warning".to_string(),
+                w.clone(),
+                serde_json::Value::Null,
+            ));
+        }
+        let mass = SpecimenMass {
+            mass_kg: report.mass_kg,
+            particle_density_kg_per_m3: recipe.particle_density_kg_per_m3,
+        };
+        let h = handle.clone();
+        let specimen = prepared.specimen;
+        Ok(PreparedRun {
+            install: Box::new(move || h.install(Box::new(specimen))),
+            mass: Some(mass),
+            events,
+        })
+    })
+}
