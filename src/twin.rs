@@ -91,7 +91,9 @@ pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunP
             particle_density_kg_per_m3: recipe.particle_density_kg_per_m3,
         };
         let h = handle.clone();
-        let specimen = prepared.specimen;
+        // The daemon runs in real time: the slice gets a thread of its own, so a slow DEM
+        // update never stalls the control loop (the loads lag instead).
+        let specimen = biax_hardware::sim::twin::ThreadedTwin::spawn(prepared.specimen)?;
         Ok(PreparedRun {
             install: Box::new(move || h.install(Box::new(specimen))),
             mass: Some(mass),

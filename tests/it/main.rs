@@ -9,3 +9,4 @@ mod crash;
 mod modbus;
 mod runs;
 mod stream;
+mod twin;

@@ -5,7 +5,8 @@
 //! - [`config`]: the `[twin]` settings of a rig description;
 //! - [`units`]: physical ↔ DEM units (σ0 = F_C / (r · t));
 //! - [`prepare`]: the slice a specimen's preparation history describes;
-//! - [`model`]: the slice following the plates, and the loads the cells read.
+//! - [`model`]: the slice following the plates, and the loads the cells read;
+//! - [`threaded`]: the slice on its own thread, so a real-time control loop never waits for it.
 //!
 //! A run on the twin: the daemon (or the dry run) builds a [`TwinRecipe`] from the protocol's
 //! specimen, calls [`prepare_specimen`] off the control loop (seconds: it may precompact), and
@@ -14,11 +15,13 @@
 pub mod config;
 pub mod model;
 pub mod prepare;
+pub mod threaded;
 pub mod units;
 
 pub use config::{CohesionModel, TwinConfig, TwinConfiguration};
 pub use model::{TwinSpecimen, TwinStats};
 pub use prepare::{PreparationReport, TwinPrecompaction, TwinRecipe};
+pub use threaded::ThreadedTwin;
 pub use units::TwinUnits;
 
 use crate::clock::Clock;

@@ -86,7 +86,7 @@ pub struct TwinStats {
 
 /// Reactions of one wall averaged over an update (DEM units).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct WallMean {
+pub(crate) struct WallMean {
     /// Force on the wall, [x, y].
     force: [f64; 2],
     /// Normal force, positive in compression.
@@ -363,14 +363,50 @@ impl TwinSpecimen {
         Ok(())
     }
 
-    /// The loads on the three cells from the last update, in the box of `state`.
-    fn loads(&self, state: &BoxState<'_>) -> [Wrench5; 3] {
+    /// What the cells need of the last update (cheap to copy: the threaded twin publishes it).
+    pub fn snapshot(&self) -> LoadSnapshot {
+        LoadSnapshot {
+            means: self.means,
+            height: self.height,
+            width: self.world.box_width().unwrap_or(1.0),
+            left_wall: self.world.walls[self.walls[LEFT]].position,
+            top_wall: self.world.walls[self.walls[3]].position,
+            sigma0_pa: self.units.sigma0_pa,
+            plane_strain_ratio: self.config.plane_strain_ratio,
+            failed: self.last_error.is_some(),
+        }
+    }
+}
+
+/// The slice's averaged reactions and extent after an update: all the cells read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadSnapshot {
+    means: [WallMean; 4],
+    height: f64,
+    width: f64,
+    left_wall: f64,
+    top_wall: f64,
+    sigma0_pa: f64,
+    plane_strain_ratio: f64,
+    failed: bool,
+}
+
+impl LoadSnapshot {
+    /// The loads on the three cells, in the box of `state`. A failed DEM reads NaN, which the
+    /// supervisor's force limits turn into a fault naming the cell.
+    pub fn loads(&self, state: &BoxState<'_>) -> [Wrench5; 3] {
+        if self.failed {
+            return [Wrench5 {
+                normal_force_n: f64::NAN,
+                ..Wrench5::default()
+            }; 3];
+        }
         let g = &state.geometry;
         let (lx, ly, lz) = (g.lx_m(), g.ly_m(), g.lz_m);
         let [xc, yc] = g.centre_m();
-        let width = self.world.box_width().unwrap_or(1.0);
+        let width = self.width;
         let h = self.height;
-        let s0 = self.units.sigma0_pa;
+        let s0 = self.sigma0_pa;
         let side = |k: usize| {
             let m = &self.means[k];
             let sigma = m.normal / h * s0;
@@ -379,7 +415,7 @@ impl TwinSpecimen {
             let shear_z = m.force[1] / h * s0 * ly * lz;
             // Centre of pressure height above mid-height, scaled from the slice to Lz.
             let z = if m.centre.is_finite() {
-                (m.centre - self.world.walls[self.walls[3]].position + h) / h * lz - lz / 2.0
+                (m.centre - self.top_wall + h) / h * lz - lz / 2.0
             } else {
                 0.0
             };
@@ -390,8 +426,8 @@ impl TwinSpecimen {
         let (sx_r, ..) = side(RIGHT);
         let bottom = &self.means[BOTTOM];
         let sigma_z = bottom.normal / width * s0;
-        let sigma_y = self.config.plane_strain_ratio * (0.5 * (sx_l + sx_r) + sigma_z);
-        let left_wall = self.world.walls[self.walls[LEFT]].position;
+        let sigma_y = self.plane_strain_ratio * (0.5 * (sx_l + sx_r) + sigma_z);
+        let left_wall = self.left_wall;
         state.locations.map(|loc| match loc {
             LoadCellLocation::Bottom => {
                 let force = sigma_z * lx * ly;
@@ -437,26 +473,35 @@ impl TwinSpecimen {
     }
 }
 
+
+impl TwinSpecimen {
+    /// Whether an update is due at rig time `time_s`.
+    pub fn due(&self, time_s: f64) -> bool {
+        self.last_update_s
+            .is_none_or(|t| time_s - t >= self.config.update_interval_s - 1e-9)
+    }
+
+    /// Update the slice for the box in `state` (a DEM failure is kept in [`Self::last_error`]
+    /// and makes the cells read NaN).
+    pub fn advance(&mut self, state: &BoxState<'_>) {
+        if self.last_error.is_some() {
+            return;
+        }
+        self.last_update_s = Some(state.time_s);
+        self.stats.max_abs_strain_y = self.stats.max_abs_strain_y.max(state.strains()[1].abs());
+        let targets = self.targets(state);
+        if let Err(e) = self.update(targets) {
+            self.last_error = Some(e);
+        }
+    }
+}
+
 impl SpecimenModel for TwinSpecimen {
     fn wrenches(&mut self, state: &BoxState<'_>) -> [Wrench5; 3] {
-        let due = self
-            .last_update_s
-            .is_none_or(|t| state.time_s - t >= self.config.update_interval_s - 1e-9);
-        if due {
-            self.last_update_s = Some(state.time_s);
-            self.stats.max_abs_strain_y = self.stats.max_abs_strain_y.max(state.strains()[1].abs());
-            let targets = self.targets(state);
-            if let Err(e) = self.update(targets) {
-                // A DEM failure must not read as a plausible load: NaN trips the supervisor's
-                // force limits and faults the run with the cell named.
-                self.last_error = Some(e);
-                return [Wrench5 {
-                    normal_force_n: f64::NAN,
-                    ..Wrench5::default()
-                }; 3];
-            }
+        if self.due(state.time_s) {
+            self.advance(state);
         }
-        self.loads(state)
+        self.snapshot().loads(state)
     }
 
     fn specimen_mass(&self) -> Option<SpecimenMass> {
