@@ -8,32 +8,11 @@ use std::sync::Arc;
 use biax_hardware::SpecimenMass;
 use biax_hardware::ValidRig;
 use biax_hardware::sim::SimHandle;
-use biax_hardware::sim::twin::{TwinPrecompaction, TwinRecipe, prepare_specimen, recipe_at};
-use biax_protocols::plan::Plan;
-use biax_protocols::spec::PrecompactionZ;
+use biax_hardware::sim::twin::prepare_specimen;
+use biax_protocols::dry_run::twin_recipe_for;
 use serde_json::json;
 
 use crate::control::{PreparedRun, RunPrepare};
-
-/// The twin recipe for a plan's specimen, in a box at `positions_m`.
-pub fn recipe_for(rig: &ValidRig, plan: &Plan, positions_m: [f64; 4]) -> TwinRecipe {
-    let sp = &plan.protocol.specimen;
-    let precompaction = match sp.preparation.precompaction_z {
-        PrecompactionZ::None => TwinPrecompaction::None,
-        PrecompactionZ::Stress { stress_pa, .. } => TwinPrecompaction::Stress { stress_pa },
-        PrecompactionZ::Displacement { displacement_m } => {
-            TwinPrecompaction::Displacement { displacement_m }
-        }
-    };
-    recipe_at(
-        rig,
-        positions_m,
-        sp.median_diameter_m,
-        sp.particle_density_kg_per_m3,
-        Some(sp.mass_kg),
-        precompaction,
-    )
-}
 
 /// Where the initial slice of run `id` is saved.
 pub fn slice_path(data_dir: &std::path::Path, id: i64) -> PathBuf {
@@ -47,7 +26,7 @@ pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunP
     let rig = rig.clone();
     Arc::new(move |id, plan| {
         let config = rig.description.twin.clone();
-        let recipe = recipe_for(&rig, plan, handle.true_positions_m());
+        let recipe = twin_recipe_for(&rig, plan, handle.true_positions_m());
         let prepared = prepare_specimen(&config, &recipe)?;
         let path = slice_path(&data_dir, id.0);
         if let Some(dir) = path.parent() {

@@ -1,4 +1,4 @@
-//! Dry run: a protocol executed against the kinematic simulator on a stepped clock, through
+//! Dry run: a protocol executed against the kinematic simulator (or the twin) on a stepped clock, through
 //! the safety supervisor, as fast as the CPU allows. It predicts the duration, the peak
 //! stresses, the final void ratio and any limit a step would hit — before anything real moves.
 
@@ -7,6 +7,10 @@ use std::pin::pin;
 use std::task::{Context, Poll, Waker};
 
 use biax_hardware::description::SimPowder;
+use biax_hardware::sim::specimen::SpecimenModel;
+use biax_hardware::sim::twin::{
+    PreparationReport, TwinPrecompaction, TwinRecipe, prepare_specimen, recipe_at, twin_rig,
+};
 use biax_hardware::sim::{SimHandle, kinematic_rig};
 use biax_hardware::supervisor::SupervisedRig;
 use biax_hardware::{Clock, Rig, Sample, SpecimenMass, ValidRig};
@@ -104,6 +108,73 @@ pub fn simulated_rig(
     }));
     let supervised = SupervisedRig::new(sim, rig.description.control.supervisor);
     Ok((supervised, handle, clock))
+}
+
+/// The twin recipe for a plan's specimen, filled into a box at `positions_m`.
+pub fn twin_recipe_for(rig: &ValidRig, plan: &Plan, positions_m: [f64; 4]) -> TwinRecipe {
+    let sp = &plan.protocol.specimen;
+    let precompaction = match sp.preparation.precompaction_z {
+        PrecompactionZ::None => TwinPrecompaction::None,
+        PrecompactionZ::Stress { stress_pa, .. } => TwinPrecompaction::Stress { stress_pa },
+        PrecompactionZ::Displacement { displacement_m } => {
+            TwinPrecompaction::Displacement { displacement_m }
+        }
+    };
+    recipe_at(
+        rig,
+        positions_m,
+        sp.median_diameter_m,
+        sp.particle_density_kg_per_m3,
+        Some(sp.mass_kg),
+        precompaction,
+    )
+}
+
+/// The twin set up for a plan on a stepped clock: the DEM slice prepared from its specimen
+/// (inline, so the run does not depend on thread timing), under the supervisor.
+pub fn simulated_twin(
+    rig: &ValidRig,
+    plan: &Plan,
+) -> Result<
+    (
+        SupervisedRig<biax_hardware::sim::KinematicRig>,
+        SimHandle,
+        Clock,
+        PreparationReport,
+    ),
+    biax_hardware::Error,
+> {
+    let clock = Clock::stepped();
+    let (mut sim, handle) = twin_rig(rig.clone(), clock.clone())?;
+    let recipe = twin_recipe_for(rig, plan, handle.true_positions_m());
+    let prepared = prepare_specimen(&rig.description.twin, &recipe)
+        .map_err(|e| biax_hardware::Error::new(biax_hardware::ErrorKind::Other, e))?;
+    let report = prepared.specimen.report().clone();
+    sim.set_specimen(prepared.specimen.specimen_mass());
+    handle.install(Box::new(prepared.specimen));
+    let supervised = SupervisedRig::new(sim, rig.description.control.supervisor);
+    Ok((supervised, handle, clock, report))
+}
+
+/// A dry run on the twin: like [`dry_run`], with the DEM slice as the specimen.
+pub fn dry_run_twin(
+    rig: &ValidRig,
+    plan: Plan,
+    max_duration_s: f64,
+) -> Result<(DryRunReport, PreparationReport), biax_hardware::Error> {
+    let ctx = RigContext::from_rig(rig);
+    let period = 1.0 / ctx.control_rate_hz;
+    let (mut sim, _handle, clock, prep) = simulated_twin(rig, &plan)?;
+    let mut exec = Executor::new(plan, ctx, ExecutorConfig::default());
+    let report = drive(
+        &mut sim,
+        &mut exec,
+        period,
+        max_duration_s,
+        |dt| clock.advance(dt),
+        |_, _| {},
+    )?;
+    Ok((report, prep))
 }
 
 /// Run the executor against a rig whose clock the caller advances in `advance`, until the run

@@ -34,6 +34,10 @@ pub enum ProtocolCommand {
         /// Print the report as JSON.
         #[arg(long)]
         json: bool,
+        /// Run on the DEM twin instead of the kinematic simulator (slower: the specimen is a
+        /// DEM slice built from the protocol's preparation history).
+        #[arg(long)]
+        twin: bool,
     },
     /// Print the JSON Schema of the protocol language.
     Schema,
@@ -86,6 +90,7 @@ pub fn run(command: ProtocolCommand) -> anyhow::Result<i32> {
             rig_file,
             max_duration_s,
             json,
+            twin,
         } => {
             let (rig, plan) = load(&file, &rig_file)?;
             let plan = match plan {
@@ -95,11 +100,39 @@ pub fn run(command: ProtocolCommand) -> anyhow::Result<i32> {
                     return Ok(1);
                 }
             };
-            let report = dry_run::dry_run(&rig, plan, max_duration_s)?;
-            if json {
-                println!("{}", serde_json::to_string_pretty(&report)?);
+            let (report, prep) = if twin {
+                let (r, p) = dry_run::dry_run_twin(&rig, plan, max_duration_s)?;
+                (r, Some(p))
             } else {
-                print!("{}", text_report(&report));
+                (dry_run::dry_run(&rig, plan, max_duration_s)?, None)
+            };
+            if json {
+                let v = serde_json::json!({ "report": report, "twin_preparation": prep });
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(if twin { &v } else { &v["report"] })?
+                );
+            } else {
+                if let Some(p) = &prep {
+                    println!(
+                        "twin: {} discs, {}; solid fraction {:.3}, σ0 = {:.4e} Pa",
+                        p.discs, p.configuration, p.solid_fraction, p.units.sigma0_pa
+                    );
+                    for w in &p.warnings {
+                        println!("twin: note: {w}");
+                    }
+                }
+                print!(
+                    "{}",
+                    text_report(
+                        &report,
+                        if twin {
+                            "the twin"
+                        } else {
+                            "the kinematic simulator"
+                        }
+                    )
+                );
             }
             Ok(
                 if report.final_state == biax_protocols::executor::ExecState::Done {
@@ -120,14 +153,10 @@ pub fn run(command: ProtocolCommand) -> anyhow::Result<i32> {
 }
 
 /// The human-readable dry-run report.
-pub fn text_report(r: &dry_run::DryRunReport) -> String {
+pub fn text_report(r: &dry_run::DryRunReport, on: &str) -> String {
     use std::fmt::Write;
     let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "dry run on the kinematic simulator: {:?}",
-        r.final_state
-    );
+    let _ = writeln!(out, "dry run on {on}: {:?}", r.final_state);
     if let Some(f) = &r.fault {
         let _ = writeln!(out, "  fault: {f}");
     }

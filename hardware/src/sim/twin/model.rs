@@ -473,7 +473,6 @@ impl LoadSnapshot {
     }
 }
 
-
 impl TwinSpecimen {
     /// Whether an update is due at rig time `time_s`.
     pub fn due(&self, time_s: f64) -> bool {

@@ -1,0 +1,87 @@
+//! Twin throughput (`cargo bench -p biax-protocols --bench twin`): the paper's protocol
+//! (`protocols/examples/uniaxial_x.json`: approach, compaction in x at 0.4 mm/s towards 80 kPa,
+//! hold, unload) on the DEM twin, on the stepped clock as fast as one core allows. Prints
+//! control ticks per second and the ratio of simulated to wall-clock time for 2,000 and 20,000
+//! discs. Goal: the 2,000-disc twin at least as fast as real time (ratio ≥ 1).
+//!
+//! `BIAX_TWIN_BENCH_DISCS=2000,20000` and `BIAX_TWIN_BENCH_MAX_RIG_S=…` change the sizes and
+//! the rig time simulated per size (the 20,000-disc run is capped by default: at a few times
+//! slower than real time the whole protocol would take most of an hour). Without `--bench`
+//! (as `cargo test --all-targets` runs it) a small smoke run checks the bench still works.
+
+use std::time::Instant;
+
+use biax_hardware::ValidRig;
+use biax_hardware::sim::twin::TwinSpecimen;
+use biax_protocols::dry_run::{drive, simulated_twin};
+use biax_protocols::executor::{Executor, ExecutorConfig};
+use biax_protocols::plan::{RigContext, parse_and_validate};
+
+fn main() {
+    let bench = std::env::args().any(|a| a == "--bench");
+    let sizes: Vec<(usize, f64)> = match std::env::var("BIAX_TWIN_BENCH_DISCS") {
+        Ok(v) => {
+            let cap = std::env::var("BIAX_TWIN_BENCH_MAX_RIG_S")
+                .ok()
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(600.0);
+            v.split(',')
+                .filter_map(|s| s.trim().parse().ok())
+                .map(|n| (n, cap))
+                .collect()
+        }
+        Err(_) if bench => vec![(2000, 600.0), (20_000, 20.0)],
+        Err(_) => vec![(300, 2.0)],
+    };
+    let text = include_str!("../examples/uniaxial_x.json");
+    println!(
+        "twin bench: the paper's protocol (uniaxial_x.json), 100 Hz control, stepped clock, one thread"
+    );
+    for (discs, max_rig_s) in sizes {
+        let mut rig = ValidRig::braunschweig();
+        rig.description.twin.disc_count = discs;
+        let ctx = RigContext::from_rig(&rig);
+        let plan = parse_and_validate(text, &ctx).expect("example protocol");
+        let t0 = Instant::now();
+        let (mut sim, handle, clock, prep) = simulated_twin(&rig, &plan).expect("twin");
+        let prep_s = t0.elapsed().as_secs_f64();
+        let mut exec = Executor::new(plan, ctx.clone(), ExecutorConfig::default());
+        let t1 = Instant::now();
+        let report = drive(
+            &mut sim,
+            &mut exec,
+            1.0 / ctx.control_rate_hz,
+            max_rig_s,
+            |dt| clock.advance(dt),
+            |_, _| {},
+        )
+        .expect("drive");
+        let wall_s = t1.elapsed().as_secs_f64();
+        let stats = handle.with_specimen(|s| {
+            s.as_any()
+                .downcast_ref::<TwinSpecimen>()
+                .map(|t| t.stats())
+                .unwrap_or_default()
+        });
+        println!(
+            "discs {:6}: prepared in {prep_s:.2} s; {:.1} s of rig time in {wall_s:.2} s wall: ratio sim/wall {:.2}, {:.0} control ticks/s; DEM {} steps ({:.0}/s), {:.3e} contact updates/s; ended {}{}",
+            prep.discs,
+            report.duration_s,
+            report.duration_s / wall_s,
+            report.ticks as f64 / wall_s,
+            stats.dem_steps,
+            stats.dem_steps as f64 / wall_s,
+            stats.contact_updates as f64 / stats.dem_wall_time_s.max(1e-9),
+            if report.duration_s >= max_rig_s - 0.02 {
+                format!("at the rig-time cap of {max_rig_s} s")
+            } else {
+                format!("{:?}", report.final_state)
+            },
+            report
+                .fault
+                .as_ref()
+                .map(|f| format!(" ({f})"))
+                .unwrap_or_default(),
+        );
+    }
+}
