@@ -2,6 +2,7 @@
 //!
 //! `main.rs` is thin; everything it runs lives here so tests can drive it.
 
+pub mod analysis;
 pub mod api;
 pub mod auth;
 pub mod cli;
