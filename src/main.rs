@@ -29,6 +29,9 @@ enum Command {
     SimDevices(biax::cli::sim_devices::SimDevicesArgs),
     /// Export a stored run's samples (CSV or JSON).
     Export(biax::cli::export::ExportArgs),
+    /// Analyse stored runs as in the paper: void ratio curves, dE/dσ, rescaling, collapse,
+    /// the fit of λ and σ_l, history offsets; a table and figures (SVG, PNG).
+    Analyze(biax::cli::analyze::AnalyzeArgs),
     /// Test protocols: check, dry-run, schema.
     #[command(subcommand)]
     Protocol(biax::cli::protocol::ProtocolCommand),
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
         Command::Rig(command) => return ExitCode::from(biax::cli::rig::run(command) as u8),
         Command::Dem(command) => biax::cli::dem::run(command),
         Command::Export(args) => biax::cli::export::run(args),
+        Command::Analyze(args) => biax::cli::analyze::run(args),
         Command::SimDevices(args) => biax::cli::sim_devices::run(args),
         Command::Protocol(command) => match biax::cli::protocol::run(command) {
             Ok(code) => return ExitCode::from(code as u8),

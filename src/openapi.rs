@@ -20,6 +20,7 @@ use crate::api;
         api::runs::abort, api::runs::samples, api::runs::events, api::runs::delete,
         api::protocols::list, api::protocols::save, api::protocols::validate, api::protocols::dry_run,
         api::protocols::schema,
+        api::analysis::analysis,
         api::stream::stream,
         api::admin::healthz, api::admin::metrics, api::admin::audit, openapi_json,
     ),

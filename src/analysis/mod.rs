@@ -13,12 +13,14 @@
 //! | [`fit`] | the relation's fit (λ, σ_l, a) with confidence intervals |
 //! | [`collapse`] | the collapse score of rescaled derivatives and its threshold |
 //! | [`history`] | the offset in E between preparations and where it becomes constant |
+//! | [`figures`] | the paper's Fig. 4 and Fig. 5 as SVG and PNG |
 //! | [`stats`] | normal and t quantiles, a deterministic normal source |
 //! | [`synthetic`] | curves from a known relation, for tests |
 
 pub mod collapse;
 pub mod curve;
 pub mod error;
+pub mod figures;
 pub mod fit;
 pub mod history;
 pub mod run;

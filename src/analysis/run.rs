@@ -4,7 +4,7 @@
 //! **Loading branch.** A sample belongs to it when (1) it was recorded during a `compact`
 //! step (found from the run's `step_started` events and the protocol it ran; holds, unloads,
 //! approaches, moves and paths are left out), and (2) its stress exceeds every stress the run
-//! reached before it (the virgin-loading envelope: creep at a stress level, relaxation and
+//! reached since its first `compact` step began (the virgin-loading envelope: creep at a stress level, relaxation and
 //! reloading after an unload are left out, since they retrace a denser state at a stress
 //! already seen). A run without step events (imported, synthetic) keeps rule (2) only.
 //! What was left out, and why, is counted in [`Dropped`].
@@ -176,6 +176,7 @@ pub fn curve_from_run(store: &Store, run: RunId, axis: StressAxis) -> Result<Cur
     let mut no_void_ratio = 0u64;
     let mut span_index = 0usize;
     let mut current_loading = !use_steps;
+    let mut loading_began = false;
     store.for_each_sample(run, SampleRange::ALL, 1, |s| {
         while span_index < spans.len() && spans[span_index].start_s <= s.time_s {
             current_loading = spans[span_index].loading;
@@ -184,9 +185,15 @@ pub fn curve_from_run(store: &Store, run: RunId, axis: StressAxis) -> Result<Cur
         let stress = axis.stress_pa(s);
         if !current_loading {
             dropped.outside_loading_steps += 1;
-            max_stress = max_stress.max(stress);
+            // Holds and unloads after loading began count towards the maximum (reloading
+            // below it is not virgin loading); what happened before the first compact step
+            // (approach, moves, a freshly filled box settling) does not.
+            if loading_began {
+                max_stress = max_stress.max(stress);
+            }
             return Ok::<(), AnalysisError>(());
         }
+        loading_began = true;
         if !(stress.is_finite() && stress > 0.0) {
             dropped.non_positive_stress += 1;
             return Ok(());

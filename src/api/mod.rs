@@ -2,6 +2,7 @@
 //! `oneshot` or over real TCP. Handlers live in one module per resource.
 
 pub mod admin;
+pub mod analysis;
 pub mod error;
 pub mod protocols;
 pub mod rig;
@@ -87,6 +88,7 @@ pub fn app(state: AppState) -> Router {
         .route("/protocols/validate", post(protocols::validate))
         .route("/protocols/dry-run", post(protocols::dry_run))
         .route("/protocols/schema", get(protocols::schema))
+        .route("/analysis", get(analysis::analysis))
         .route("/stream", get(stream::stream))
         .route("/audit", get(admin::audit))
         .route("/openapi.json", get(crate::openapi::openapi_json));

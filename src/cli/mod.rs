@@ -1,5 +1,6 @@
 //! Command-line front end: one module per subcommand group.
 
+pub mod analyze;
 pub mod dem;
 pub mod export;
 pub mod protocol;

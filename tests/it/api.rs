@@ -200,6 +200,7 @@ async fn the_openapi_description_covers_every_route() {
         "/api/v1/protocols/validate",
         "/api/v1/protocols/dry-run",
         "/api/v1/protocols/schema",
+        "/api/v1/analysis",
         "/api/v1/stream",
         "/api/v1/audit",
         "/api/v1/openapi.json",

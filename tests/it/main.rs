@@ -2,6 +2,7 @@
 
 mod common;
 
+mod analysis;
 mod api;
 mod auth;
 mod cli;

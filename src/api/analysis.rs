@@ -1,0 +1,148 @@
+//! `GET /analysis?runs=1,2,...`: the paper's evaluation of stored runs (rig or twin) as JSON
+//! — the same numbers `biax analyze` prints (see [`crate::analysis`]).
+
+use axum::Json;
+use axum::extract::{Query, State};
+use axum::http::StatusCode;
+use serde::Deserialize;
+
+use super::AppState;
+use super::error::ApiError;
+use crate::analysis::{
+    AnalysisError, AnalysisOptions, AnalysisReport, GFamily, PressureScale, StressAxis,
+    analyze_runs,
+};
+use crate::auth::Viewer;
+use crate::store::RunId;
+
+/// The most runs one request may compare.
+pub const MAX_RUNS: usize = 12;
+
+/// Query of `GET /analysis`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalysisQuery {
+    /// Comma-separated run ids.
+    pub runs: Option<String>,
+    /// x, y or z.
+    pub axis: Option<String>,
+    /// Kernel half-width (decades).
+    pub bandwidth_decades: Option<f64>,
+    /// inverse, rational or exponential.
+    pub family: Option<String>,
+    /// σ* (Pa) for the abscissa of the collapse.
+    pub characteristic_pressure_pa: Option<f64>,
+    /// Rescale σ by σ0 = F_C/r^(d−1) per curve.
+    pub sigma0: Option<bool>,
+    /// Only σ at or above this enter the collapse score and the fit (Pa).
+    pub min_stress_pa: Option<f64>,
+    /// 2 or 3.
+    pub dimension: Option<u8>,
+    /// F_C (N) for runs whose specimen gives none.
+    pub cohesion_force_n: Option<f64>,
+    /// The collapse threshold (relative spread).
+    pub collapse_threshold: Option<f64>,
+}
+
+/// The run ids of `runs=1,2,3`: positive, distinct, at most [`MAX_RUNS`].
+fn parse_runs(text: Option<&str>) -> Result<Vec<RunId>, ApiError> {
+    let text = text.ok_or_else(|| {
+        ApiError::bad_request("`runs` is required: comma-separated run ids, e.g. runs=3,4")
+            .field("runs")
+    })?;
+    let mut runs = Vec::new();
+    for part in text.split(',') {
+        let part = part.trim();
+        let id = part.parse::<i64>().ok().filter(|v| *v > 0).ok_or_else(|| {
+            ApiError::bad_request(format!(
+                "`{part}` in `runs` is not a run id (a positive integer)"
+            ))
+            .field("runs")
+        })?;
+        if runs.contains(&RunId(id)) {
+            return Err(
+                ApiError::bad_request(format!("run {id} is given twice in `runs`")).field("runs"),
+            );
+        }
+        runs.push(RunId(id));
+    }
+    if runs.len() > MAX_RUNS {
+        return Err(ApiError::bad_request(format!(
+            "{} runs given; at most {MAX_RUNS} can be compared at once",
+            runs.len()
+        ))
+        .field("runs"));
+    }
+    Ok(runs)
+}
+
+/// The options a query asks for; a bad one is a 400 naming it.
+fn options(q: &AnalysisQuery) -> Result<AnalysisOptions, ApiError> {
+    let defaults = AnalysisOptions::default();
+    if q.characteristic_pressure_pa.is_some() && q.sigma0 == Some(true) {
+        return Err(ApiError::bad_request(
+            "give `characteristic_pressure_pa` or `sigma0=true`, not both",
+        )
+        .field("sigma0"));
+    }
+    let pressure_scale = match (q.characteristic_pressure_pa, q.sigma0) {
+        (Some(stress_pa), _) => PressureScale::Fixed { stress_pa },
+        (None, Some(true)) => PressureScale::Sigma0,
+        _ => PressureScale::None,
+    };
+    let options = AnalysisOptions {
+        axis: match &q.axis {
+            Some(a) => a.parse::<StressAxis>().map_err(from_analysis)?,
+            None => defaults.axis,
+        },
+        bandwidth_decades: q.bandwidth_decades.unwrap_or(defaults.bandwidth_decades),
+        family: match &q.family {
+            Some(f) => f.parse::<GFamily>().map_err(from_analysis)?,
+            None => defaults.family,
+        },
+        pressure_scale,
+        min_stress_pa: q.min_stress_pa,
+        dimension: q.dimension.unwrap_or(defaults.dimension),
+        cohesion_force_n: q.cohesion_force_n,
+        collapse_threshold: q.collapse_threshold.unwrap_or(defaults.collapse_threshold),
+        ..defaults
+    };
+    options.validate().map_err(from_analysis)?;
+    Ok(options)
+}
+
+/// 400 for a bad parameter (naming it), 404 for an unknown run, 422 for a run that cannot be
+/// analysed (no mass or density, too few loading points), 503 for a failing store.
+fn from_analysis(e: AnalysisError) -> ApiError {
+    let message = e.to_string();
+    match e {
+        AnalysisError::InvalidParameter { name, .. } => ApiError::bad_request(message).field(name),
+        AnalysisError::Store(store) => ApiError::from(store),
+        AnalysisError::Figure { .. } => ApiError::internal(message),
+        AnalysisError::NoVoidRatio { .. }
+        | AnalysisError::MissingRadius { .. }
+        | AnalysisError::TooFewPoints { .. }
+        | AnalysisError::NonMonotone { .. }
+        | AnalysisError::BadPoint { .. } => {
+            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "not_analysable", message).field("runs")
+        }
+    }
+}
+
+/// `GET /analysis`.
+#[utoipa::path(get, path = "/api/v1/analysis", tag = "analysis", responses((status = 200, description = "The analysis: per run the loading branch (E, porosity against σ), the smoothed E and dE/dσ with standard errors, the rescaled r·(−dE/dσ); the collapse score of the raw and rescaled derivatives; the fit of −dE/dσ = λ/(r σ_l)·g(σ/σ_l) with 95 % intervals; the history offsets", body = Object), (status = 400, description = "Bad query: a malformed or missing `runs`, an unknown parameter, an option out of range (the `field` names it)", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "A run does not exist (the message names it)", body = crate::api::error::ErrorEnvelope), (status = 422, description = "A run cannot be analysed: no specimen mass or particle density, too few loading points (the message names the run)", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("runs" = String, Query, description = "Comma-separated run ids, at most 12, e.g. `3,4`"), ("axis" = Option<String>, Query, description = "The stress axis: x (default), y or z"), ("bandwidth_decades" = Option<f64>, Query, description = "Kernel half-width of the smooth in decades of σ, in (0, 3]; default 0.2"), ("family" = Option<String>, Query, description = "g family of the fit: inverse (default, 1/(1+s)), rational ((1+s)^-a), exponential (e^-s)"), ("characteristic_pressure_pa" = Option<f64>, Query, description = "Rescale σ by this σ* (Pa, > 0) in the collapse"), ("sigma0" = Option<bool>, Query, description = "Rescale σ by σ0 = F_C/r^(d−1) per run (needs the cohesion force)"), ("min_stress_pa" = Option<f64>, Query, description = "Only σ ≥ this (Pa, > 0) enter the collapse score and the fit"), ("dimension" = Option<u8>, Query, description = "d in F_C/(σ r^(d−1)): 2 or 3 (default)"), ("cohesion_force_n" = Option<f64>, Query, description = "F_C (N, > 0) for runs whose specimen gives none"), ("collapse_threshold" = Option<f64>, Query, description = "Relative spread below which curves count as collapsed, in (0, 5); default 0.1")))]
+pub async fn analysis(
+    State(state): State<AppState>,
+    Viewer(_): Viewer,
+    q: Result<Query<AnalysisQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Json<AnalysisReport>, ApiError> {
+    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
+    let runs = parse_runs(q.runs.as_deref())?;
+    let options = options(&q)?;
+    let store = state.store.clone();
+    let report = tokio::task::spawn_blocking(move || analyze_runs(&store, &runs, &options))
+        .await
+        .map_err(|e| ApiError::internal(format!("analysis task failed: {e}")))?
+        .map_err(from_analysis)?;
+    Ok(Json(report))
+}
