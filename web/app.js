@@ -529,6 +529,81 @@ async function compare() {
   say(note, align ? `E offsets aligned at σx = ${common.toFixed(1)} kPa: ${shifted.map((c) => `run ${c.rec.id} ${c.off >= 0 ? '+' : ''}${c.off.toFixed(4)}`).join(', ')}` : `${ids.length} runs, no alignment.`);
 }
 
+// The paper's evaluation of the selected runs (GET /api/v1/analysis): the r-rescaled
+// derivatives on one log–log chart with the fitted relation, and the numbers beside it.
+async function analyse() {
+  const ids = $$('#runtable input[type=checkbox]:checked').map((c) => Number(c.dataset.id));
+  const box = $('#analysisbox');
+  const note = $('#ananote');
+  box.hidden = false;
+  if (ids.length < 1) { say(note, 'Select at least one run (two or more for a collapse score).', true); return; }
+  const q = new URLSearchParams({ runs: ids.join(','), family: $('#afamily').value, bandwidth_decades: $('#abandwidth').value || '0.2' });
+  const minKpa = Number($('#aminstress').value);
+  if (minKpa > 0) q.set('min_stress_pa', String(minKpa * 1e3));
+  let r;
+  try {
+    r = await api('GET', `/api/v1/analysis?${q}`);
+  } catch (e) {
+    say(note, e.message, true);
+    return;
+  }
+  S.analysis = r;
+  // One x axis for all: the union of the curves' stresses (kPa); each series has values only
+  // at its own points. The fit is drawn along the first curve's points.
+  const curves = r.curves.map((c) => c.derivative.filter((p) => p.scaled_compressibility > 0));
+  const all = [...new Set(curves.flatMap((ps) => ps.map((p) => p.scaled_stress / 1e3)))].sort((a, b) => a - b);
+  const index = new Map(all.map((x, i) => [x, i]));
+  const series = curves.map((ps) => {
+    const ys = new Array(all.length).fill(null);
+    for (const p of ps) ys[index.get(p.scaled_stress / 1e3)] = p.scaled_compressibility;
+    return ys;
+  });
+  const names = r.curves.map((c) => `${c.label}${c.preparation ? ` (${c.preparation})` : ''}`);
+  if (r.fit && curves.length) {
+    const ys = new Array(all.length).fill(null);
+    for (const p of curves[0]) if (p.fitted_scaled_compressibility != null) ys[index.get(p.scaled_stress / 1e3)] = p.fitted_scaled_compressibility;
+    series.push(ys);
+    names.push(`fit (${r.fit.family})`);
+  }
+  const el = $('#c-ana');
+  el.innerHTML = '';
+  const opts = chartOpts(el, ['σx (kPa)', 'r·(−dE/dσ) (m/Pa)'], names, true, false);
+  opts.scales.y = { distr: 3, log: 10 };
+  opts.series.forEach((s) => { if (s.label) s.spanGaps = true; });
+  // m/Pa values are ~1e-11: label the log axis in exponent form, draw the fit dashed.
+  opts.axes[1].values = (u, vals) => vals.map((v) => (v == null ? '' : v.toExponential(0)));
+  opts.axes[1].size = 70;
+  if (r.fit) Object.assign(opts.series[opts.series.length - 1], { stroke: '#000', dash: [8, 5] });
+  S.charts.ana = new uPlot(opts, [all, ...series], el);
+
+  const rows = [];
+  const e3 = (v) => (v == null ? '—' : Number(v).toExponential(3));
+  const score = (name, c) => [name, c ? `${c.score.toFixed(3)} (threshold ${c.threshold}, noise floor ${c.noise_floor.toFixed(3)}): ${c.verdict.replace('_', ' ')}` : '—'];
+  rows.push(score('collapse score, raw −dE/dσ', r.raw_collapse));
+  rows.push(score('collapse score, r-rescaled', r.collapse));
+  if (r.collapse_note) rows.push(['collapse', r.collapse_note]);
+  if (r.fit) {
+    rows.push(['λ (m)', `${e3(r.fit.lambda_m.value)}  [95 %: ${e3(r.fit.lambda_m.ci_low)} – ${e3(r.fit.lambda_m.ci_high)}]`]);
+    rows.push(['σ_l (Pa)', `${e3(r.fit.sigma_l_pa.value)}  [95 %: ${e3(r.fit.sigma_l_pa.ci_low)} – ${e3(r.fit.sigma_l_pa.ci_high)}]`]);
+    if (r.fit.exponent) rows.push(['a', `${r.fit.exponent.value.toFixed(3)}  [95 %: ${r.fit.exponent.ci_low.toFixed(3)} – ${r.fit.exponent.ci_high.toFixed(3)}]`]);
+  } else if (r.fit_note) {
+    rows.push(['fit', r.fit_note]);
+  }
+  for (const h of r.history) {
+    rows.push([`offset ${h.curve} − ${h.reference}`, `ΔE = ${h.offset.toFixed(4)} ± ${h.offset_se.toFixed(4)}, constant above ${h.constant_above_pa == null ? '—' : `${(h.constant_above_pa / 1e3).toFixed(1)} kPa`}`]);
+  }
+  const tb = $('#anasummary tbody');
+  tb.innerHTML = '';
+  for (const [k, v] of rows) {
+    const tr = document.createElement('tr');
+    tr.innerHTML = '<th></th><td></td>';
+    tr.children[0].textContent = k;
+    tr.children[1].textContent = v;
+    tb.appendChild(tr);
+  }
+  say(note, `${r.curves.length} run(s) analysed: ${r.curves.map((c) => `${c.label} ${c.samples} loading samples`).join(', ')}.`);
+}
+
 // ---------- Wiring ----------
 function ctl(path, body, describe = () => 'ok') {
   return async () => {
@@ -583,6 +658,7 @@ function wire() {
   $('#refresh').addEventListener('click', refreshRuns);
   for (const id of ['#fstate', '#ftag', '#fspec']) $(id).addEventListener('change', refreshRuns);
   $('#compare').addEventListener('click', compare);
+  $('#analyse').addEventListener('click', analyse);
   $('#align').addEventListener('change', () => { if (!$('#comparebox').hidden) compare(); });
   $('#dlcsv').addEventListener('click', () => download('csv'));
   $('#dljson').addEventListener('click', () => download('json'));

@@ -108,6 +108,13 @@ fn chart_svg(
                     .x_desc(x_label)
                     .y_desc(y_label)
                     .x_label_formatter(&|v| format!("{v:.0e}"))
+                    .y_label_formatter(&|v| {
+                        if log_y {
+                            format!("{v:.0e}")
+                        } else {
+                            format!("{v:.3}")
+                        }
+                    })
                     .draw()
                     .map_err(|e| figure_err(name, e))?;
                 for (c, polygon) in bands {

@@ -184,7 +184,7 @@ test('a viewer sees everything but cannot start a run', async () => {
   await page.close();
 });
 
-test('completed runs are listed, download as CSV, and compare as two series', async () => {
+test('completed runs are listed, download as CSV, compare as two series, and analyse', async () => {
   await apiCall('POST', '/api/v1/rig/control', OPERATOR);
   const ids = [];
   for (let i = 0; i < 2; i++) {
@@ -214,7 +214,30 @@ test('completed runs are listed, download as CSV, and compare as two series', as
   await page.waitForFunction(() => window.biax.state.charts.cmp && window.biax.state.charts.cmp.series.length === 3, null, { timeout: 10000 });
   assert.match(await page.textContent('#cmpnote'), /aligned/);
   await page.screenshot({ path: join(SHOTS, 'runs-compare.png'), fullPage: true });
+  // The analysis of the same two runs: rescaled derivatives, the fit, the collapse score.
+  await page.click('#analyse');
+  await page.waitForFunction(() => window.biax.state.charts.ana && window.biax.state.analysis, null, { timeout: 20000 });
+  const report = await page.evaluate(() => window.biax.state.analysis);
+  assert.deepEqual(report.curves.map((c) => c.run).sort((a, b) => a - b), [...ids].sort((a, b) => a - b));
+  for (const c of report.curves) {
+    assert.ok(c.samples >= 12, `run ${c.run}: ${c.samples} loading samples`);
+    assert.ok(c.derivative.some((p) => p.scaled_compressibility > 0), `run ${c.run}: E falls with σ`);
+  }
+  // Two curves plus the fitted relation (and uPlot's x series).
+  const fitted = report.fit ? 1 : 0;
+  assert.equal(await page.evaluate(() => window.biax.state.charts.ana.series.length), 1 + 2 + fitted);
+  const summary = await page.textContent('#anasummary');
+  assert.match(summary, /collapse score, r-rescaled/);
+  if (report.collapse) assert.ok(summary.includes(report.collapse.score.toFixed(3)), summary);
+  if (report.fit) assert.ok(summary.includes(Number(report.fit.lambda_m.value).toExponential(3)), summary);
+  else assert.ok(summary.includes(report.fit_note), summary);
+  await page.screenshot({ path: join(SHOTS, 'runs-analysis.png'), fullPage: true });
   assert.deepEqual(errors, []);
+  // A bad option is refused by the API (the browser logs the 400), and the page says why.
+  await page.fill('#abandwidth', '9');
+  await page.click('#analyse');
+  await page.waitForFunction(() => /bandwidth_decades/.test(document.querySelector('#ananote').textContent), null, { timeout: 10000 });
+  assert.ok(errors.every((e) => e.includes('status of 400')), errors.join('\n'));
   await page.close();
 });
 
