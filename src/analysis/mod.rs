@@ -15,6 +15,7 @@
 //! | [`history`] | the offset in E between preparations and where it becomes constant |
 //! | [`figures`] | the paper's Fig. 4 and Fig. 5 as SVG and PNG |
 //! | [`stats`] | normal and t quantiles, a deterministic normal source |
+//! | [`sweep`] | a DEM sweep's CSV (ε against F_C/(σ r)) as curves |
 //! | [`synthetic`] | curves from a known relation, for tests |
 
 pub mod collapse;
@@ -26,6 +27,7 @@ pub mod history;
 pub mod run;
 pub mod smooth;
 pub mod stats;
+pub mod sweep;
 pub mod synthetic;
 
 #[cfg(test)]

@@ -1,6 +1,6 @@
-//! `biax analyze RUN_ID...`: the paper's evaluation of stored runs (rig or twin): prints a
-//! table and writes the figures (SVG and PNG) like the paper's Fig. 4 and Fig. 5. Reads the
-//! data directory read-only, so it works while the daemon runs.
+//! `biax analyze RUN_ID... [--sweep sweep.csv]`: the paper's evaluation of stored runs (rig or
+//! twin) and DEM sweeps: prints a table and writes the figures (SVG and PNG) like the paper's
+//! Fig. 4 and Fig. 5. Reads the data directory read-only, so it works while the daemon runs.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -9,8 +9,10 @@ use anyhow::Context;
 use clap::Args;
 
 use crate::analysis::figures::write_figures;
+use crate::analysis::sweep::curves_from_sweep_csv;
 use crate::analysis::{
-    AnalysisOptions, AnalysisReport, GFamily, PressureScale, StressAxis, analyze_runs,
+    AnalysisOptions, AnalysisReport, GFamily, PressureScale, StressAxis, analyze_curves,
+    curve_from_run,
 };
 use crate::store::{RunId, Store};
 
@@ -19,8 +21,12 @@ use crate::store::{RunId, Store};
 pub struct AnalyzeArgs {
     /// The run ids (as in GET /api/v1/runs); curves of one powder are compared for the
     /// history offset against the first given.
-    #[arg(required = true)]
+    #[arg(required_unless_present = "sweep")]
     pub runs: Vec<i64>,
+    /// A DEM sweep (`biax dem sweep`'s sweep.csv): each series is a curve, analysed with the
+    /// runs (use --dimension 2 for the 2D simulation). Repeatable.
+    #[arg(long)]
+    pub sweep: Vec<PathBuf>,
     /// Data directory of the daemon.
     #[arg(long, default_value = "biax-data", env = "BIAX_DATA_DIR")]
     pub data_dir: PathBuf,
@@ -83,10 +89,20 @@ impl AnalyzeArgs {
 /// Run `biax analyze`.
 pub fn run(args: AnalyzeArgs) -> anyhow::Result<()> {
     let options = args.options()?;
-    let store = Store::open_read_only(&args.data_dir)
-        .with_context(|| format!("opening the run store in {}", args.data_dir.display()))?;
-    let runs: Vec<RunId> = args.runs.iter().map(|&r| RunId(r)).collect();
-    let report = analyze_runs(&store, &runs, &options)?;
+    let mut curves = Vec::new();
+    if !args.runs.is_empty() {
+        let store = Store::open_read_only(&args.data_dir)
+            .with_context(|| format!("opening the run store in {}", args.data_dir.display()))?;
+        for &run in &args.runs {
+            curves.push(curve_from_run(&store, RunId(run), options.axis)?);
+        }
+    }
+    for path in &args.sweep {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the sweep {}", path.display()))?;
+        curves.extend(curves_from_sweep_csv(&path.display().to_string(), &text)?);
+    }
+    let report = analyze_curves(curves, &options)?;
     print!("{}", table(&report));
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report)?;

@@ -117,3 +117,165 @@ fn help_is_available_everywhere() {
         );
     }
 }
+
+/// Two stored runs (radii 1 µm and 2 µm) in a fresh data directory.
+fn analysis_store() -> (biax::store::synthetic::ScratchDir, Vec<i64>) {
+    use biax::store::synthetic::{SampleGenerator, ScratchDir};
+    use biax::store::{RunStart, RunState, RunStop, Store, WriterConfig};
+    let dir = ScratchDir::new("cli-analyze").unwrap();
+    let store = Store::open(dir.path()).unwrap();
+    let mut ids = Vec::new();
+    for (seed, diameter_m) in [(1u64, 2e-6), (2, 4e-6)] {
+        let start = RunStart {
+            name: format!("synthetic d = {diameter_m} m"),
+            operator: "ada".into(),
+            tags: vec![],
+            backend: "kinematic".into(),
+            software_version: "test".into(),
+            protocol: serde_json::json!({ "steps": [] }),
+            rig_description: serde_json::json!({}),
+            calibration_ids: vec![],
+            specimen: serde_json::json!({
+                "powder": format!("powder {diameter_m}"), "mass_kg": 1.0,
+                "particle_density_kg_per_m3": 7800.0, "median_diameter_m": diameter_m
+            }),
+        };
+        let mut writer = store.begin_run(&start, WriterConfig::default()).unwrap();
+        let mut generator = SampleGenerator::new(seed);
+        for _ in 0..3000 {
+            writer.push_blocking(generator.next_sample()).unwrap();
+        }
+        writer
+            .finish(RunStop {
+                state: RunState::Done,
+                reason: "done".into(),
+                fault: None,
+            })
+            .unwrap();
+        ids.push(writer.run().0);
+    }
+    (dir, ids)
+}
+
+#[test]
+fn analyze_prints_a_table_and_writes_the_figures_as_svg_and_png() {
+    let (dir, ids) = analysis_store();
+    let out_dir = dir.path().join("figures");
+    let json_path = dir.path().join("report.json");
+    let out = biax()
+        .arg("analyze")
+        .args(ids.iter().map(|i| i.to_string()))
+        .arg("--data-dir")
+        .arg(dir.path())
+        .arg("--out")
+        .arg(&out_dir)
+        .arg("--json")
+        .arg(&json_path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains(&format!("run {}", ids[1])), "{stdout}");
+    assert!(stdout.contains("collapse after rescaling"), "{stdout}");
+    // The generator's E is linear in σ over a quarter decade: σ_l cannot be found, and the
+    // table says so rather than printing an interval.
+    assert!(
+        stdout.contains("fit: none") && stdout.contains("degenerate"),
+        "{stdout}"
+    );
+    for stem in ["fig4-left", "fig4-right", "fig5-left", "fig5-right"] {
+        let svg = std::fs::read_to_string(out_dir.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg"), "{stem}.svg");
+        let png = std::fs::read(out_dir.join(format!("{stem}.png"))).unwrap();
+        assert_eq!(&png[..4], b"\x89PNG", "{stem}.png");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json_path).unwrap()).unwrap();
+    assert_eq!(report["curves"].as_array().unwrap().len(), 2);
+    // r from the median diameters.
+    assert_eq!(report["curves"][1]["radius_m"], 2e-6);
+
+    // An unknown run, and a bad option, are named.
+    let out = biax()
+        .args(["analyze", "99", "--data-dir"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("run 99"));
+    let out = biax()
+        .args(["analyze", "1", "--family", "power", "--data-dir"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("family"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn analyze_reads_a_dem_sweep_as_curves_of_porosity_against_the_cohesion_ratio() {
+    use biax::analysis::synthetic::{Powder, synthetic_curve};
+    // Two "simulations" with radii 1 and 2 (simulation units, F_C = 1): their ε against
+    // F_C/(σ r) is written as `biax dem sweep` writes it.
+    let dir = biax::store::synthetic::ScratchDir::new("cli-sweep").unwrap();
+    let mut csv = String::from("series,x,stress,cohesion_force,porosity,void_ratio\n");
+    for (name, radius) in [("small", 1.0), ("large", 2.0)] {
+        let powder = Powder {
+            radius_m: radius,
+            lambda_m: 0.2 * radius,
+            sigma_l_pa: 0.5,
+            min_stress_pa: 0.01,
+            max_stress_pa: 10.0,
+            points: 40,
+            noise_sd: 0.001,
+            ..Powder::default()
+        };
+        for p in synthetic_curve(&powder, 3, name).unwrap().points {
+            let x = 1.0 / (p.stress_pa * radius);
+            csv.push_str(&format!(
+                "{name},{x:e},{:e},1,{},{}\n",
+                p.stress_pa,
+                p.porosity(),
+                p.void_ratio
+            ));
+        }
+    }
+    let path = dir.path().join("sweep.csv");
+    std::fs::write(&path, csv).unwrap();
+    let out = biax()
+        .args([
+            "analyze",
+            "--dimension",
+            "2",
+            "--bandwidth-decades",
+            "0.4",
+            "--sweep",
+        ])
+        .arg(&path)
+        .arg("--out")
+        .arg(dir.path().join("figures"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("small") && stdout.contains("large"),
+        "{stdout}"
+    );
+    let fig = std::fs::read_to_string(dir.path().join("figures/fig4-right.svg")).unwrap();
+    assert!(
+        fig.contains("F_C/(σ r^1)"),
+        "Fig. 4's abscissa with the 2D exponent"
+    );
+}
