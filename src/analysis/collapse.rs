@@ -28,7 +28,7 @@ pub const GRID_POINTS: usize = 40;
 pub const DEFAULT_THRESHOLD: f64 = 0.10;
 
 /// The verdict.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
     /// Score below the threshold, noise floor below it too.
@@ -40,7 +40,7 @@ pub enum Verdict {
 }
 
 /// The score of a set of curves.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct CollapseScore {
     /// RMS relative spread over the common range.
     pub score: f64,

@@ -34,7 +34,7 @@ impl CurvePoint {
 
 /// Samples left out of the loading branch, by reason (reported so a person can see that
 /// holds and unloading were separated, not lost).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Dropped {
     /// Samples outside `compact` steps (approach, hold, unload, move, path steps).
     pub outside_loading_steps: u64,

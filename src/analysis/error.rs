@@ -73,6 +73,9 @@ pub enum AnalysisError {
         /// What is wrong and what is allowed.
         message: String,
     },
+    /// The fit found no answer (no start, or parameters that cannot be told apart).
+    #[error("fit: {0}")]
+    FitFailed(String),
     /// Reading the run failed.
     #[error(transparent)]
     Store(#[from] StoreError),

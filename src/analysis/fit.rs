@@ -43,7 +43,7 @@ use super::error::AnalysisError;
 use super::stats::t_quantile;
 
 /// The shape g of the relation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum GFamily {
     /// g(s) = 1/(1 + s).
@@ -112,7 +112,7 @@ impl std::str::FromStr for GFamily {
 }
 
 /// An estimate with its standard error and 95 % confidence interval.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Estimate {
     /// The estimate.
     pub value: f64,
@@ -132,7 +132,7 @@ impl Estimate {
 }
 
 /// The fitted relation.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Fit {
     /// The family of g.
     pub family: GFamily,
@@ -255,13 +255,10 @@ pub fn fit(
     }
 
     let start = grid_start(&data, family, lo, hi).ok_or_else(|| {
-        AnalysisError::parameter(
-            "family",
-            format!(
-                "no start for the `{}` family: no λ > 0 fits (the curves do not fall with σ?)",
-                family.key()
-            ),
-        )
+        AnalysisError::FitFailed(format!(
+            "no start for the `{}` family: no λ > 0 fits (the curves do not fall with σ?)",
+            family.key()
+        ))
     })?;
     let (theta, iterations, converged) = levenberg_marquardt(&data, family, start);
 
@@ -272,16 +269,13 @@ pub fn fit(
     let jac = jacobian(&data, family, &theta);
     let jtj = jac.transpose() * &jac;
     let cov = invert_scaled(&jtj).ok_or_else(|| {
-        AnalysisError::parameter(
-            "family",
-            format!(
-                "the `{}` fit is degenerate (its parameters cannot be told apart on \
+        AnalysisError::FitFailed(format!(
+            "the `{}` fit is degenerate (its parameters cannot be told apart on \
                  {:.3e}–{:.3e} Pa); widen the stress range or choose another family",
-                family.key(),
-                lo,
-                hi
-            ),
-        )
+            family.key(),
+            lo,
+            hi
+        ))
     })? * variance;
     let t = t_quantile(0.975, dof);
     let log_estimate = |j: usize| {
@@ -303,7 +297,7 @@ pub fn fit(
         }
     };
     let c0 = 2 + usize::from(family.has_exponent());
-    Ok(Fit {
+    let fit = Fit {
         family,
         lambda_m: log_estimate(0),
         sigma_l_pa: log_estimate(1),
@@ -316,7 +310,25 @@ pub fn fit(
         dof,
         iterations,
         converged,
-    })
+    };
+    // An interval that overflows (a parameter the data barely constrain) is no interval.
+    let estimates = [Some(fit.lambda_m), Some(fit.sigma_l_pa), fit.exponent]
+        .into_iter()
+        .flatten()
+        .chain(fit.offsets.iter().copied());
+    for e in estimates {
+        if ![e.value, e.se, e.ci_low, e.ci_high]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            return Err(AnalysisError::FitFailed(format!(
+                "the `{}` fit leaves a parameter unbounded on {lo:.3e}–{hi:.3e} Pa (its interval \
+                 is not finite); widen the stress range or choose another family",
+                family.key()
+            )));
+        }
+    }
+    Ok(fit)
 }
 
 /// The best (ln λ, ln σ_l, a, C_k) on a grid of σ_l (and a), λ and C_k solved linearly.

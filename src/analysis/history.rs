@@ -27,7 +27,7 @@ pub const DEFAULT_TOLERANCE: f64 = 0.002;
 const GRID: usize = 60;
 
 /// One curve's offset against the reference of its powder.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct HistoryOffset {
     /// The curve (its label).
     pub curve: String,

@@ -46,7 +46,7 @@ pub use smooth::{Smooth, SmoothPoint};
 use crate::store::{RunId, Store};
 
 /// How σ is rescaled for the collapse (the abscissa), besides the r on the derivative.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case", tag = "kind")]
 pub enum PressureScale {
     /// σ as it is (Pa); the ordinate is r·(−dE/dσ).
@@ -63,7 +63,7 @@ pub enum PressureScale {
 }
 
 /// Everything an analysis can be told.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default)]
 pub struct AnalysisOptions {
     /// Which axis's stress is the abscissa.
@@ -180,7 +180,7 @@ impl AnalysisOptions {
 }
 
 /// One point of a curve's derivative, raw and rescaled.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct DerivativePoint {
     /// σ (Pa).
     pub stress_pa: f64,
@@ -203,7 +203,7 @@ pub struct DerivativePoint {
 }
 
 /// A loading point as reported (binned).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct LoadingPoint {
     /// σ (Pa).
     pub stress_pa: f64,
@@ -218,11 +218,12 @@ pub struct LoadingPoint {
 }
 
 /// One curve's part of the report.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct CurveReport {
     /// Its label.
     pub label: String,
     /// The run, if it came from one.
+    #[schema(value_type = Option<i64>)]
     pub run: Option<RunId>,
     /// The run's backend (`kinematic`, `twin`, `real`).
     pub backend: Option<String>,
@@ -253,7 +254,7 @@ pub struct CurveReport {
 }
 
 /// The whole analysis of a set of curves.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct AnalysisReport {
     /// The options used.
     pub options: AnalysisOptions,

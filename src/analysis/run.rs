@@ -18,7 +18,7 @@ use super::error::AnalysisError;
 use crate::store::{RunId, SampleRange, Store};
 
 /// Which axis's normal stress is the abscissa.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum StressAxis {
     /// σx: the x plates (the paper's compaction axis).

@@ -123,14 +123,15 @@ fn from_analysis(e: AnalysisError) -> ApiError {
         | AnalysisError::MissingRadius { .. }
         | AnalysisError::TooFewPoints { .. }
         | AnalysisError::NonMonotone { .. }
-        | AnalysisError::BadPoint { .. } => {
+        | AnalysisError::BadPoint { .. }
+        | AnalysisError::FitFailed(_) => {
             ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "not_analysable", message).field("runs")
         }
     }
 }
 
 /// `GET /analysis`.
-#[utoipa::path(get, path = "/api/v1/analysis", tag = "analysis", responses((status = 200, description = "The analysis: per run the loading branch (E, porosity against σ), the smoothed E and dE/dσ with standard errors, the rescaled r·(−dE/dσ); the collapse score of the raw and rescaled derivatives; the fit of −dE/dσ = λ/(r σ_l)·g(σ/σ_l) with 95 % intervals; the history offsets", body = Object), (status = 400, description = "Bad query: a malformed or missing `runs`, an unknown parameter, an option out of range (the `field` names it)", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "A run does not exist (the message names it)", body = crate::api::error::ErrorEnvelope), (status = 422, description = "A run cannot be analysed: no specimen mass or particle density, too few loading points (the message names the run)", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("runs" = String, Query, description = "Comma-separated run ids, at most 12, e.g. `3,4`"), ("axis" = Option<String>, Query, description = "The stress axis: x (default), y or z"), ("bandwidth_decades" = Option<f64>, Query, description = "Kernel half-width of the smooth in decades of σ, in (0, 3]; default 0.2"), ("family" = Option<String>, Query, description = "g family of the fit: inverse (default, 1/(1+s)), rational ((1+s)^-a), exponential (e^-s)"), ("characteristic_pressure_pa" = Option<f64>, Query, description = "Rescale σ by this σ* (Pa, > 0) in the collapse"), ("sigma0" = Option<bool>, Query, description = "Rescale σ by σ0 = F_C/r^(d−1) per run (needs the cohesion force)"), ("min_stress_pa" = Option<f64>, Query, description = "Only σ ≥ this (Pa, > 0) enter the collapse score and the fit"), ("dimension" = Option<u8>, Query, description = "d in F_C/(σ r^(d−1)): 2 or 3 (default)"), ("cohesion_force_n" = Option<f64>, Query, description = "F_C (N, > 0) for runs whose specimen gives none"), ("collapse_threshold" = Option<f64>, Query, description = "Relative spread below which curves count as collapsed, in (0, 5); default 0.1")))]
+#[utoipa::path(get, path = "/api/v1/analysis", tag = "analysis", responses((status = 200, description = "The analysis: per run the loading branch (E, porosity against σ), the smoothed E and dE/dσ with standard errors, the rescaled r·(−dE/dσ); the collapse score of the raw and rescaled derivatives; the fit of −dE/dσ = λ/(r σ_l)·g(σ/σ_l) with 95 % intervals; the history offsets", body = crate::analysis::AnalysisReport), (status = 400, description = "Bad query: a malformed or missing `runs`, an unknown parameter, an option out of range (the `field` names it)", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "A run does not exist (the message names it)", body = crate::api::error::ErrorEnvelope), (status = 422, description = "A run cannot be analysed: no specimen mass or particle density, too few loading points (the message names the run)", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("runs" = String, Query, description = "Comma-separated run ids, at most 12, e.g. `3,4`"), ("axis" = Option<String>, Query, description = "The stress axis: x (default), y or z"), ("bandwidth_decades" = Option<f64>, Query, description = "Kernel half-width of the smooth in decades of σ, in (0, 3]; default 0.2"), ("family" = Option<String>, Query, description = "g family of the fit: inverse (default, 1/(1+s)), rational ((1+s)^-a), exponential (e^-s)"), ("characteristic_pressure_pa" = Option<f64>, Query, description = "Rescale σ by this σ* (Pa, > 0) in the collapse"), ("sigma0" = Option<bool>, Query, description = "Rescale σ by σ0 = F_C/r^(d−1) per run (needs the cohesion force)"), ("min_stress_pa" = Option<f64>, Query, description = "Only σ ≥ this (Pa, > 0) enter the collapse score and the fit"), ("dimension" = Option<u8>, Query, description = "d in F_C/(σ r^(d−1)): 2 or 3 (default)"), ("cohesion_force_n" = Option<f64>, Query, description = "F_C (N, > 0) for runs whose specimen gives none"), ("collapse_threshold" = Option<f64>, Query, description = "Relative spread below which curves count as collapsed, in (0, 5); default 0.1")))]
 pub async fn analysis(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -145,4 +146,73 @@ pub async fn analysis(
         .map_err(|e| ApiError::internal(format!("analysis task failed: {e}")))?
         .map_err(from_analysis)?;
     Ok(Json(report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_report_is_described_in_the_openapi_document() {
+        let doc = crate::openapi::document();
+        let ok = &doc["paths"]["/api/v1/analysis"]["get"]["responses"]["200"]["content"]["application/json"]
+            ["schema"]["$ref"];
+        assert_eq!(ok, "#/components/schemas/AnalysisReport");
+        let schemas = &doc["components"]["schemas"];
+        for name in [
+            "AnalysisReport",
+            "CurveReport",
+            "DerivativePoint",
+            "Fit",
+            "Estimate",
+            "CollapseScore",
+            "HistoryOffset",
+        ] {
+            assert!(
+                schemas[name].is_object(),
+                "{name} missing from components/schemas"
+            );
+        }
+        // Every field a report serialises is described (and no described one is missing).
+        let curves = vec![
+            crate::analysis::synthetic::synthetic_curve(
+                &crate::analysis::synthetic::Powder::default(),
+                1,
+                "a",
+            )
+            .unwrap(),
+            crate::analysis::synthetic::synthetic_curve(
+                &crate::analysis::synthetic::Powder {
+                    radius_m: 2e-6,
+                    ..Default::default()
+                },
+                2,
+                "b",
+            )
+            .unwrap(),
+        ];
+        let report = crate::analysis::analyze_curves(curves, &AnalysisOptions::default()).unwrap();
+        let value = serde_json::to_value(&report).unwrap();
+        for (schema, object) in [
+            ("AnalysisReport", &value),
+            ("CurveReport", &value["curves"][0]),
+            ("DerivativePoint", &value["curves"][0]["derivative"][0]),
+            ("Fit", &value["fit"]),
+            ("CollapseScore", &value["collapse"]),
+        ] {
+            let described: std::collections::BTreeSet<&str> = schemas[schema]["properties"]
+                .as_object()
+                .unwrap()
+                .keys()
+                .map(String::as_str)
+                .collect();
+            let present: std::collections::BTreeSet<&str> = object
+                .as_object()
+                .unwrap()
+                .keys()
+                .map(String::as_str)
+                .collect();
+            assert_eq!(described, present, "{schema}");
+        }
+    }
 }
