@@ -150,15 +150,27 @@ impl AnalysisOptions {
                 ),
             ));
         }
+        // Bounds wide enough for any rig or simulation, narrow enough that every rescaled
+        // number stays finite (a report never carries an infinity).
+        let within = |name: &'static str, v: f64, lo: f64, hi: f64| {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(AnalysisError::parameter(
+                    name,
+                    format!("{v}: must lie in [{lo:e}, {hi:e}]"),
+                ))
+            }
+        };
         if let PressureScale::Fixed { stress_pa } = self.pressure_scale {
-            positive("characteristic_pressure_pa", stress_pa)?;
+            within("characteristic_pressure_pa", stress_pa, 1e-9, 1e12)?;
         }
         if let Some(s) = self.min_stress_pa {
             positive("min_stress_pa", s)?;
         }
         curve::check_dimension(self.dimension)?;
         if let Some(f) = self.cohesion_force_n {
-            positive("cohesion_force_n", f)?;
+            within("cohesion_force_n", f, 1e-15, 1e6)?;
         }
         if !(self.collapse_threshold.is_finite()
             && self.collapse_threshold > 0.0
