@@ -10,12 +10,17 @@
 //! **Threshold 0.10.** (1) A factor f between two curves gives a score of ln(f)/2: the raw
 //! derivatives of powders whose radii differ by 2 (as the paper's 1.94 and 4.03 µm) score
 //! 0.35, 3.5 times the threshold, so a real size effect cannot pass as a collapse. (2) The
-//! paper's r-rescaled data are a collapse "of fair quality", curves within some 10–20 % of
-//! each other: 0.10 is the stricter end of that. (3) Noise alone makes curves differ: the
+//! paper calls its r-rescaled collapse "of fair quality" without a number; 0.10 asks for
+//! curves within about ±10 % of their common curve, tight enough to tell a factor 1.25
+//! between two curves (score 0.11) from none. (3) Noise alone makes curves differ: the
 //! **noise floor** is the score expected from the pointwise standard errors alone
 //! (√((K−1)/K · mean se²), se the relative standard error of each −dE/dσ). When the noise floor
 //! reaches the threshold the data cannot tell a collapse from a 10 % mismatch and the verdict
 //! is `inconclusive` rather than a pass.
+//!
+//! **Where to score.** The relative error of −dE/dσ grows without bound where the curve
+//! flattens, and preparations differ at low stress: the paper's collapse is one "at high
+//! pressures". Give `min_stress_pa` to score (and fit) only there.
 
 use serde::Serialize;
 

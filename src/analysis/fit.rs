@@ -32,7 +32,8 @@
 //! quantiles with N − p degrees of freedom. λ and σ_l are fitted as logarithms, so their
 //! intervals are exp(θ ± t·se): asymmetric, always positive, and closer to their nominal
 //! coverage than symmetric ones (the test `fit_intervals_cover_the_truth_about_95_percent`
-//! measures it over 200 seeds). They cover the noise only: if the family is wrong, they are
+//! measures it over 200 seeds of the default synthetic powder: 93 % for λ and for σ_l, a
+//! little under the nominal 95 %, as Wald intervals of a nonlinear fit tend to be). They cover the noise only: if the family is wrong, they are
 //! not intervals for anything.
 
 use nalgebra::{DMatrix, DVector};
