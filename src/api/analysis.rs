@@ -131,7 +131,7 @@ fn from_analysis(e: AnalysisError) -> ApiError {
 }
 
 /// `GET /analysis`.
-#[utoipa::path(get, path = "/api/v1/analysis", tag = "analysis", responses((status = 200, description = "The analysis: per run the loading branch (E, porosity against σ), the smoothed E and dE/dσ with standard errors, the rescaled r·(−dE/dσ); the collapse score of the raw and rescaled derivatives; the fit of −dE/dσ = λ/(r σ_l)·g(σ/σ_l) with 95 % intervals; the history offsets", body = crate::analysis::AnalysisReport), (status = 400, description = "Bad query: a malformed or missing `runs`, an unknown parameter, an option out of range (the `field` names it)", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "A run does not exist (the message names it)", body = crate::api::error::ErrorEnvelope), (status = 422, description = "A run cannot be analysed: no specimen mass or particle density, too few loading points (the message names the run)", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("runs" = String, Query, description = "Comma-separated run ids, at most 12, e.g. `3,4`"), ("axis" = Option<String>, Query, description = "The stress axis: x (default), y or z"), ("bandwidth_decades" = Option<f64>, Query, description = "Kernel half-width of the smooth in decades of σ, in (0, 3]; default 0.2"), ("family" = Option<String>, Query, description = "g family of the fit: inverse (default, 1/(1+s)), rational ((1+s)^-a), exponential (e^-s)"), ("characteristic_pressure_pa" = Option<f64>, Query, description = "Rescale σ by this σ* (Pa, in [1e-9, 1e12]) in the collapse"), ("sigma0" = Option<bool>, Query, description = "Rescale σ by σ0 = F_C/r^(d−1) per run (needs the cohesion force)"), ("min_stress_pa" = Option<f64>, Query, description = "Only σ ≥ this (Pa, > 0) enter the collapse score and the fit"), ("dimension" = Option<u8>, Query, description = "d in F_C/(σ r^(d−1)): 2 or 3 (default)"), ("cohesion_force_n" = Option<f64>, Query, description = "F_C (N, in [1e-15, 1e6]) for runs whose specimen gives none"), ("collapse_threshold" = Option<f64>, Query, description = "Relative spread below which curves count as collapsed, in (0, 5); default 0.1")))]
+#[utoipa::path(get, path = "/api/v1/analysis", tag = "analysis", responses((status = 200, description = "The analysis: per run the loading branch (E, porosity against σ), the smoothed E and dE/dσ with standard errors, the rescaled r·(−dE/dσ); the collapse score of the raw and rescaled derivatives; the fit of −dE/dσ = λ/(r σ_l)·g(σ/σ_l) with 95 % intervals; the history offsets", body = crate::analysis::AnalysisReport), (status = 400, description = "Bad query: a malformed or missing `runs`, an unknown parameter, an option out of range (the `field` names it)", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "A run does not exist (the message names it)", body = crate::api::error::ErrorEnvelope), (status = 422, description = "A run cannot be analysed: no specimen mass or particle density, too few loading points (the message names the run)", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("runs" = String, Query, pattern = r"^[1-9][0-9]{0,17}(,[1-9][0-9]{0,17}){0,11}$", description = "Comma-separated run ids, at most 12, e.g. `3,4`"), ("axis" = Option<crate::analysis::StressAxis>, Query, description = "The stress axis: x (default), y or z"), ("bandwidth_decades" = Option<f64>, Query, exclusive_minimum = 0, maximum = 3, description = "Kernel half-width of the smooth in decades of σ, in (0, 3]; default 0.2"), ("family" = Option<crate::analysis::GFamily>, Query, description = "g family of the fit: inverse (default, 1/(1+s)), rational ((1+s)^-a), exponential (e^-s)"), ("characteristic_pressure_pa" = Option<f64>, Query, minimum = 1e-9, maximum = 1e12, description = "Rescale σ by this σ* (Pa, in [1e-9, 1e12]) in the collapse"), ("sigma0" = Option<bool>, Query, description = "Rescale σ by σ0 = F_C/r^(d−1) per run (needs the cohesion force)"), ("min_stress_pa" = Option<f64>, Query, exclusive_minimum = 0, description = "Only σ ≥ this (Pa, > 0) enter the collapse score and the fit"), ("dimension" = Option<u8>, Query, minimum = 2, maximum = 3, description = "d in F_C/(σ r^(d−1)): 2 or 3 (default)"), ("cohesion_force_n" = Option<f64>, Query, minimum = 1e-15, maximum = 1e6, description = "F_C (N, in [1e-15, 1e6]) for runs whose specimen gives none"), ("collapse_threshold" = Option<f64>, Query, exclusive_minimum = 0, exclusive_maximum = 5, description = "Relative spread below which curves count as collapsed, in (0, 5); default 0.1")))]
 pub async fn analysis(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -158,6 +158,24 @@ mod tests {
         let ok = &doc["paths"]["/api/v1/analysis"]["get"]["responses"]["200"]["content"]["application/json"]
             ["schema"]["$ref"];
         assert_eq!(ok, "#/components/schemas/AnalysisReport");
+        // The query's constraints are the handler's own, so generated requests reach the
+        // analysis rather than the parameter checks.
+        let params = doc["paths"]["/api/v1/analysis"]["get"]["parameters"]
+            .as_array()
+            .unwrap();
+        let param =
+            |name: &str| params.iter().find(|p| p["name"] == name).unwrap()["schema"].clone();
+        let pattern = param("runs")["pattern"].as_str().unwrap().to_string();
+        assert!(
+            pattern.contains("{0,11}"),
+            "at most {MAX_RUNS} ids: {pattern}"
+        );
+        assert_eq!(param("dimension")["minimum"], 2);
+        assert!(
+            param("family").to_string().contains("GFamily"),
+            "{}",
+            param("family")
+        );
         let schemas = &doc["components"]["schemas"];
         for name in [
             "AnalysisReport",
