@@ -7,6 +7,9 @@
 //! reached since its first `compact` step began (the virgin-loading envelope: creep at a stress level, relaxation and
 //! reloading after an unload are left out, since they retrace a denser state at a stress
 //! already seen). A run without step events (imported, synthetic) keeps rule (2) only.
+//! Noise on σ during a stress level held inside a `compact` step (stress steps) still sets a
+//! few new maxima — records of the noise, about ln n of n samples — and those few are kept;
+//! binning in ln σ averages them into one point.
 //! What was left out, and why, is counted in [`Dropped`].
 
 use biax_hardware::types::Sample;
