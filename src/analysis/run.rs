@@ -11,6 +11,11 @@
 //! few new maxima — records of the noise, about ln n of n samples — and those few are kept;
 //! binning in ln σ averages them into one point.
 //! What was left out, and why, is counted in [`Dropped`].
+//!
+//! **Twin runs** are stored runs like any other. Where the run has a `twin` event (the twin
+//! records the specimen it built: `report.mass_kg`, `report.units.radius_m`,
+//! `report.units.cohesion_force_n`), those numbers are used for V_s, r and F_C in place of the
+//! protocol's nominal specimen.
 
 use biax_hardware::types::Sample;
 use serde::{Deserialize, Serialize};
@@ -119,7 +124,20 @@ fn preparation_summary(specimen: &Value) -> Option<String> {
 pub fn curve_from_run(store: &Store, run: RunId, axis: StressAxis) -> Result<Curve, AnalysisError> {
     let record = store.get_run(run)?;
     let specimen = &record.start.specimen;
-    let mass_kg = specimen_number(specimen, "mass_kg");
+    let events = store.events(run)?;
+    // A twin run records the specimen it built in a `twin` event: the mass in its box, and
+    // the F_C and r of its units. Those describe what was simulated, so they win over the
+    // protocol's nominal specimen.
+    let twin = events
+        .iter()
+        .find(|e| e.kind == "twin")
+        .and_then(|e| e.data.get("report"));
+    let twin_number = |path: &str| {
+        twin.and_then(|r| r.pointer(path))
+            .and_then(Value::as_f64)
+            .filter(|v| v.is_finite() && *v > 0.0)
+    };
+    let mass_kg = twin_number("/mass_kg").or_else(|| specimen_number(specimen, "mass_kg"));
     let density = specimen_number(specimen, "particle_density_kg_per_m3");
     // V_s = m/ρ_s. Without both, fall back on the void ratio the rig derived (a twin may
     // store it), else refuse.
@@ -141,11 +159,12 @@ pub fn curve_from_run(store: &Store, run: RunId, axis: StressAxis) -> Result<Cur
         (None, _) => "the specimen has no `mass_kg`",
         _ => "the specimen has no `particle_density_kg_per_m3`",
     };
-    let radius_m = specimen_number(specimen, "median_diameter_m")
-        .filter(|d| d.is_finite() && *d > 0.0)
-        .map(|d| d / 2.0);
+    let radius_m = twin_number("/units/radius_m").or_else(|| {
+        specimen_number(specimen, "median_diameter_m")
+            .filter(|d| d.is_finite() && *d > 0.0)
+            .map(|d| d / 2.0)
+    });
 
-    let events = store.events(run)?;
     // Events are stored in time order. A pause (or any state but running) interrupts the
     // step in progress; a resume returns to it.
     let mut spans: Vec<Span> = Vec::new();
@@ -244,7 +263,8 @@ pub fn curve_from_run(store: &Store, run: RunId, axis: StressAxis) -> Result<Cur
             .map(str::to_string),
         preparation: preparation_summary(specimen),
         radius_m,
-        cohesion_force_n: specimen_number(specimen, "cohesion_force_n"),
+        cohesion_force_n: twin_number("/units/cohesion_force_n")
+            .or_else(|| specimen_number(specimen, "cohesion_force_n")),
         points,
         dropped,
     };

@@ -278,6 +278,36 @@ fn stored_runs_give_their_loading_branch_or_say_what_is_missing() {
     assert!(c.dropped.below_previous_maximum >= 700, "{:?}", c.dropped);
     assert!(c.points.windows(2).all(|w| w[1].stress_pa > w[0].stress_pa));
 
+    // A twin run: the specimen the twin built (its `twin` event) gives the mass, r and F_C.
+    let mut writer = store
+        .begin_run(&start(full_specimen()), WriterConfig::default())
+        .unwrap();
+    writer
+        .push_event(crate::store::RunEvent::now(
+            0.0,
+            "twin",
+            "twin specimen",
+            json!({ "report": { "mass_kg": 0.5, "units": { "radius_m": 3e-6, "cohesion_force_n": 1.2e-6, "sigma0_pa": 1e5 } } }),
+        ))
+        .unwrap();
+    for s in rising.clone() {
+        writer.push_blocking(s).unwrap();
+    }
+    writer
+        .finish(RunStop {
+            state: RunState::Done,
+            reason: "done".into(),
+            fault: None,
+        })
+        .unwrap();
+    let c = curve_from_run(&store, writer.run(), StressAxis::X).unwrap();
+    assert_eq!((c.radius_m, c.cohesion_force_n), (Some(3e-6), Some(1.2e-6)));
+    let e = s.derived.volume_m3 * 7800.0 / 0.5 - 1.0;
+    assert!(
+        c.points.iter().any(|p| (p.void_ratio - e).abs() < 1e-12),
+        "E from the twin's mass"
+    );
+
     // Unknown run: the store's own message names it.
     let err = curve_from_run(&store, RunId(999), StressAxis::X).unwrap_err();
     assert!(err.to_string().contains("run 999 not found"), "{err}");
