@@ -22,9 +22,14 @@ async fn start_twin(tag: &str) -> Daemon {
 
 /// The paper's protocol, quicker: approach, compact x at the plates' top speed to 6 kPa, hold.
 fn protocol(precompaction_pa: Option<f64>) -> String {
+    protocol_for(precompaction_pa, 1.94e-6, 6000.0)
+}
+
+fn protocol_for(precompaction_pa: Option<f64>, median_diameter_m: f64, until_pa: f64) -> String {
     let mut p: serde_json::Value =
         serde_json::from_str(include_str!("../../protocols/examples/uniaxial_x.json")).unwrap();
     p["metadata"]["name"] = "twin: uniaxial compaction in x".into();
+    p["specimen"]["median_diameter_m"] = median_diameter_m.into();
     if let Some(s) = precompaction_pa {
         p["specimen"]["preparation"]["precompaction_z"] =
             serde_json::json!({ "kind": "stress", "stress_pa": s, "duration_s": 60.0 });
@@ -33,39 +38,42 @@ fn protocol(precompaction_pa: Option<f64>) -> String {
         { "label": "approach", "approach": { "plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.002, "contact_force_n": 2.0 } },
         { "label": "compact", "sample_rate_hz": 20.0,
           "compact": { "axis": "x", "drive": { "mode": "velocity", "speed_m_per_s": 0.002 } },
-          "until": { "stress_pa": 6000.0 } },
-        { "label": "hold", "hold": { "duration_s": 1.0 } }
+          "until": { "stress_pa": until_pa } },
+        { "label": "hold", "hold": { "duration_s": 1.0 } },
+        // Open the box again: the next run fills a fresh specimen at the plates' positions.
+        { "label": "open the box", "move": { "positions_m": { "x_minus": -0.065, "x_plus": 0.065 }, "speed_m_per_s": 0.002 } }
     ]);
     p.to_string()
 }
 
-/// (σx, void ratio) of a run's stored samples, binned by 40.
-fn curve(base: &str, id: i64) -> Vec<(f64, f64)> {
-    let (s, text) = call(
+/// The loading branches (σx, void ratio) of runs, as the analysis extracts them (the samples
+/// of the compact steps above every earlier stress, binned in ln σ).
+fn loading_curves(base: &str, ids: &[i64]) -> Vec<Vec<(f64, f64)>> {
+    let runs: Vec<String> = ids.iter().map(|i| i.to_string()).collect();
+    let (s, b) = call(
         "GET",
-        &format!("{base}/api/v1/runs/{id}/samples?format=csv"),
+        &format!("{base}/api/v1/analysis?runs={}", runs.join(",")),
         Some(VIEWER),
         None,
     );
-    assert_eq!(s, 200, "{text}");
-    let mut rdr = csv::Reader::from_reader(text.as_bytes());
-    let h = rdr.headers().unwrap().clone();
-    let col = |name: &str| h.iter().position(|c| c == name).expect(name);
-    let (cs, ce) = (col("stress_x_pa"), col("void_ratio"));
-    let rows: Vec<(f64, f64)> = rdr
-        .records()
-        .map(|r| {
-            let r = r.unwrap();
-            (r[cs].parse().unwrap(), r[ce].parse().unwrap())
-        })
-        .collect();
-    rows.chunks(40)
+    assert_eq!(s, 200, "{b}");
+    let a = json(&b);
+    a["curves"]
+        .as_array()
+        .unwrap()
+        .iter()
         .map(|c| {
-            let n = c.len() as f64;
-            (
-                c.iter().map(|p| p.0).sum::<f64>() / n,
-                c.iter().map(|p| p.1).sum::<f64>() / n,
-            )
+            c["loading"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| {
+                    (
+                        p["stress_pa"].as_f64().unwrap(),
+                        p["void_ratio"].as_f64().unwrap(),
+                    )
+                })
+                .collect()
         })
         .collect()
 }
@@ -132,21 +140,120 @@ async fn the_papers_experiment_on_the_twin_shows_history_dependence_through_the_
                 serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
             assert!(saved["world"]["discs"].is_object(), "{path:?}");
         }
-        let loose = curve(&base, ids[0]);
-        let pre = curve(&base, ids[1]);
-        // Void ratio falls as σx rises along each loading curve.
-        for c in [&loose, &pre] {
-            let (first, last) = (c[1], c[c.len() - 2]);
-            assert!(last.0 > 3.0 * first.0.max(100.0) && last.1 < first.1, "{c:?}");
+        let curves = loading_curves(&base, &ids);
+        let (loose, pre) = (&curves[0], &curves[1]);
+        // Void ratio falls as σx rises along each loading branch.
+        for c in [loose, pre] {
+            let (first, last) = (c[0], c[c.len() - 1]);
+            assert!(last.0 > 3.0 * first.0 && last.1 < first.1 - 0.05, "{c:?}");
+            let falling = c.windows(2).filter(|w| w[1].1 <= w[0].1).count();
+            assert!(falling * 10 >= (c.len() - 1) * 7, "not falling: {c:?}");
         }
         // The precompacted specimen starts denser…
-        assert!(pre[0].1 < loose[0].1 - 0.2, "{:?} vs {:?}", pre[0], loose[0]);
+        let start = |c: &Vec<(f64, f64)>| c[0].1;
+        assert!(start(pre) < start(loose) - 0.2, "{pre:?} vs {loose:?}");
         // …and the gap closes as the stress rises.
-        let lo = 1500.0;
-        let hi = 5000.0;
-        let gap = |s: f64| void_ratio_at(&loose, s) - void_ratio_at(&pre, s);
+        let lo = 1.2 * loose[0].0.max(pre[0].0).max(1000.0);
+        let top = |c: &Vec<(f64, f64)>| c.iter().map(|p| p.0).fold(0.0, f64::max);
+        let hi = 0.9 * top(loose).min(top(pre));
+        assert!(hi > 2.0 * lo, "no common stress range: {lo} .. {hi} Pa");
+        let gap = |s: f64| void_ratio_at(loose, s) - void_ratio_at(pre, s);
         let (g_lo, g_hi) = (gap(lo), gap(hi));
-        assert!(g_lo > 0.0 && g_hi < 0.6 * g_lo, "gap {g_lo} at {lo} Pa, {g_hi} at {hi} Pa");
+        println!("gap in E: {g_lo:.3} at {lo:.0} Pa, {g_hi:.3} at {hi:.0} Pa");
+        assert!(
+            g_lo > 0.0 && g_hi < 0.6 * g_lo,
+            "gap {g_lo} at {lo} Pa, {g_hi} at {hi} Pa"
+        );
+    })
+    .await
+    .unwrap();
+    d.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twin_runs_with_radii_r_and_2r_follow_one_curve_against_sigma_over_sigma0_in_the_analysis()
+{
+    let d = start_twin("twin-scaling").await;
+    let base = format!("http://{}", d.local_addr);
+    tokio::task::spawn_blocking(move || {
+        let (s, b) = call(
+            "POST",
+            &format!("{base}/api/v1/rig/control"),
+            Some(OPERATOR),
+            None,
+        );
+        assert_eq!(s, 200, "{b}");
+        let mut ids = Vec::new();
+        for diameter in [1.94e-6, 3.88e-6] {
+            let (s, b) = call(
+                "POST",
+                &format!("{base}/api/v1/runs"),
+                Some(OPERATOR),
+                Some(&protocol_for(None, diameter, 2500.0)),
+            );
+            assert_eq!(s, 201, "{b}");
+            let id = json(&b)["id"].as_i64().unwrap();
+            let run = wait_for_run(&base, id, 240.0);
+            assert_eq!(run["state"], "done", "{run}");
+            ids.push(id);
+        }
+        // Van der Waals cohesion: F_C ∝ r, so σ0 ∝ 1/r. The analysis reads r and F_C from the
+        // twin's record; against σ/σ0 the two loading branches are one curve, against σ not.
+        let (s, b) = call(
+            "GET",
+            &format!(
+                "{base}/api/v1/analysis?runs={},{}&dimension=3",
+                ids[0], ids[1]
+            ),
+            Some(VIEWER),
+            None,
+        );
+        assert_eq!(s, 200, "{b}");
+        let a = json(&b);
+        let r0 = a["curves"][0]["radius_m"].as_f64().unwrap();
+        let r1 = a["curves"][1]["radius_m"].as_f64().unwrap();
+        assert!((r1 / r0 - 2.0).abs() < 1e-9, "{b}");
+        let s0 = a["curves"][0]["sigma0_pa"].as_f64().unwrap();
+        let s1 = a["curves"][1]["sigma0_pa"].as_f64().unwrap();
+        assert!((s0 / s1 - 2.0).abs() < 1e-6, "σ0 {s0} vs {s1}");
+        let branch = |k: usize, scaled: bool| -> Vec<(f64, f64)> {
+            a["curves"][k]["loading"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| {
+                    let sigma = p["stress_pa"].as_f64().unwrap();
+                    let x = if scaled { sigma / [s0, s1][k] } else { sigma };
+                    (x, p["void_ratio"].as_f64().unwrap())
+                })
+                .collect()
+        };
+        // The median gap: single bins at the lowest stresses, where E is steepest, are noisy.
+        let mean_gap = |scaled: bool| {
+            let (f, c) = (branch(0, scaled), branch(1, scaled));
+            let mut gaps: Vec<f64> = f
+                .iter()
+                .map(|p| (p.1 - void_ratio_at(&c, p.0)).abs())
+                .filter(|g| g.is_finite())
+                .collect();
+            assert!(
+                gaps.len() >= 5,
+                "too little overlap (scaled {scaled}): {f:?} {c:?}"
+            );
+            gaps.sort_by(f64::total_cmp);
+            gaps[gaps.len() / 2]
+        };
+        let (scaled, raw) = (mean_gap(true), mean_gap(false));
+        println!("median |ΔE| against σ/σ0: {scaled:.4}; against σ: {raw:.4}");
+        // Real-time runs are not repeatable to the disc: the slice's thread sees the plates at
+        // slightly different instants each run and a yielding packing amplifies that, so the
+        // branches agree within the run-to-run noise of E here (0.004–0.13 in repeated runs),
+        // not exactly as on the stepped clock, where hardware/tests/twin.rs finds them
+        // identical. Against raw σ they differ by the σ0 ratio (0.3–0.5).
+        assert!(
+            scaled < 0.2 && raw > 1.5 * scaled,
+            "E(σ/σ0) differs by {scaled} (median), E(σ) by {raw}"
+        );
     })
     .await
     .unwrap();
