@@ -125,7 +125,26 @@ pub async fn start(
                 Some(hook),
             )
         }
-        Backend::Twin | Backend::Real => {
+        Backend::Real => {
+            // The bus tasks run on this (the daemon's) runtime; the control thread talks to
+            // them over channels.
+            let (real, _buses) = biax_hardware::modbus::real::real_rig(rig.clone(), Clock::real())
+                .await
+                .context("starting the real backend")?;
+            control::spawn(
+                SupervisedRig::new(real, supervisor_cfg),
+                rate,
+                config.stream_capacity,
+                crate::store::WriterConfig {
+                    test_disk_limit_extra_pages: config.test_store_page_limit,
+                    ..crate::store::WriterConfig::default()
+                },
+                store.clone(),
+                metrics.clone(),
+                None,
+            )
+        }
+        Backend::Twin => {
             anyhow::bail!("backend {backend:?} is not part of this build yet; use --rig kinematic")
         }
     };

@@ -84,6 +84,9 @@ pub struct RigDescription {
     /// Settings of the simulated backends.
     #[serde(default)]
     pub sim: SimConfig,
+    /// How the real backend reaches its drives and amplifiers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub real: Option<crate::description_real::RealConfig>,
 }
 
 /// Identification of the rig.
@@ -737,6 +740,12 @@ fn validate(description: RigDescription, source_name: &str) -> Result<ValidRig, 
             "must be at most 1".into(),
         );
     }
+
+    // The real backend's links, devices and maps (so `biax rig check` reports them too).
+    problems.extend(crate::description_real::problems(
+        description.real.as_ref(),
+        description.rig.backend,
+    ));
 
     if !problems.is_empty() {
         return Err(DescriptionError {

@@ -15,6 +15,8 @@ pub enum ErrorKind {
     Disconnected,
     /// The device answered, and the answer was "no" (a Modbus exception, a NAK).
     DeviceException,
+    /// An answer came, damaged or malformed (a bad CRC, a frame of the wrong length).
+    Garbled,
     /// The device reports a fault (drive fault, amplifier overload).
     Fault,
     /// The command would leave the rig's limits; nothing was sent.

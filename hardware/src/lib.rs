@@ -5,14 +5,17 @@
 //! - [`motion`] and [`limits`]: the trajectories plates follow and the checker that proves a
 //!   command safe over its whole motion (travel, distances, box interlock, speed, acceleration);
 //! - [`calibration`]: five-component load-cell calibrations with tares;
-//! - [`description`]: rig description files (TOML) with provenance per value;
+//! - [`description`]: rig description files (TOML) with provenance per value; its `[real]`
+//!   section in [`description_real`];
 //! - [`traits`]: `Axis`, `LoadCell`, `Rig`; [`composed`]: a `Rig` made of drives and cells;
-//! - [`sim`]: the kinematic simulator.
+//! - [`sim`]: the kinematic simulator;
+//! - [`modbus`]: the real backend (Modbus drives and amplifiers) and simulated Modbus devices.
 
 pub mod calibration;
 pub mod clock;
 pub mod composed;
 pub mod description;
+pub mod description_real;
 pub mod error;
 pub mod geometry;
 pub mod limits;

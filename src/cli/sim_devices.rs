@@ -1,31 +1,87 @@
-//! `biax sim-devices`: the four plate drives of the simulated rig behind a real Modbus TCP
-//! server, so drivers and tools (mbpoll, pymodbus) can be tried without the rig.
+//! `biax sim-devices`: the simulated rig's four plate drives (unit ids 1–4) and three load-cell
+//! amplifiers (unit ids 11–13) behind real Modbus servers, TCP and/or RTU on a serial port (a
+//! pty), so drivers and tools (mbpoll, pymodbus) can be tried without the rig. Fault flags make
+//! the servers misbehave on purpose.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use biax_hardware::limits::Limits;
+use biax_hardware::modbus::amplifier::AmplifierMap;
+use biax_hardware::modbus::bus::{Parity, SerialSettings, open_serial};
 use biax_hardware::modbus::map::DriveMap;
-use biax_hardware::modbus::sim_device::{SimDevices, serve_tcp};
-use biax_hardware::{Clock, ValidRig};
-use clap::Args;
+use biax_hardware::modbus::sim_device::SimDevices;
+use biax_hardware::modbus::sim_server::{
+    FaultHandle, WireFaults, serve_rtu, serve_tcp_with_faults,
+};
+use biax_hardware::{Clock, PlateId, ValidRig};
+use clap::{Args, ValueEnum};
 
 /// The generic positioning drive's map, built in.
 const GENERIC_MAP: &str = include_str!("../../hardware/drives/generic_positioning.toml");
+/// The generic amplifier's map, built in.
+const GENERIC_AMPLIFIER: &str = include_str!("../../hardware/amplifiers/generic_5ch.toml");
+
+/// Parity on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ParityArg {
+    /// No parity bit.
+    None,
+    /// Even parity.
+    Even,
+    /// Odd parity.
+    Odd,
+}
 
 /// Options of `biax sim-devices`.
 #[derive(Debug, Args)]
 pub struct SimDevicesArgs {
-    /// Serve Modbus TCP here (unit ids 1–4: x_minus, x_plus, y_minus, y_plus).
-    #[arg(long, default_value = "127.0.0.1:5020")]
-    pub tcp: SocketAddr,
+    /// Serve Modbus TCP here (repeatable) [default: 127.0.0.1:5020 unless --rtu is given].
+    #[arg(long)]
+    pub tcp: Vec<SocketAddr>,
+    /// Serve Modbus RTU on this serial port (e.g. one end of a socat pty pair).
+    #[arg(long)]
+    pub rtu: Option<PathBuf>,
+    /// RTU baud rate (bit/s).
+    #[arg(long, default_value_t = 115_200)]
+    pub baud: u32,
+    /// RTU parity.
+    #[arg(long, value_enum, default_value_t = ParityArg::Even)]
+    pub parity: ParityArg,
+    /// RTU stop bits (1 or 2).
+    #[arg(long, default_value_t = 1)]
+    pub stop_bits: u8,
     /// Drive register map (TOML); the generic positioning drive if omitted.
     #[arg(long)]
     pub map: Option<PathBuf>,
-    /// Rig description for travel and motion limits and home positions; the built-in one if omitted.
+    /// Amplifier register map (TOML); the generic 5-channel amplifier if omitted.
+    #[arg(long)]
+    pub amplifier_map: Option<PathBuf>,
+    /// Rig description for limits, home positions, calibrations and the simulated powder; the
+    /// built-in one if omitted.
     #[arg(long)]
     pub rig_file: Option<PathBuf>,
+    /// Fault: answer every request this much later (ms).
+    #[arg(long, default_value_t = 0)]
+    pub delay_ms: u64,
+    /// Fault: never answer.
+    #[arg(long)]
+    pub drop_replies: bool,
+    /// Fault: answer every request with this Modbus exception code (1–11).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=11))]
+    pub exception: Option<u8>,
+    /// Fault (RTU): send every answer with a damaged CRC.
+    #[arg(long)]
+    pub corrupt_crc: bool,
+    /// Fault: the link is down (TCP connections closed at once, RTU requests ignored).
+    #[arg(long)]
+    pub link_down: bool,
+    /// Faults apply to this unit only [default: every unit].
+    #[arg(long)]
+    pub fault_unit: Option<u8>,
+    /// Fault: this plate's position readback is frozen (repeatable).
+    #[arg(long)]
+    pub freeze_position: Vec<PlateId>,
 }
 
 /// Run `biax sim-devices` until interrupted.
@@ -34,25 +90,82 @@ pub fn run(args: SimDevicesArgs) -> anyhow::Result<()> {
         Some(p) => DriveMap::from_file(p)?,
         None => DriveMap::from_toml(GENERIC_MAP, "generic_positioning.toml (built in)")?,
     };
+    let amplifier = match &args.amplifier_map {
+        Some(p) => AmplifierMap::from_file(p)?,
+        None => AmplifierMap::from_toml(GENERIC_AMPLIFIER, "generic_5ch.toml (built in)")?,
+    };
     let rig = match &args.rig_file {
         Some(p) => ValidRig::from_file(p)?,
         None => ValidRig::braunschweig(),
     };
-    let limits = Limits::from_rig(&rig);
-    let devices = SimDevices::new(&map, limits.plates, &Clock::real(), rig.home_positions_m());
+    if !(1..=2).contains(&args.stop_bits) {
+        anyhow::bail!("--stop-bits {} must be 1 or 2", args.stop_bits);
+    }
+    let devices = SimDevices::for_rig(&rig, &map, &amplifier, &Clock::real());
+    for plate in &args.freeze_position {
+        devices.drive(*plate).freeze_position(true);
+    }
+    let faults = FaultHandle::default();
+    faults.set(WireFaults {
+        unit: args.fault_unit,
+        remaining: None,
+        delay_ms: args.delay_ms,
+        drop_replies: args.drop_replies,
+        exception: args.exception,
+        corrupt_crc: args.corrupt_crc,
+        link_down: args.link_down,
+    });
+    let mut tcp = args.tcp.clone();
+    if tcp.is_empty() && args.rtu.is_none() {
+        tcp.push("127.0.0.1:5020".parse()?);
+    }
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
-        let listener = tokio::net::TcpListener::bind(args.tcp)
-            .await
-            .with_context(|| format!("cannot listen on {}", args.tcp))?;
-        eprintln!(
-            "biax sim-devices: {} drives ({}) on modbus tcp://{} (unit ids 1-4: x_minus, x_plus, y_minus, y_plus)",
-            4,
-            map.drive.name,
-            listener.local_addr()?
+        let mut servers = tokio::task::JoinSet::new();
+        let what = format!(
+            "4 drives ({}, unit ids 1-4: x_minus, x_plus, y_minus, y_plus) and 3 amplifiers ({}, unit ids 11-13: lc1, lc2, lc3)",
+            map.drive.name, amplifier.amplifier.name
         );
+        for addr in tcp {
+            let listener = tokio::net::TcpListener::bind(addr)
+                .await
+                .with_context(|| format!("cannot listen on {addr}"))?;
+            eprintln!(
+                "biax sim-devices: {what} on modbus tcp://{}",
+                listener.local_addr()?
+            );
+            servers.spawn(serve_tcp_with_faults(
+                listener,
+                devices.clone(),
+                faults.clone(),
+            ));
+        }
+        if let Some(path) = &args.rtu {
+            let serial = SerialSettings {
+                path: path.clone(),
+                baud: args.baud,
+                parity: match args.parity {
+                    ParityArg::None => Parity::None,
+                    ParityArg::Even => Parity::Even,
+                    ParityArg::Odd => Parity::Odd,
+                },
+                stop_bits: args.stop_bits,
+            };
+            let port = open_serial(&serial)
+                .with_context(|| format!("cannot open the serial port {}", path.display()))?;
+            eprintln!(
+                "biax sim-devices: {what} on modbus rtu {} at {} baud",
+                path.display(),
+                args.baud
+            );
+            servers.spawn(serve_rtu(port, devices.clone(), faults.clone()));
+        }
         tokio::select! {
-            r = serve_tcp(listener, devices) => r.context("the Modbus server failed"),
+            r = servers.join_next() => match r {
+                Some(Ok(r)) => r.context("a Modbus server failed"),
+                Some(Err(e)) => Err(anyhow::anyhow!("a Modbus server stopped: {e}")),
+                None => Ok(()),
+            },
             _ = tokio::signal::ctrl_c() => Ok(()),
         }
     })

@@ -1,5 +1,11 @@
-//! Modbus backends of the rig (in progress): drive register maps first; the transport, the
-//! drivers and the simulated devices follow.
+//! Modbus backends of the rig: drive and amplifier register maps, the transport (one task per
+//! line or link), the drive and amplifier drivers, the real rig built from them, and simulated
+//! devices behind TCP and RTU servers with fault injection.
 
+pub mod amplifier;
+pub mod bus;
+pub mod drive;
 pub mod map;
+pub mod real;
 pub mod sim_device;
+pub mod sim_server;

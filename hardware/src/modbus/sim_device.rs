@@ -1,7 +1,10 @@
-//! Simulated drives behind a real Modbus TCP server (tokio-modbus): four plate drives (unit ids
-//! 1–4 in [`PlateId::ALL`] order) laid out by a [`DriveMap`], each following the same
-//! trapezoidal motion model as the kinematic simulator, so real drivers and independent Modbus
-//! tools (mbpoll, pymodbus) can talk to a rig that is not there.
+//! Simulated devices behind a real Modbus server ([`crate::modbus::sim_server`], TCP or RTU):
+//! four plate drives (unit ids 1–4 in [`PlateId::ALL`] order) laid out by a [`DriveMap`], each
+//! following the same trapezoidal motion model as the kinematic simulator, and optionally the
+//! three load-cell amplifiers (unit ids 11–13 for lc1–lc3) laid out by an [`AmplifierMap`],
+//! reading the kinematic simulator's analytic powder at the drives' positions through the
+//! inverse of each cell's calibration. Real drivers and independent Modbus tools (mbpoll,
+//! pymodbus) can so talk to a rig that is not there.
 //!
 //! Behaviour of a drive: setpoint registers (target, profile velocity and acceleration, the
 //! control word) are stored as written; a rising `start_move` bit starts a move to the target
@@ -18,11 +21,20 @@ use std::sync::{Arc, Mutex};
 
 use tokio_modbus::prelude::{ExceptionCode, Request, Response, SlaveRequest};
 
+use crate::calibration::Calibration;
 use crate::clock::Clock;
-use crate::limits::PlateLimits;
+use crate::description::ValidRig;
+use crate::limits::{Limits, PlateLimits};
+use crate::modbus::amplifier::AmplifierMap;
 use crate::modbus::map::{DriveMap, Table, decode, encode};
 use crate::motion::{self, Trajectory};
-use crate::types::PlateId;
+use crate::sim::loads::PowderLoads;
+use crate::types::{LoadCellId, LoadCellLocation, PlateId};
+
+pub use crate::modbus::sim_server::serve_tcp;
+
+/// Unit id of the amplifier of load cell lc1; lc2 and lc3 follow.
+pub const FIRST_AMPLIFIER_UNIT: u8 = 11;
 
 /// One simulated drive.
 #[derive(Debug)]
@@ -35,6 +47,8 @@ pub struct SimDrive {
     holding: BTreeMap<u16, u16>,
     fault_code: Option<u16>,
     last_control: u16,
+    /// Fault injection: the position readback is stuck at this value (a broken encoder).
+    frozen_position_m: Option<f64>,
 }
 
 impl SimDrive {
@@ -49,7 +63,13 @@ impl SimDrive {
             holding: BTreeMap::new(),
             fault_code: None,
             last_control: 0,
+            frozen_position_m: None,
         }
+    }
+
+    /// Freeze the position readback where it is now (fault injection), or thaw it.
+    pub fn freeze_position(&mut self, frozen: bool) {
+        self.frozen_position_m = frozen.then(|| self.position_m());
     }
 
     /// Make the drive report a fault (fault injection); it stops.
@@ -87,7 +107,8 @@ impl SimDrive {
     /// The value of one register address in a table now, or `None` if unmapped.
     fn word(&self, table: Table, address: u16) -> Option<u16> {
         let now = self.clock.now_s();
-        let (p, v) = self.traj.state_at(now);
+        let (p_true, v) = self.traj.state_at(now);
+        let p = self.frozen_position_m.unwrap_or(p_true);
         for (role, reg) in &self.map.registers {
             if reg.table != table
                 || address < reg.address
@@ -113,7 +134,7 @@ impl SimDrive {
                     }
                     if self.traj.is_moving_at(now) {
                         s |= self.bit("status", "moving");
-                    } else if (p - self.setpoint("target_position")).abs() < 1e-6 {
+                    } else if (p_true - self.setpoint("target_position")).abs() < 1e-6 {
                         s |= self.bit("status", "target_reached");
                     }
                     if self.fault_code.is_some() {
@@ -229,15 +250,33 @@ impl SimDrive {
     }
 }
 
-/// The four drives, shared with the server.
+/// One simulated five-channel amplifier.
+#[derive(Debug)]
+struct SimAmplifier {
+    calibration: Calibration,
+}
+
+/// The three amplifiers and the powder they read.
+#[derive(Debug)]
+struct SimAmplifiers {
+    map: AmplifierMap,
+    locations: [LoadCellLocation; 3],
+    cells: [SimAmplifier; 3],
+    loads: Mutex<PowderLoads>,
+    /// Per cell: report an overload (fault injection).
+    overload: Mutex<[bool; 3]>,
+}
+
+/// The devices, shared with the servers.
 #[derive(Debug, Clone)]
 pub struct SimDevices {
     /// In [`PlateId::ALL`] order; unit id = index + 1.
     pub drives: Arc<[Mutex<SimDrive>; 4]>,
+    amplifiers: Option<Arc<SimAmplifiers>>,
 }
 
 impl SimDevices {
-    /// Four drives with one map, at the given positions, with per-plate limits.
+    /// Four drives with one map, at the given positions, with per-plate limits (no amplifiers).
     pub fn new(
         map: &DriveMap,
         limits: [PlateLimits; 4],
@@ -253,7 +292,31 @@ impl SimDevices {
                     positions_m[i],
                 ))
             })),
+            amplifiers: None,
         }
+    }
+
+    /// The whole simulated rig of a description: four drives at home and three amplifiers
+    /// reading the description's simulated powder (filled in at home) through each cell's
+    /// calibration.
+    pub fn for_rig(
+        rig: &ValidRig,
+        drive_map: &DriveMap,
+        amplifier_map: &AmplifierMap,
+        clock: &Clock,
+    ) -> Self {
+        let limits = Limits::from_rig(rig);
+        let mut devices = Self::new(drive_map, limits.plates, clock, rig.home_positions_m());
+        devices.amplifiers = Some(Arc::new(SimAmplifiers {
+            map: amplifier_map.clone(),
+            locations: rig.load_cells.clone().map(|(_, loc)| loc),
+            cells: LoadCellId::ALL.map(|id| SimAmplifier {
+                calibration: rig.load_cell(id).0.calibration.clone(),
+            }),
+            loads: Mutex::new(PowderLoads::for_rig(rig)),
+            overload: Mutex::new([false; 3]),
+        }));
+        devices
     }
 
     /// The drive of a plate.
@@ -263,29 +326,156 @@ impl SimDevices {
             .unwrap_or_else(|e| e.into_inner())
     }
 
-    fn handle(&self, req: SlaveRequest<'static>) -> Result<Response, ExceptionCode> {
-        let unit = req.slave as usize;
-        if !(1..=4).contains(&unit) {
-            return Err(ExceptionCode::GatewayTargetDevice);
+    /// Make a cell's amplifier report an overload (fault injection), or stop.
+    pub fn set_overload(&self, cell: LoadCellId, overloaded: bool) {
+        if let Some(a) = &self.amplifiers {
+            a.overload.lock().unwrap_or_else(|e| e.into_inner())[cell.index()] = overloaded;
         }
-        let mut d = self.drives[unit - 1]
-            .lock()
-            .unwrap_or_else(|e| e.into_inner());
-        match req.request {
-            Request::ReadHoldingRegisters(a, q) => d
-                .read(Table::Holding, a, q)
-                .map(Response::ReadHoldingRegisters),
-            Request::ReadInputRegisters(a, q) => {
-                d.read(Table::Input, a, q).map(Response::ReadInputRegisters)
+    }
+
+    /// True plate positions now (m).
+    pub fn positions_m(&self) -> [f64; 4] {
+        PlateId::ALL.map(|p| self.drive(p).position_m())
+    }
+
+    /// Whether a unit id answers.
+    pub fn has_unit(&self, unit: u8) -> bool {
+        (1..=4).contains(&unit)
+            || (self.amplifiers.is_some()
+                && (FIRST_AMPLIFIER_UNIT..FIRST_AMPLIFIER_UNIT + 3).contains(&unit))
+    }
+
+    /// Read `quantity` registers of a unit.
+    pub fn read(
+        &self,
+        unit: u8,
+        table: Table,
+        address: u16,
+        quantity: u16,
+    ) -> Result<Vec<u16>, u8> {
+        use crate::modbus::sim_server::exception;
+        match unit {
+            1..=4 => self.drives[usize::from(unit) - 1]
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .read(table, address, quantity)
+                .map_err(exception_byte),
+            _ => {
+                let cell = usize::from(unit.wrapping_sub(FIRST_AMPLIFIER_UNIT));
+                match &self.amplifiers {
+                    Some(a) if cell < 3 => {
+                        a.read(self.positions_m(), cell, table, address, quantity)
+                    }
+                    _ => Err(exception::GATEWAY_TARGET_FAILED),
+                }
             }
-            Request::WriteSingleRegister(a, w) => d
-                .write(a, &[w])
-                .map(|()| Response::WriteSingleRegister(a, w)),
-            Request::WriteMultipleRegisters(a, ws) => d
-                .write(a, &ws)
-                .map(|()| Response::WriteMultipleRegisters(a, ws.len() as u16)),
+        }
+    }
+
+    /// Write holding registers of a unit.
+    pub fn write(&self, unit: u8, address: u16, words: &[u16]) -> Result<(), u8> {
+        use crate::modbus::sim_server::exception;
+        match unit {
+            1..=4 => self.drives[usize::from(unit) - 1]
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .write(address, words)
+                .map_err(exception_byte),
+            // Amplifiers here have nothing to write.
+            _ if self.has_unit(unit) => Err(exception::ILLEGAL_FUNCTION),
+            _ => Err(exception::GATEWAY_TARGET_FAILED),
+        }
+    }
+
+    fn handle(&self, req: SlaveRequest<'static>) -> Result<Response, ExceptionCode> {
+        let unit = req.slave;
+        let code = |c: u8| match c {
+            1 => ExceptionCode::IllegalFunction,
+            2 => ExceptionCode::IllegalDataAddress,
+            3 => ExceptionCode::IllegalDataValue,
+            4 => ExceptionCode::ServerDeviceFailure,
+            _ => ExceptionCode::GatewayTargetDevice,
+        };
+        match req.request {
+            Request::ReadHoldingRegisters(a, q) => self
+                .read(unit, Table::Holding, a, q)
+                .map(Response::ReadHoldingRegisters)
+                .map_err(code),
+            Request::ReadInputRegisters(a, q) => self
+                .read(unit, Table::Input, a, q)
+                .map(Response::ReadInputRegisters)
+                .map_err(code),
+            Request::WriteSingleRegister(a, w) => self
+                .write(unit, a, &[w])
+                .map(|()| Response::WriteSingleRegister(a, w))
+                .map_err(code),
+            Request::WriteMultipleRegisters(a, ws) => self
+                .write(unit, a, &ws)
+                .map(|()| Response::WriteMultipleRegisters(a, ws.len() as u16))
+                .map_err(code),
             _ => Err(ExceptionCode::IllegalFunction),
         }
+    }
+}
+
+fn exception_byte(code: ExceptionCode) -> u8 {
+    use crate::modbus::sim_server::exception;
+    match code {
+        ExceptionCode::IllegalFunction => exception::ILLEGAL_FUNCTION,
+        ExceptionCode::IllegalDataAddress => exception::ILLEGAL_DATA_ADDRESS,
+        ExceptionCode::IllegalDataValue => exception::ILLEGAL_DATA_VALUE,
+        _ => exception::SERVER_DEVICE_FAILURE,
+    }
+}
+
+impl SimAmplifiers {
+    fn read(
+        &self,
+        positions_m: [f64; 4],
+        cell: usize,
+        table: Table,
+        address: u16,
+        quantity: u16,
+    ) -> Result<Vec<u16>, u8> {
+        use crate::modbus::sim_server::exception;
+        if quantity == 0 || quantity > 125 {
+            return Err(exception::ILLEGAL_DATA_VALUE);
+        }
+        let ch = self.map.channels;
+        let n = self.map.channels_len() as u16;
+        let wrench = self
+            .loads
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .wrenches(positions_m, &self.locations)[cell];
+        let calibration = &self.cells[cell].calibration;
+        // The amplifier reports what the calibration, applied, turns back into the true load.
+        let raw = calibration
+            .invert(&wrench)
+            .ok_or(exception::SERVER_DEVICE_FAILURE)?;
+        let overload = self.overload.lock().unwrap_or_else(|e| e.into_inner())[cell];
+        let width = ch.value_type.width();
+        (0..quantity)
+            .map(|k| {
+                let a = address
+                    .checked_add(k)
+                    .ok_or(exception::ILLEGAL_DATA_ADDRESS)?;
+                if table == ch.table && a >= ch.address && a < ch.address + n {
+                    let off = a - ch.address;
+                    let (channel, word) = (usize::from(off / width), usize::from(off % width));
+                    let words = encode(&ch, self.map.amplifier.word_order, raw[channel])
+                        .map_err(|_| exception::SERVER_DEVICE_FAILURE)?;
+                    return Ok(words[word]);
+                }
+                if let Some(s) = self.map.status
+                    && table == s.register.table
+                    && a == s.register.address
+                {
+                    return Ok(u16::from(overload) << s.overload_bit);
+                }
+                Err(exception::ILLEGAL_DATA_ADDRESS)
+            })
+            .collect()
     }
 }
 
@@ -298,17 +488,4 @@ impl tokio_modbus::server::Service for SimDevices {
     fn call(&self, req: Self::Request) -> Self::Future {
         future::ready(self.handle(req))
     }
-}
-
-/// Serve the devices on a TCP listener until the future is dropped.
-pub async fn serve_tcp(
-    listener: tokio::net::TcpListener,
-    devices: SimDevices,
-) -> std::io::Result<()> {
-    use tokio_modbus::server::tcp::{Server, accept_tcp_connection};
-    let server = Server::new(listener);
-    let new_service = |_addr| Ok(Some(devices.clone()));
-    let on_connected =
-        |stream, addr| async move { accept_tcp_connection(stream, addr, new_service) };
-    server.serve(&on_connected, |_err| {}).await
 }

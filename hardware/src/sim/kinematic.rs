@@ -13,14 +13,13 @@ use crate::clock::Clock;
 use crate::composed::ComposedRig;
 use crate::description::ValidRig;
 use crate::error::{Error, ErrorKind};
-use crate::geometry::BoxGeometry;
 use crate::limits::Limits;
 use crate::motion::{self, Trajectory};
-use crate::sim::powder::AnalyticPowder;
+use crate::sim::loads::PowderLoads;
 use crate::traits::{Axis, LoadCell, Rig};
 use crate::types::{
-    AxisCommand, AxisState, AxisStatus, BoxAxis, LoadCellId, LoadCellLocation, LoadCellReading,
-    PlateId, SpecimenMass, Wrench5,
+    AxisCommand, AxisState, AxisStatus, LoadCellId, LoadCellLocation, LoadCellReading, PlateId,
+    SpecimenMass, Wrench5,
 };
 
 /// The kinematic simulated rig.
@@ -43,13 +42,10 @@ pub struct SimFaults {
 struct World {
     clock: Clock,
     limits: Limits,
-    lz_m: f64,
-    /// Plate positions when the powder was filled in: strains are measured from here.
-    filled_positions_m: [f64; 4],
     trajectories: [Trajectory; 4],
     enabled: [bool; 4],
-    powder: AnalyticPowder,
-    solid_volume_m3: f64,
+    /// The powder in the box and where it was filled in.
+    loads: PowderLoads,
     faults: SimFaults,
     last_raw: [Option<[f64; 5]>; 3],
 }
@@ -61,40 +57,8 @@ impl World {
 
     /// The true wrench on each load cell now.
     fn true_wrenches(&mut self, now_s: f64, locations: &[LoadCellLocation; 3]) -> [Wrench5; 3] {
-        let p = self.true_positions_m(now_s);
-        let g = BoxGeometry::new(p, self.lz_m);
-        let f = &self.filled_positions_m;
-        let strain = |minus: PlateId, plus: PlateId, l: f64| {
-            let l0 = f[plus.index()] - f[minus.index()];
-            if l > 0.0 && l0 > 0.0 {
-                (l0 / l).ln()
-            } else {
-                0.0
-            }
-        };
-        let ex = strain(PlateId::XMinus, PlateId::XPlus, g.lx_m());
-        let ey = strain(PlateId::YMinus, PlateId::YPlus, g.ly_m());
-        let [sx, sy, sz] = self
-            .powder
-            .stresses_pa(g.volume_m3(), self.solid_volume_m3, ex, ey);
-        let [xc, yc] = g.centre_m();
-        locations.map(|loc| {
-            let (force, offset) = match loc {
-                LoadCellLocation::Bottom => (sz * g.lx_m() * g.ly_m(), [xc, yc]),
-                LoadCellLocation::Plate(pl) => match pl.axis() {
-                    BoxAxis::X => (sx * g.ly_m() * g.lz_m, [yc, 0.0]),
-                    BoxAxis::Y => (sy * g.lx_m() * g.lz_m, [xc, 0.0]),
-                },
-            };
-            // Uniform pressure: the centre of pressure is the centre of the contact area.
-            Wrench5 {
-                normal_force_n: force,
-                shear_force_1_n: 0.0,
-                shear_force_2_n: 0.0,
-                moment_1_nm: force * offset[1],
-                moment_2_nm: -force * offset[0],
-            }
-        })
+        let positions_m = self.true_positions_m(now_s);
+        self.loads.wrenches(positions_m, locations)
     }
 }
 
@@ -125,14 +89,13 @@ impl SimHandle {
     pub fn refill(&self, powder: crate::description::SimPowder) {
         let mut w = lock(&self.world);
         let now = w.clock.now_s();
-        w.filled_positions_m = w.true_positions_m(now);
-        w.solid_volume_m3 = powder.mass_kg / powder.particle_density_kg_per_m3;
-        w.powder = AnalyticPowder::new(powder);
+        let filled = w.true_positions_m(now);
+        w.loads = PowderLoads::new(w.loads.lz_m, filled, powder);
     }
 
     /// The powder's current preconsolidation pressure (Pa).
     pub fn preconsolidation_pa(&self) -> f64 {
-        lock(&self.world).powder.preconsolidation_pa()
+        lock(&self.world).loads.powder.preconsolidation_pa()
     }
 
     /// True plate positions (without readback noise) now (m).
@@ -303,12 +266,9 @@ pub fn kinematic_rig(rig: ValidRig, clock: Clock) -> Result<(KinematicRig, SimHa
     let world = Arc::new(Mutex::new(World {
         clock: clock.clone(),
         limits,
-        lz_m: rig.lz_m(),
-        filled_positions_m: home,
         trajectories: std::array::from_fn(|i| Trajectory::at_rest(now, home[i])),
         enabled: [true; 4],
-        solid_volume_m3: sim.powder.mass_kg / sim.powder.particle_density_kg_per_m3,
-        powder: AnalyticPowder::new(sim.powder.clone()),
+        loads: PowderLoads::new(rig.lz_m(), home, sim.powder.clone()),
         faults: SimFaults::default(),
         last_raw: [None; 3],
     }));

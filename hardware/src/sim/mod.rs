@@ -2,6 +2,7 @@
 //! the DEM-backed twin.
 
 pub mod kinematic;
+pub mod loads;
 pub mod powder;
 
 pub use kinematic::{KinematicRig, SimFaults, SimHandle, kinematic_rig};

@@ -1,0 +1,372 @@
+//! The `[real]` section of a rig description: how the real backend reaches its devices.
+//!
+//! ```toml
+//! [real]
+//! poll_interval_ms = 0          # reuse a drive readback younger than this (0: always read)
+//! [real.links.drives]           # a named line or link
+//! tcp = "127.0.0.1:5020"        # Modbus TCP, or:
+//! # serial = "/dev/ttyUSB0"; baud = 115200; parity = "even"; stop_bits = 1
+//! [real.plates.x_minus]
+//! link = "drives"
+//! unit = 1
+//! drive_map = "generic_positioning"   # a shipped map, or a path to a map file
+//! [real.load_cells.lc1]
+//! link = "drives"
+//! unit = 11
+//! amplifier_map = "generic_5ch"       # a shipped map, or a path to a map file
+//! ```
+//! Every plate and load cell needs an entry; every problem is reported with its dotted key.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::description::{Backend, Problem};
+use crate::modbus::amplifier::AmplifierMap;
+use crate::modbus::bus::{BusConfig, Link, Parity, SerialSettings};
+use crate::modbus::map::DriveMap;
+use crate::types::{LoadCellId, PlateId};
+
+/// Drive maps shipped with biax, by name.
+pub const SHIPPED_DRIVE_MAPS: [(&str, &str); 2] = [
+    (
+        "generic_positioning",
+        include_str!("../drives/generic_positioning.toml"),
+    ),
+    (
+        "compact_servo",
+        include_str!("../drives/compact_servo.toml"),
+    ),
+];
+
+/// Amplifier maps shipped with biax, by name.
+pub const SHIPPED_AMPLIFIER_MAPS: [(&str, &str); 1] = [(
+    "generic_5ch",
+    include_str!("../amplifiers/generic_5ch.toml"),
+)];
+
+/// The `[real]` section.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealConfig {
+    /// A drive readback younger than this is reused (ms; 0 reads on every sample).
+    #[serde(default)]
+    pub poll_interval_ms: u64,
+    /// Reads that get no answer are sent again this many times.
+    #[serde(default = "default_read_retries")]
+    pub read_retries: u32,
+    /// Overrides the maps' request timeouts (ms).
+    #[serde(default)]
+    pub timeout_ms: Option<u64>,
+    /// Lines and links by name.
+    pub links: BTreeMap<String, LinkConfig>,
+    /// Drives by plate key.
+    pub plates: BTreeMap<String, DeviceConfig>,
+    /// Amplifiers by load-cell key.
+    pub load_cells: BTreeMap<String, DeviceConfig>,
+}
+
+fn default_read_retries() -> u32 {
+    2
+}
+
+/// One line or link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    /// Modbus TCP server address (`host:port`, numeric).
+    #[serde(default)]
+    pub tcp: Option<String>,
+    /// Serial port for Modbus RTU.
+    #[serde(default)]
+    pub serial: Option<PathBuf>,
+    /// Baud rate (RTU).
+    #[serde(default)]
+    pub baud: Option<u32>,
+    /// Parity (RTU; default even, as the Modbus specification asks).
+    #[serde(default)]
+    pub parity: Option<Parity>,
+    /// Stop bits (RTU; default 1).
+    #[serde(default)]
+    pub stop_bits: Option<u8>,
+}
+
+/// One device: where it is and how it is laid out.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceConfig {
+    /// The link's name in `real.links`.
+    pub link: String,
+    /// Modbus unit id (1–247).
+    pub unit: u8,
+    /// Drives: a shipped map name or a map file.
+    #[serde(default)]
+    pub drive_map: Option<String>,
+    /// Amplifiers: a shipped map name or a map file.
+    #[serde(default)]
+    pub amplifier_map: Option<String>,
+}
+
+/// A device resolved: its link's name, unit and map.
+#[derive(Debug, Clone)]
+pub struct Resolved<M> {
+    /// Name of the link in `real.links`.
+    pub link: String,
+    /// Unit id.
+    pub unit: u8,
+    /// The map.
+    pub map: M,
+}
+
+/// The `[real]` section with every map loaded and every link parsed.
+#[derive(Debug, Clone)]
+pub struct ResolvedReal {
+    /// Links by name.
+    pub links: BTreeMap<String, BusConfig>,
+    /// Drives in [`PlateId::ALL`] order.
+    pub plates: [Resolved<DriveMap>; 4],
+    /// Amplifiers in [`LoadCellId::ALL`] order.
+    pub load_cells: [Resolved<AmplifierMap>; 3],
+    /// See [`RealConfig::poll_interval_ms`].
+    pub poll_interval_ms: u64,
+}
+
+fn load_map<M>(
+    spec: &str,
+    shipped: &[(&str, &str)],
+    parse_text: impl Fn(&str, &str) -> Result<M, String>,
+    parse_file: impl Fn(&Path) -> Result<M, String>,
+) -> Result<M, String> {
+    match shipped.iter().find(|(n, _)| *n == spec) {
+        Some((name, text)) => parse_text(text, &format!("{name} (built in)")),
+        None if spec.ends_with(".toml") || spec.contains('/') => parse_file(Path::new(spec)),
+        None => Err(format!(
+            "`{spec}` is neither a shipped map ({}) nor a .toml file",
+            shipped
+                .iter()
+                .map(|(n, _)| *n)
+                .collect::<Vec<_>>()
+                .join(", ")
+        )),
+    }
+}
+
+impl RealConfig {
+    /// Load every map and parse every link; all problems, with their dotted keys.
+    pub fn resolve(&self) -> Result<ResolvedReal, Vec<Problem>> {
+        let mut problems = Vec::new();
+        let mut bad = |key: String, message: String| problems.push(Problem { key, message });
+        let mut links = BTreeMap::new();
+        for (name, l) in &self.links {
+            let key = format!("real.links.{name}");
+            let link = match (&l.tcp, &l.serial) {
+                (Some(addr), None) => {
+                    if l.baud.is_some() || l.parity.is_some() || l.stop_bits.is_some() {
+                        bad(
+                            key.clone(),
+                            "baud, parity and stop_bits are for serial links only".into(),
+                        );
+                    }
+                    match addr.parse::<SocketAddr>() {
+                        Ok(a) => Some(Link::Tcp(a)),
+                        Err(e) => {
+                            bad(
+                                format!("{key}.tcp"),
+                                format!("= {addr:?} is not an address ip:port ({e})"),
+                            );
+                            None
+                        }
+                    }
+                }
+                (None, Some(path)) => {
+                    let baud = l.baud.unwrap_or(0);
+                    if !(300..=4_000_000).contains(&baud) {
+                        bad(
+                            format!("{key}.baud"),
+                            format!("= {baud} must be given, 300–4000000 bit/s"),
+                        );
+                    }
+                    let stop_bits = l.stop_bits.unwrap_or(1);
+                    if !(1..=2).contains(&stop_bits) {
+                        bad(
+                            format!("{key}.stop_bits"),
+                            format!("= {stop_bits} must be 1 or 2"),
+                        );
+                    }
+                    Some(Link::Rtu(SerialSettings {
+                        path: path.clone(),
+                        baud,
+                        parity: l.parity.unwrap_or(Parity::Even),
+                        stop_bits,
+                    }))
+                }
+                _ => {
+                    bad(key, "needs exactly one of tcp or serial".into());
+                    None
+                }
+            };
+            if let Some(link) = link {
+                links.insert(name.clone(), link);
+            }
+        }
+        if let Some(t) = self.timeout_ms
+            && !(1..=10_000).contains(&t)
+        {
+            bad(
+                "real.timeout_ms".into(),
+                format!("= {t} must be 1–10000 ms"),
+            );
+        }
+        // The slowest device on a link sets its timeout.
+        let mut timeout_ms: BTreeMap<String, u64> = BTreeMap::new();
+        let device = |bad: &mut dyn FnMut(String, String),
+                      section: &str,
+                      key: &str,
+                      d: Option<&DeviceConfig>|
+         -> Option<(String, u8)> {
+            let k = format!("real.{section}.{key}");
+            let Some(d) = d else {
+                bad(k, "is missing".into());
+                return None;
+            };
+            if !self.links.contains_key(&d.link) {
+                bad(
+                    format!("{k}.link"),
+                    format!("= {:?} is not a link in real.links", d.link),
+                );
+            }
+            if !(1..=247).contains(&d.unit) {
+                bad(
+                    format!("{k}.unit"),
+                    format!("= {} must be a unit id 1–247", d.unit),
+                );
+            }
+            Some((d.link.clone(), d.unit))
+        };
+        let mut seen: BTreeMap<(String, u8), String> = BTreeMap::new();
+        let mut plates = Vec::new();
+        for plate in PlateId::ALL {
+            let d = self.plates.get(plate.key());
+            let k = format!("real.plates.{}", plate.key());
+            let Some((link, unit)) = device(&mut bad, "plates", plate.key(), d) else {
+                continue;
+            };
+            if let Some(other) = seen.insert((link.clone(), unit), k.clone()) {
+                bad(
+                    format!("{k}.unit"),
+                    format!("= {unit} on link {link} is also {other}"),
+                );
+            }
+            let spec = d.and_then(|d| d.drive_map.clone());
+            let Some(spec) = spec else {
+                bad(format!("{k}.drive_map"), "is missing".into());
+                continue;
+            };
+            match load_map(
+                &spec,
+                &SHIPPED_DRIVE_MAPS,
+                |t, n| DriveMap::from_toml(t, n).map_err(|e| e.to_string()),
+                |p| DriveMap::from_file(p).map_err(|e| e.to_string()),
+            ) {
+                Ok(map) => {
+                    let t = (map.drive.timeout_s * 1000.0).ceil() as u64;
+                    let e = timeout_ms.entry(link.clone()).or_default();
+                    *e = (*e).max(t);
+                    plates.push(Resolved { link, unit, map });
+                }
+                Err(e) => bad(format!("{k}.drive_map"), e),
+            }
+        }
+        let mut cells = Vec::new();
+        for cell in LoadCellId::ALL {
+            let d = self.load_cells.get(cell.key());
+            let k = format!("real.load_cells.{}", cell.key());
+            let Some((link, unit)) = device(&mut bad, "load_cells", cell.key(), d) else {
+                continue;
+            };
+            if let Some(other) = seen.insert((link.clone(), unit), k.clone()) {
+                bad(
+                    format!("{k}.unit"),
+                    format!("= {unit} on link {link} is also {other}"),
+                );
+            }
+            let Some(spec) = d.and_then(|d| d.amplifier_map.clone()) else {
+                bad(format!("{k}.amplifier_map"), "is missing".into());
+                continue;
+            };
+            match load_map(
+                &spec,
+                &SHIPPED_AMPLIFIER_MAPS,
+                |t, n| AmplifierMap::from_toml(t, n).map_err(|e| e.to_string()),
+                |p| AmplifierMap::from_file(p).map_err(|e| e.to_string()),
+            ) {
+                Ok(map) => {
+                    let t = (map.amplifier.timeout_s * 1000.0).ceil() as u64;
+                    let e = timeout_ms.entry(link.clone()).or_default();
+                    *e = (*e).max(t);
+                    cells.push(Resolved { link, unit, map });
+                }
+                Err(e) => bad(format!("{k}.amplifier_map"), e),
+            }
+        }
+        for key in self.plates.keys() {
+            if key.parse::<PlateId>().is_err() {
+                bad(
+                    format!("real.plates.{key}"),
+                    "is not a plate (x_minus, x_plus, y_minus, y_plus)".into(),
+                );
+            }
+        }
+        for key in self.load_cells.keys() {
+            if !LoadCellId::ALL.iter().any(|c| c.key() == key) {
+                bad(
+                    format!("real.load_cells.{key}"),
+                    "is not a load cell (lc1, lc2, lc3)".into(),
+                );
+            }
+        }
+        for name in self.links.keys() {
+            if !timeout_ms.contains_key(name) && links.contains_key(name) {
+                bad(format!("real.links.{name}"), "is used by no device".into());
+            }
+        }
+        let (Ok(plates), Ok(load_cells)) = (<[_; 4]>::try_from(plates), <[_; 3]>::try_from(cells))
+        else {
+            return Err(problems);
+        };
+        if !problems.is_empty() {
+            return Err(problems);
+        }
+        let links = links
+            .into_iter()
+            .map(|(name, link)| {
+                let t = self
+                    .timeout_ms
+                    .unwrap_or_else(|| timeout_ms.get(&name).copied().unwrap_or(100));
+                let mut config = BusConfig::new(link, t);
+                config.read_retries = self.read_retries;
+                (name, config)
+            })
+            .collect();
+        Ok(ResolvedReal {
+            links,
+            plates,
+            load_cells,
+            poll_interval_ms: self.poll_interval_ms,
+        })
+    }
+}
+
+/// The problems of a description's `[real]` section, for the description's own validation.
+pub fn problems(real: Option<&RealConfig>, backend: Backend) -> Vec<Problem> {
+    match real {
+        None if backend == Backend::Real => vec![Problem {
+            key: "real".into(),
+            message: "is missing: rig.backend = \"real\" needs a [real] section with the links, drives and amplifiers".into(),
+        }],
+        None => Vec::new(),
+        Some(r) => r.resolve().err().unwrap_or_default(),
+    }
+}

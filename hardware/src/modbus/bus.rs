@@ -1,0 +1,575 @@
+//! The Modbus transport: one task owns each line (RTU over a serial port) or link (TCP), and
+//! devices on it are a unit id plus a cheap handle that sends requests to that task over a
+//! channel and waits for the answer on a oneshot.
+//!
+//! tokio-modbus has no timeout of its own (a read nobody answers never returns), so every
+//! request here runs under `tokio::time::timeout`. What happens after a failure depends on the
+//! medium:
+//! - RTU: the port is closed and reopened, then everything that arrives until the line has been
+//!   quiet for `flush_quiet_ms` is thrown away, so a late reply to the request that timed out
+//!   is never taken for the answer to the next one (RTU frames carry no transaction id);
+//! - TCP: the connection is dropped and made again, with a backoff between failed attempts so
+//!   a dead link costs a failed request, not a connect storm.
+//!
+//! Reads may be retried (`read_retries`); writes never are, here: a write that moves a plate
+//! must not be sent twice blindly, so the drive driver reads the target back instead.
+//! A device exception is [`ErrorKind::DeviceException`]; no answer is [`ErrorKind::Timeout`];
+//! a lost link is [`ErrorKind::Disconnected`]; a damaged answer is [`ErrorKind::Garbled`].
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use tokio::io::AsyncReadExt;
+use tokio::sync::{mpsc, oneshot};
+use tokio::time::Instant;
+use tokio_modbus::client::{Client, Context, Reader, Writer};
+use tokio_modbus::prelude::{ExceptionCode, Slave, SlaveContext};
+
+use crate::error::{Error, ErrorKind};
+
+/// Parity of a serial line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Parity {
+    /// No parity bit.
+    None,
+    /// Even parity.
+    Even,
+    /// Odd parity.
+    Odd,
+}
+
+/// A serial line's settings (8 data bits always, as Modbus RTU requires).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SerialSettings {
+    /// The port (`/dev/ttyUSB0`, a pty).
+    pub path: PathBuf,
+    /// Baud rate (bit/s).
+    pub baud: u32,
+    /// Parity.
+    pub parity: Parity,
+    /// Stop bits (1 or 2).
+    pub stop_bits: u8,
+}
+
+impl SerialSettings {
+    /// Bits on the wire per byte: start + 8 data + parity + stop.
+    pub fn bits_per_byte(&self) -> u32 {
+        1 + 8 + u32::from(self.parity != Parity::None) + u32::from(self.stop_bits)
+    }
+
+    /// How long one byte takes on the wire (s).
+    pub fn byte_time_s(&self) -> f64 {
+        f64::from(self.bits_per_byte()) / f64::from(self.baud.max(1))
+    }
+}
+
+/// Where a bus goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Link {
+    /// Modbus TCP to a server (a drive, a gateway).
+    Tcp(SocketAddr),
+    /// Modbus RTU on a serial line.
+    Rtu(SerialSettings),
+}
+
+impl std::fmt::Display for Link {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Link::Tcp(a) => write!(f, "modbus tcp://{a}"),
+            Link::Rtu(s) => write!(f, "modbus rtu {} at {} baud", s.path.display(), s.baud),
+        }
+    }
+}
+
+/// How a bus behaves.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BusConfig {
+    /// The line or link.
+    pub link: Link,
+    /// Longest wait for one answer (ms).
+    pub timeout_ms: u64,
+    /// How many times a read that got no (or a damaged) answer is sent again.
+    pub read_retries: u32,
+    /// RTU: after a failure, how long the line must stay quiet before the next request (ms).
+    pub flush_quiet_ms: u64,
+    /// TCP: the first wait before reconnecting after a failed attempt (ms); doubles per failure.
+    pub reconnect_min_ms: u64,
+    /// TCP: the longest wait between reconnection attempts (ms).
+    pub reconnect_max_ms: u64,
+}
+
+impl BusConfig {
+    /// Defaults for a link: 2 read retries, a quiet time of twice the timeout, 50 ms–2 s backoff.
+    pub fn new(link: Link, timeout_ms: u64) -> Self {
+        BusConfig {
+            link,
+            timeout_ms,
+            read_retries: 2,
+            flush_quiet_ms: timeout_ms.saturating_mul(2).max(20),
+            reconnect_min_ms: 50,
+            reconnect_max_ms: 2000,
+        }
+    }
+}
+
+/// One Modbus operation.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Op {
+    /// Function 3.
+    ReadHolding {
+        /// First register.
+        address: u16,
+        /// How many.
+        quantity: u16,
+    },
+    /// Function 4.
+    ReadInput {
+        /// First register.
+        address: u16,
+        /// How many.
+        quantity: u16,
+    },
+    /// Function 16 (function 6 for one word would be a different frame; 16 works for all).
+    WriteMultiple {
+        /// First register.
+        address: u16,
+        /// The words.
+        words: Vec<u16>,
+    },
+}
+
+impl Op {
+    fn is_read(&self) -> bool {
+        !matches!(self, Op::WriteMultiple { .. })
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Op::ReadHolding { address, quantity } => {
+                format!("reading {quantity} holding register(s) at {address}")
+            }
+            Op::ReadInput { address, quantity } => {
+                format!("reading {quantity} input register(s) at {address}")
+            }
+            Op::WriteMultiple { address, words } => {
+                format!("writing {} holding register(s) at {address}", words.len())
+            }
+        }
+    }
+}
+
+struct Job {
+    unit: u8,
+    op: Op,
+    reply: oneshot::Sender<Result<Vec<u16>, Error>>,
+}
+
+/// Counters of one bus, readable while it runs.
+#[derive(Debug, Default)]
+pub struct BusStats {
+    /// Requests answered (normally or with an exception).
+    pub answered: AtomicU64,
+    /// Requests that timed out (each try counts).
+    pub timeouts: AtomicU64,
+    /// Times the line was reopened or the link reconnected.
+    pub reconnects: AtomicU64,
+    /// Bytes thrown away while flushing an RTU line (late or damaged replies).
+    pub flushed_bytes: AtomicU64,
+}
+
+/// A handle on a bus task; clones share the task. The task ends when every handle is gone.
+#[derive(Debug, Clone)]
+pub struct Bus {
+    tx: mpsc::Sender<Job>,
+    link: Arc<str>,
+    stats: Arc<BusStats>,
+}
+
+/// One device on a bus: a unit id and the bus handle.
+#[derive(Debug, Clone)]
+pub struct Device {
+    bus: Bus,
+    unit: u8,
+}
+
+impl Bus {
+    /// Start the task that owns the link, on the current tokio runtime. Nothing is opened until
+    /// the first request, so a rig can be assembled before its devices are powered.
+    pub fn spawn(config: BusConfig) -> Bus {
+        let (tx, rx) = mpsc::channel(64);
+        let stats = Arc::new(BusStats::default());
+        let link: Arc<str> = config.link.to_string().into();
+        tokio::spawn(run(config, rx, stats.clone()));
+        Bus { tx, link, stats }
+    }
+
+    /// A device on this bus.
+    pub fn device(&self, unit: u8) -> Device {
+        Device {
+            bus: self.clone(),
+            unit,
+        }
+    }
+
+    /// The bus's counters.
+    pub fn stats(&self) -> &BusStats {
+        &self.stats
+    }
+
+    /// The link, for messages.
+    pub fn link(&self) -> &str {
+        &self.link
+    }
+}
+
+impl Device {
+    /// The unit id.
+    pub fn unit(&self) -> u8 {
+        self.unit
+    }
+
+    /// The bus the device is on.
+    pub fn bus(&self) -> &Bus {
+        &self.bus
+    }
+
+    /// Send one operation and wait for its answer (words read; empty for a write).
+    pub async fn call(&self, op: Op) -> Result<Vec<u16>, Error> {
+        let (reply, rx) = oneshot::channel();
+        let gone = || {
+            Error::new(
+                ErrorKind::Disconnected,
+                format!("{}: the bus task has stopped", self.bus.link),
+            )
+        };
+        self.bus
+            .tx
+            .send(Job {
+                unit: self.unit,
+                op,
+                reply,
+            })
+            .await
+            .map_err(|_| gone())?;
+        rx.await.map_err(|_| gone())?
+    }
+
+    /// Function 3.
+    pub async fn read_holding(&self, address: u16, quantity: u16) -> Result<Vec<u16>, Error> {
+        self.call(Op::ReadHolding { address, quantity }).await
+    }
+
+    /// Function 4.
+    pub async fn read_input(&self, address: u16, quantity: u16) -> Result<Vec<u16>, Error> {
+        self.call(Op::ReadInput { address, quantity }).await
+    }
+
+    /// Function 16.
+    pub async fn write(&self, address: u16, words: &[u16]) -> Result<(), Error> {
+        self.call(Op::WriteMultiple {
+            address,
+            words: words.to_vec(),
+        })
+        .await
+        .map(|_| ())
+    }
+}
+
+/// Why one try failed, before it becomes an [`Error`].
+enum Failure {
+    Exception(ExceptionCode),
+    Timeout,
+    Disconnected(String),
+    Garbled(String),
+}
+
+struct Connection {
+    config: BusConfig,
+    ctx: Option<Context>,
+    /// TCP: no new connection attempt before this.
+    next_attempt: Option<Instant>,
+    backoff_ms: u64,
+    /// RTU: the line must be flushed before the next request.
+    dirty: bool,
+    /// RTU: bytes received on the open port, to tell "nothing came" from "garbage came".
+    received: Arc<AtomicU64>,
+    stats: Arc<BusStats>,
+}
+
+async fn run(config: BusConfig, mut rx: mpsc::Receiver<Job>, stats: Arc<BusStats>) {
+    let link = config.link.to_string();
+    let mut conn = Connection {
+        backoff_ms: config.reconnect_min_ms,
+        config,
+        ctx: None,
+        next_attempt: None,
+        dirty: false,
+        received: Arc::new(AtomicU64::new(0)),
+        stats,
+    };
+    while let Some(job) = rx.recv().await {
+        let result = conn.execute(job.unit, &job.op).await.map_err(|f| {
+            let what = format!("{link}, unit {}: {}", job.unit, job.op.describe());
+            match f {
+                Failure::Exception(code) => Error::new(
+                    ErrorKind::DeviceException,
+                    format!("{what}: the device answered with exception {code:?}"),
+                ),
+                Failure::Timeout => Error::new(
+                    ErrorKind::Timeout,
+                    format!("{what}: no answer within {} ms", conn.config.timeout_ms),
+                ),
+                Failure::Disconnected(why) => {
+                    Error::new(ErrorKind::Disconnected, format!("{what}: {why}"))
+                }
+                Failure::Garbled(why) => Error::new(
+                    ErrorKind::Garbled,
+                    format!("{what}: the answer was damaged: {why}"),
+                ),
+            }
+        });
+        // The requester may have given up; nothing to do then.
+        let _ = job.reply.send(result);
+    }
+    if let Some(mut ctx) = conn.ctx.take() {
+        let _ = ctx.disconnect().await;
+    }
+}
+
+impl Connection {
+    async fn execute(&mut self, unit: u8, op: &Op) -> Result<Vec<u16>, Failure> {
+        let tries = if op.is_read() {
+            1 + self.config.read_retries
+        } else {
+            1
+        };
+        let mut last = Failure::Timeout;
+        for _ in 0..tries {
+            match self.try_once(unit, op).await {
+                Ok(words) => return Ok(words),
+                // The device answered: asking again gets the same answer.
+                Err(f @ Failure::Exception(_)) => return Err(f),
+                Err(f) => last = f,
+            }
+        }
+        Err(last)
+    }
+
+    async fn try_once(&mut self, unit: u8, op: &Op) -> Result<Vec<u16>, Failure> {
+        self.ensure_open().await?;
+        let timeout = Duration::from_millis(self.config.timeout_ms);
+        let Some(ctx) = self.ctx.as_mut() else {
+            return Err(Failure::Disconnected("not connected".into()));
+        };
+        ctx.set_slave(Slave(unit));
+        let received_before = self.received.load(Ordering::Relaxed);
+        let answer = tokio::time::timeout(timeout, async {
+            match op {
+                Op::ReadHolding { address, quantity } => {
+                    ctx.read_holding_registers(*address, *quantity).await
+                }
+                Op::ReadInput { address, quantity } => {
+                    ctx.read_input_registers(*address, *quantity).await
+                }
+                Op::WriteMultiple { address, words } => ctx
+                    .write_multiple_registers(*address, words)
+                    .await
+                    .map(|r| r.map(|()| Vec::new())),
+            }
+        })
+        .await;
+        let failure = match answer {
+            Ok(Ok(Ok(words))) => {
+                self.stats.answered.fetch_add(1, Ordering::Relaxed);
+                let expected = match op {
+                    Op::ReadHolding { quantity, .. } | Op::ReadInput { quantity, .. } => {
+                        usize::from(*quantity)
+                    }
+                    Op::WriteMultiple { .. } => 0,
+                };
+                if words.len() == expected {
+                    return Ok(words);
+                }
+                Failure::Garbled(format!(
+                    "{} word(s) in the answer, {expected} asked for",
+                    words.len()
+                ))
+            }
+            Ok(Ok(Err(code))) => {
+                self.stats.answered.fetch_add(1, Ordering::Relaxed);
+                return Err(Failure::Exception(code));
+            }
+            Ok(Err(tokio_modbus::Error::Protocol(e))) => Failure::Garbled(e.to_string()),
+            Ok(Err(tokio_modbus::Error::Transport(e))) => match e.kind() {
+                std::io::ErrorKind::InvalidData => Failure::Garbled(e.to_string()),
+                _ => Failure::Disconnected(format!("the link failed: {e}")),
+            },
+            Err(_) => {
+                self.stats.timeouts.fetch_add(1, Ordering::Relaxed);
+                // tokio-modbus's RTU decoder skips bytes that do not make a frame with a good
+                // CRC and keeps waiting, so a damaged answer surfaces as a timeout: tell it
+                // apart by whether anything arrived.
+                let came = self.received.load(Ordering::Relaxed) - received_before;
+                if came > 0 {
+                    Failure::Garbled(format!(
+                        "{came} byte(s) came within {} ms but made no valid frame (bad CRC or framing)",
+                        self.config.timeout_ms
+                    ))
+                } else {
+                    Failure::Timeout
+                }
+            }
+        };
+        // Whatever is left in the connection (a half-read frame, a reply still on its way)
+        // belongs to this request: drop it all.
+        self.close();
+        Err(failure)
+    }
+
+    fn close(&mut self) {
+        self.ctx = None;
+        if matches!(self.config.link, Link::Rtu(_)) {
+            self.dirty = true;
+        }
+    }
+
+    async fn ensure_open(&mut self) -> Result<(), Failure> {
+        if self.ctx.is_some() {
+            return Ok(());
+        }
+        match self.config.link.clone() {
+            Link::Tcp(addr) => self.connect_tcp(addr).await,
+            Link::Rtu(serial) => self.open_rtu(&serial).await,
+        }
+    }
+
+    async fn connect_tcp(&mut self, addr: SocketAddr) -> Result<(), Failure> {
+        if let Some(t) = self.next_attempt
+            && Instant::now() < t
+        {
+            return Err(Failure::Disconnected(format!(
+                "not connected (the last attempt failed; next in {} ms)",
+                (t - Instant::now()).as_millis()
+            )));
+        }
+        let timeout = Duration::from_millis(self.config.timeout_ms.max(100));
+        let stream = match tokio::time::timeout(timeout, tokio::net::TcpStream::connect(addr)).await
+        {
+            Ok(Ok(s)) => s,
+            failed => {
+                let why = match failed {
+                    Ok(Err(e)) => e.to_string(),
+                    _ => format!("no connection within {} ms", timeout.as_millis()),
+                };
+                self.next_attempt = Some(Instant::now() + Duration::from_millis(self.backoff_ms));
+                self.backoff_ms = (self.backoff_ms * 2).min(self.config.reconnect_max_ms);
+                return Err(Failure::Disconnected(format!("cannot connect: {why}")));
+            }
+        };
+        // Requests are small and answered one at a time: Nagle would add a delay to each.
+        let _ = stream.set_nodelay(true);
+        self.stats.reconnects.fetch_add(1, Ordering::Relaxed);
+        self.next_attempt = None;
+        self.backoff_ms = self.config.reconnect_min_ms;
+        self.ctx = Some(tokio_modbus::client::tcp::attach_slave(stream, Slave(0)));
+        Ok(())
+    }
+
+    async fn open_rtu(&mut self, serial: &SerialSettings) -> Result<(), Failure> {
+        let mut port = open_serial(serial).map_err(|e| {
+            Failure::Disconnected(format!("cannot open {}: {e}", serial.path.display()))
+        })?;
+        if self.dirty {
+            // Throw away whatever arrives until the line has been quiet long enough: a late
+            // reply to the request that failed must not become the next request's answer.
+            let quiet = Duration::from_millis(self.config.flush_quiet_ms);
+            let mut buf = [0u8; 256];
+            while let Ok(Ok(n)) = tokio::time::timeout(quiet, port.read(&mut buf)).await {
+                if n == 0 {
+                    break;
+                }
+                self.stats
+                    .flushed_bytes
+                    .fetch_add(n as u64, Ordering::Relaxed);
+            }
+            self.stats.reconnects.fetch_add(1, Ordering::Relaxed);
+            self.dirty = false;
+        }
+        let port = CountingPort {
+            inner: port,
+            received: self.received.clone(),
+        };
+        self.ctx = Some(tokio_modbus::client::rtu::attach_slave(port, Slave(0)));
+        Ok(())
+    }
+}
+
+/// Open a serial port with the line settings (8 data bits).
+pub fn open_serial(serial: &SerialSettings) -> std::io::Result<tokio_serial::SerialStream> {
+    use tokio_serial::SerialPortBuilderExt;
+    let parity = match serial.parity {
+        Parity::None => tokio_serial::Parity::None,
+        Parity::Even => tokio_serial::Parity::Even,
+        Parity::Odd => tokio_serial::Parity::Odd,
+    };
+    let stop_bits = if serial.stop_bits == 2 {
+        tokio_serial::StopBits::Two
+    } else {
+        tokio_serial::StopBits::One
+    };
+    tokio_serial::new(serial.path.to_string_lossy(), serial.baud)
+        .data_bits(tokio_serial::DataBits::Eight)
+        .parity(parity)
+        .stop_bits(stop_bits)
+        .open_native_async()
+        .map_err(std::io::Error::other)
+}
+
+/// A byte stream that counts what it reads.
+#[derive(Debug)]
+struct CountingPort<T> {
+    inner: T,
+    received: Arc<AtomicU64>,
+}
+
+impl<T: tokio::io::AsyncRead + Unpin> tokio::io::AsyncRead for CountingPort<T> {
+    fn poll_read(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &mut tokio::io::ReadBuf<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        let before = buf.filled().len();
+        let r = std::pin::Pin::new(&mut self.inner).poll_read(cx, buf);
+        let n = buf.filled().len() - before;
+        self.received.fetch_add(n as u64, Ordering::Relaxed);
+        r
+    }
+}
+
+impl<T: tokio::io::AsyncWrite + Unpin> tokio::io::AsyncWrite for CountingPort<T> {
+    fn poll_write(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &[u8],
+    ) -> std::task::Poll<std::io::Result<usize>> {
+        std::pin::Pin::new(&mut self.inner).poll_write(cx, buf)
+    }
+
+    fn poll_flush(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.inner).poll_flush(cx)
+    }
+
+    fn poll_shutdown(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.inner).poll_shutdown(cx)
+    }
+}

@@ -1,0 +1,394 @@
+//! A plate drive on Modbus, laid out by a [`DriveMap`]: enable and disable, moves (target,
+//! profile velocity and acceleration, then a rising `start_move`), velocity mode, stop, fault
+//! read and reset, and position polling at a configurable rate.
+//!
+//! Writes that move a plate are never sent twice: when one gets no answer, the registers are
+//! read back, and only if they hold what was written does the command count as sent. A
+//! velocity command of the rig (bounded in time, so the limit checker can prove it safe) is sent
+//! as the position move that ends where the bounded run ends: the drive then stops by itself
+//! even if the link dies mid-run, which a drive left in velocity mode would not do.
+
+use crate::clock::Clock;
+use crate::error::{Error, ErrorKind};
+use crate::limits::PlateLimits;
+use crate::modbus::bus::Device;
+use crate::modbus::map::{DriveMap, Register, Table, decode, encode};
+use crate::motion;
+use crate::traits::Axis;
+use crate::types::{AxisCommand, AxisState, AxisStatus, PlateId};
+
+/// Readback roles, read in as few requests as the layout allows.
+const READBACK: [&str; 4] = [
+    "status_word",
+    "actual_position",
+    "actual_velocity",
+    "fault_code",
+];
+
+/// A contiguous run of registers read in one request.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Block {
+    table: Table,
+    address: u16,
+    quantity: u16,
+}
+
+/// A plate drive on a Modbus device.
+#[derive(Debug)]
+pub struct ModbusAxis {
+    plate: PlateId,
+    device: Device,
+    map: DriveMap,
+    limits: PlateLimits,
+    clock: Clock,
+    poll_interval_s: f64,
+    blocks: Vec<Block>,
+    last: Option<AxisStatus>,
+    /// The control word as last written: `start_move` needs a rising edge.
+    control: u16,
+}
+
+impl ModbusAxis {
+    /// A drive of `plate` on `device`. `poll_interval_ms`: a readback younger than this is
+    /// reused rather than read again (0: read on every call).
+    pub fn new(
+        plate: PlateId,
+        device: Device,
+        map: DriveMap,
+        limits: PlateLimits,
+        clock: Clock,
+        poll_interval_ms: u64,
+    ) -> Self {
+        let blocks = readback_blocks(&map);
+        ModbusAxis {
+            plate,
+            device,
+            map,
+            limits,
+            clock,
+            poll_interval_s: poll_interval_ms as f64 / 1000.0,
+            blocks,
+            last: None,
+            control: 0,
+        }
+    }
+
+    /// The device the drive is on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    fn bit(&self, name: &str) -> u16 {
+        self.map.control_bits.get(name).map_or(0, |b| 1 << b)
+    }
+
+    fn status_bit(&self, name: &str) -> u16 {
+        self.map.status_bits.get(name).map_or(0, |b| 1 << b)
+    }
+
+    fn reg(&self, role: &str) -> Result<Register, Error> {
+        self.map.register(role).copied().ok_or_else(|| {
+            self.err(
+                ErrorKind::Other,
+                format!("the drive map has no register {role}"),
+            )
+        })
+    }
+
+    fn err(&self, kind: ErrorKind, message: String) -> Error {
+        Error::new(kind, format!("plate {}: {message}", self.plate)).with_plate(self.plate)
+    }
+
+    fn context(&self, e: Error) -> Error {
+        Error::new(e.kind(), format!("plate {}: {}", self.plate, e.message()))
+            .with_plate(self.plate)
+            .with_source(e)
+    }
+
+    async fn read(&self, table: Table, address: u16, quantity: u16) -> Result<Vec<u16>, Error> {
+        let r = match table {
+            Table::Holding => self.device.read_holding(address, quantity).await,
+            Table::Input => self.device.read_input(address, quantity).await,
+        };
+        r.map_err(|e| self.context(e))
+    }
+
+    /// Write holding registers; if the write gets no (or a damaged) answer, read them back and
+    /// accept it only if they hold the words: never send a moving command twice.
+    async fn write_checked(&self, address: u16, words: &[u16]) -> Result<(), Error> {
+        match self.device.write(address, words).await {
+            Ok(()) => Ok(()),
+            Err(e) if matches!(e.kind(), ErrorKind::Timeout | ErrorKind::Garbled) => {
+                match self.device.read_holding(address, words.len() as u16).await {
+                    Ok(back) if back == words => Ok(()),
+                    _ => Err(self.context(e)),
+                }
+            }
+            Err(e) => Err(self.context(e)),
+        }
+    }
+
+    async fn write_control(&mut self, control: u16) -> Result<(), Error> {
+        let cw = self.reg("control_word")?;
+        self.write_checked(cw.address, &[control]).await?;
+        self.control = control;
+        Ok(())
+    }
+
+    fn encode(&self, role: &str, value: f64) -> Result<(u16, Vec<u16>), Error> {
+        let reg = self.reg(role)?;
+        let words = encode(&reg, self.map.drive.word_order, value)
+            .map_err(|e| self.err(ErrorKind::InvalidCommand, format!("{role} = {value}: {e}")))?;
+        Ok((reg.address, words))
+    }
+
+    /// Write target, profile velocity and acceleration (contiguous ones in one request), then
+    /// a rising `start_move`, with `velocity_mode` as asked.
+    async fn start(
+        &mut self,
+        target_m: f64,
+        velocity_m_per_s: f64,
+        acceleration_m_per_s2: f64,
+        velocity_mode: bool,
+    ) -> Result<(), Error> {
+        let base = self.bit("enable")
+            | if velocity_mode {
+                self.bit("velocity_mode")
+            } else {
+                0
+            };
+        if self.control != base {
+            // Clear start_move and stop first, so the start below is a rising edge.
+            self.write_control(base).await?;
+        }
+        let mut writes = vec![
+            self.encode("target_position", target_m)?,
+            self.encode("profile_velocity", velocity_m_per_s)?,
+            self.encode("profile_acceleration", acceleration_m_per_s2)?,
+        ];
+        writes.sort_by_key(|(a, _)| *a);
+        let mut merged: Vec<(u16, Vec<u16>)> = Vec::new();
+        for (address, words) in writes {
+            match merged.last_mut() {
+                Some((a, w)) if usize::from(*a) + w.len() == usize::from(address) => {
+                    w.extend(words)
+                }
+                _ => merged.push((address, words)),
+            }
+        }
+        for (address, words) in merged {
+            self.write_checked(address, &words).await?;
+        }
+        self.write_control(base | self.bit("start_move")).await
+    }
+
+    /// Run at a signed velocity until stopped or the drive's end of travel (velocity mode).
+    pub async fn run_velocity(
+        &mut self,
+        velocity_m_per_s: f64,
+        acceleration_m_per_s2: f64,
+    ) -> Result<(), Error> {
+        let target = self.status().await?.position_m;
+        self.start(target, velocity_m_per_s, acceleration_m_per_s2, true)
+            .await
+    }
+
+    /// The drive's fault code (0: none).
+    pub async fn fault_code(&mut self) -> Result<u16, Error> {
+        let r = self.reg("fault_code")?;
+        Ok(self.read(r.table, r.address, 1).await?[0])
+    }
+
+    /// Clear a drive fault (a rising `fault_reset`), leaving the drive enabled.
+    pub async fn reset_fault(&mut self) -> Result<(), Error> {
+        let enable = self.bit("enable");
+        self.write_control(enable).await?;
+        self.write_control(enable | self.bit("fault_reset")).await?;
+        self.write_control(enable).await?;
+        self.last = None;
+        Ok(())
+    }
+
+    async fn read_status(&mut self) -> Result<AxisStatus, Error> {
+        let mut words: Vec<(Table, u16, u16)> = Vec::new();
+        for b in self.blocks.clone() {
+            let w = self.read(b.table, b.address, b.quantity).await?;
+            words.extend(
+                w.into_iter()
+                    .enumerate()
+                    .map(|(k, w)| (b.table, b.address + k as u16, w)),
+            );
+        }
+        let time_s = self.clock.now_s();
+        let value = |role: &str| -> Result<f64, Error> {
+            let r = self.reg(role)?;
+            let ws: Vec<u16> = (0..r.value_type.width())
+                .filter_map(|k| {
+                    words
+                        .iter()
+                        .find(|(t, a, _)| *t == r.table && *a == r.address + k)
+                        .map(|(_, _, w)| *w)
+                })
+                .collect();
+            decode(&r, self.map.drive.word_order, &ws)
+                .ok_or_else(|| self.err(ErrorKind::Garbled, format!("{role} could not be decoded")))
+        };
+        let status = value("status_word")? as u16;
+        let position_m = value("actual_position")?;
+        let velocity_m_per_s = value("actual_velocity")?;
+        let fault_code = value("fault_code")? as u32;
+        let state = if status & self.status_bit("fault") != 0 {
+            AxisState::Fault { code: fault_code }
+        } else if status & self.status_bit("ready") == 0 {
+            AxisState::Disabled
+        } else if status & self.status_bit("moving") != 0 {
+            AxisState::Moving
+        } else {
+            AxisState::Idle
+        };
+        let s = AxisStatus {
+            plate: self.plate,
+            position_m,
+            velocity_m_per_s,
+            state,
+            time_s,
+        };
+        self.last = Some(s);
+        Ok(s)
+    }
+}
+
+/// The readback registers grouped into runs of consecutive addresses (gaps are not read:
+/// many drives answer a read over an unmapped address with an exception).
+fn readback_blocks(map: &DriveMap) -> Vec<Block> {
+    let mut regs: Vec<Register> = READBACK
+        .iter()
+        .filter_map(|r| map.register(r).copied())
+        .collect();
+    regs.sort_by_key(|r| (r.table, r.address));
+    let mut blocks: Vec<Block> = Vec::new();
+    for r in regs {
+        match blocks.last_mut() {
+            Some(b)
+                if b.table == r.table
+                    && u32::from(b.address) + u32::from(b.quantity) == u32::from(r.address) =>
+            {
+                b.quantity += r.value_type.width();
+            }
+            _ => blocks.push(Block {
+                table: r.table,
+                address: r.address,
+                quantity: r.value_type.width(),
+            }),
+        }
+    }
+    blocks
+}
+
+impl Axis for ModbusAxis {
+    fn plate(&self) -> PlateId {
+        self.plate
+    }
+
+    async fn status(&mut self) -> Result<AxisStatus, Error> {
+        if let Some(s) = self.last
+            && self.poll_interval_s > 0.0
+            && self.clock.now_s() - s.time_s < self.poll_interval_s
+        {
+            return Ok(s);
+        }
+        self.read_status().await
+    }
+
+    async fn command(&mut self, command: AxisCommand) -> Result<(), Error> {
+        // A new command makes any cached readback stale.
+        let last = self.last.take();
+        match command {
+            AxisCommand::MoveTo {
+                position_m,
+                velocity_m_per_s,
+                acceleration_m_per_s2,
+            } => {
+                self.start(position_m, velocity_m_per_s, acceleration_m_per_s2, false)
+                    .await
+            }
+            AxisCommand::Velocity {
+                velocity_m_per_s,
+                acceleration_m_per_s2,
+                ..
+            } => {
+                let now = self.clock.now_s();
+                let s = match last {
+                    Some(s) if now - s.time_s < 0.1 => s,
+                    _ => self.read_status().await?,
+                };
+                let p = s.position_m + s.velocity_m_per_s * (now - s.time_s).max(0.0);
+                let plan = motion::plan_command(
+                    now,
+                    p,
+                    s.velocity_m_per_s,
+                    &command,
+                    self.limits.max_acceleration_m_per_s2,
+                );
+                self.start(
+                    plan.final_position_m(),
+                    velocity_m_per_s.abs(),
+                    acceleration_m_per_s2,
+                    false,
+                )
+                .await
+            }
+            AxisCommand::Stop => {
+                let stop = self.bit("enable") | self.bit("stop");
+                self.write_control(stop).await
+            }
+        }
+    }
+
+    async fn enable(&mut self, enabled: bool) -> Result<(), Error> {
+        self.last = None;
+        self.write_control(if enabled { self.bit("enable") } else { 0 })
+            .await
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped(name: &str) -> DriveMap {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("drives")
+            .join(name);
+        DriveMap::from_file(&path).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn readbacks_are_read_in_contiguous_runs() {
+        let g = readback_blocks(&shipped("generic_positioning.toml"));
+        assert_eq!(
+            g,
+            vec![
+                Block {
+                    table: Table::Input,
+                    address: 0,
+                    quantity: 1
+                },
+                Block {
+                    table: Table::Input,
+                    address: 2,
+                    quantity: 5
+                },
+            ]
+        );
+        let c = readback_blocks(&shipped("compact_servo.toml"));
+        assert_eq!(
+            c,
+            vec![Block {
+                table: Table::Holding,
+                address: 100,
+                quantity: 6
+            }]
+        );
+    }
+}

@@ -1,0 +1,153 @@
+//! Helpers of the Modbus tests: simulated devices on 127.0.0.1, socat pty pairs, and rig
+//! descriptions with a `[real]` section pointing at them.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use biax_hardware::description::BRAUNSCHWEIG_TOML;
+use biax_hardware::modbus::amplifier::AmplifierMap;
+use biax_hardware::modbus::map::DriveMap;
+use biax_hardware::modbus::sim_device::SimDevices;
+use biax_hardware::modbus::sim_server::{FaultHandle, serve_tcp_with_faults};
+use biax_hardware::{Clock, ValidRig};
+
+pub fn drive_map(name: &str) -> DriveMap {
+    DriveMap::from_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("drives")
+            .join(name),
+    )
+    .unwrap()
+}
+
+pub fn amplifier_map() -> AmplifierMap {
+    AmplifierMap::from_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("amplifiers/generic_5ch.toml"),
+    )
+    .unwrap()
+}
+
+/// The whole simulated rig's devices with one drive map.
+pub fn devices(map_file: &str) -> SimDevices {
+    SimDevices::for_rig(
+        &ValidRig::braunschweig(),
+        &drive_map(map_file),
+        &amplifier_map(),
+        &Clock::real(),
+    )
+}
+
+/// Serve devices on a fresh TCP port; the faults are this server's own.
+pub async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultHandle) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let faults = FaultHandle::default();
+    tokio::spawn(serve_tcp_with_faults(
+        listener,
+        devices.clone(),
+        faults.clone(),
+    ));
+    (addr, faults)
+}
+
+/// The `[real.links.NAME]` table of a link.
+pub fn tcp_link(name: &str, addr: std::net::SocketAddr) -> String {
+    format!("[real.links.{name}]\ntcp = \"{addr}\"\n")
+}
+
+pub fn serial_link(name: &str, path: &Path) -> String {
+    format!(
+        "[real.links.{name}]\nserial = \"{}\"\nbaud = 115200\nparity = \"even\"\nstop_bits = 1\n",
+        path.display()
+    )
+}
+
+/// The built-in description plus a `[real]` section: `plate_links` in PlateId::ALL order,
+/// the amplifiers on `cell_link`.
+pub fn real_rig_toml(
+    links: &str,
+    plate_links: [&str; 4],
+    cell_link: &str,
+    drive_map: &str,
+    timeout_ms: u64,
+) -> String {
+    let mut s = format!("{BRAUNSCHWEIG_TOML}\n[real]\ntimeout_ms = {timeout_ms}\n{links}\n");
+    for (i, plate) in ["x_minus", "x_plus", "y_minus", "y_plus"]
+        .iter()
+        .enumerate()
+    {
+        s += &format!(
+            "[real.plates.{plate}]\nlink = \"{}\"\nunit = {}\ndrive_map = \"{drive_map}\"\n",
+            plate_links[i],
+            i + 1
+        );
+    }
+    for (i, cell) in ["lc1", "lc2", "lc3"].iter().enumerate() {
+        s += &format!(
+            "[real.load_cells.{cell}]\nlink = \"{cell_link}\"\nunit = {}\namplifier_map = \"generic_5ch\"\n",
+            11 + i
+        );
+    }
+    s
+}
+
+pub fn valid_rig(toml: &str) -> ValidRig {
+    ValidRig::from_toml(toml, "test").unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// A socat pty pair; killed on drop.
+#[derive(Debug)]
+pub struct PtyPair {
+    child: Child,
+    pub a: PathBuf,
+    pub b: PathBuf,
+}
+
+impl PtyPair {
+    pub fn new(tag: &str) -> PtyPair {
+        let dir = std::env::temp_dir();
+        let n = format!(
+            "{}-{}-{tag}",
+            std::process::id(),
+            std::thread::current()
+                .name()
+                .unwrap_or("t")
+                .replace("::", "-")
+        );
+        let a = dir.join(format!("biax-pty-{n}-a"));
+        let b = dir.join(format!("biax-pty-{n}-b"));
+        let _ = std::fs::remove_file(&a);
+        let _ = std::fs::remove_file(&b);
+        // Dropping the pair (also on the panic below) kills and reaps socat.
+        let pair = PtyPair {
+            child: Command::new("socat")
+                .arg(format!("pty,raw,echo=0,link={}", a.display()))
+                .arg(format!("pty,raw,echo=0,link={}", b.display()))
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("socat is installed by scripts/test-all (apt-get install socat)"),
+            a,
+            b,
+        };
+        // socat makes the links once both ptys are open; wait for them (bounded).
+        for _ in 0..500 {
+            if pair.a.exists() && pair.b.exists() {
+                return pair;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        panic!(
+            "socat made no pty pair at {} and {}",
+            pair.a.display(),
+            pair.b.display()
+        );
+    }
+}
+
+impl Drop for PtyPair {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

@@ -1,0 +1,404 @@
+//! The real backend (Modbus drive and amplifier drivers over our bus tasks) against the
+//! simulated devices, over TCP on 127.0.0.1 and over RTU on a socat pty pair; every fault the
+//! devices can be told to show, and the error kind it must end in.
+
+mod modbus_common;
+
+use std::time::Duration;
+
+use biax_hardware::limits::Limits;
+use biax_hardware::modbus::bus::{Bus, BusConfig, Link, Parity, SerialSettings};
+use biax_hardware::modbus::drive::ModbusAxis;
+use biax_hardware::modbus::real::real_rig;
+use biax_hardware::modbus::sim_server::{FaultHandle, WireFaults, serve_rtu};
+use biax_hardware::{
+    Axis, AxisCommand, AxisState, Clock, ErrorKind, LoadCellId, PlateCommand, PlateId, Rig,
+    ValidRig,
+};
+use modbus_common::*;
+
+/// Sample until `done` holds (bounded by a count of samples, not by time).
+async fn sample_until<R: Rig>(
+    rig: &mut R,
+    mut done: impl FnMut(&biax_hardware::Sample) -> bool,
+) -> biax_hardware::Sample {
+    let mut last = None;
+    for _ in 0..2000 {
+        let s = rig.sample().await.unwrap_or_else(|e| panic!("{e}"));
+        if done(&s) {
+            return s;
+        }
+        last = Some(s.axes);
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    panic!("the condition never held; last readbacks {last:#?}");
+}
+
+async fn move_and_check<R: Rig>(rig: &mut R, plate: PlateId, target_m: f64) {
+    rig.apply(&[PlateCommand {
+        plate,
+        command: AxisCommand::MoveTo {
+            position_m: target_m,
+            velocity_m_per_s: 0.002,
+            acceleration_m_per_s2: 0.01,
+        },
+    }])
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
+    let s = sample_until(rig, |s| {
+        let a = s.axis(plate);
+        a.state == AxisState::Idle && (a.position_m - target_m).abs() < 1e-6
+    })
+    .await;
+    assert_eq!(s.axis(plate).velocity_m_per_s, 0.0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_real_rig_runs_against_simulated_devices_over_tcp_with_both_drive_maps() {
+    for (file, name) in [
+        ("generic_positioning.toml", "generic_positioning"),
+        ("compact_servo.toml", "compact_servo"),
+    ] {
+        let devices = devices(file);
+        let (addr, _) = serve(&devices).await;
+        let rig = valid_rig(&real_rig_toml(
+            &tcp_link("sim", addr),
+            ["sim"; 4],
+            "sim",
+            name,
+            1000,
+        ));
+        let home = rig.home_positions_m();
+        let (mut rig, _buses) = real_rig(rig, Clock::real()).await.unwrap();
+        let s = rig.sample().await.unwrap();
+        for (i, a) in s.axes.iter().enumerate() {
+            assert!((a.position_m - home[i]).abs() < 1e-6, "{file}: {a:?}");
+            assert_eq!(a.state, AxisState::Idle, "{file}: enabled at start: {a:?}");
+        }
+        // x_plus inward by 2 mm: the plate gets there, the sim drive agrees.
+        let target = home[1] - 0.002;
+        move_and_check(&mut rig, PlateId::XPlus, target).await;
+        assert!((devices.drive(PlateId::XPlus).position_m() - target).abs() < 1e-6);
+        // The load cells read the simulated powder through their calibrations: the readings
+        // carry the calibration ids and the normal forces are finite and non-negative.
+        let s = rig.sample().await.unwrap();
+        for id in LoadCellId::ALL {
+            let r = s.load_cell(id);
+            assert_eq!(
+                r.calibration_id,
+                rig.description().load_cell(id).0.calibration.id
+            );
+            assert!(
+                r.wrench.normal_force_n.is_finite() && r.wrench.normal_force_n >= -1e-3,
+                "{r:?}"
+            );
+        }
+        // A bounded velocity command is a position move that ends where the run ends.
+        let before = s.axis(PlateId::XMinus).position_m;
+        let command = AxisCommand::Velocity {
+            velocity_m_per_s: 0.001,
+            duration_s: 0.3,
+            acceleration_m_per_s2: 0.01,
+        };
+        rig.apply(&[PlateCommand {
+            plate: PlateId::XMinus,
+            command,
+        }])
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        let expected = biax_hardware::motion::plan_command(0.0, before, 0.0, &command, 0.01)
+            .final_position_m();
+        assert!(expected > before + 0.0002, "{before} → {expected}");
+        sample_until(&mut rig, |s| {
+            let a = s.axis(PlateId::XMinus);
+            // Within a count of the coarser map (1 µm).
+            a.state == AxisState::Idle && (a.position_m - expected).abs() < 1.5e-6
+        })
+        .await;
+    }
+}
+
+fn tcp_bus(addr: std::net::SocketAddr, timeout_ms: u64, retries: u32) -> Bus {
+    let mut c = BusConfig::new(Link::Tcp(addr), timeout_ms);
+    c.read_retries = retries;
+    Bus::spawn(c)
+}
+
+fn axis(bus: &Bus, plate: PlateId, map: &str) -> ModbusAxis {
+    let limits = Limits::from_rig(&ValidRig::braunschweig());
+    ModbusAxis::new(
+        plate,
+        bus.device(plate.index() as u8 + 1),
+        drive_map(map),
+        limits.plates[plate.index()],
+        Clock::real(),
+        0,
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_fault_over_tcp_ends_in_its_error_kind() {
+    let devices = devices("generic_positioning.toml");
+    let (addr, faults) = serve(&devices).await;
+    let bus = tcp_bus(addr, 300, 0);
+    let mut x = axis(&bus, PlateId::XPlus, "generic_positioning.toml");
+    x.enable(true).await.unwrap();
+    assert_eq!(x.status().await.unwrap().state, AxisState::Idle);
+
+    let only = |f: WireFaults| WireFaults { unit: Some(2), ..f };
+    faults.set(only(WireFaults {
+        exception: Some(4),
+        ..WireFaults::default()
+    }));
+    let e = x.status().await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::DeviceException, "{e}");
+    assert_eq!(e.plate(), Some(PlateId::XPlus));
+    assert!(e.message().contains("ServerDeviceFailure"), "{e}");
+
+    faults.set(only(WireFaults {
+        delay_ms: 1500,
+        remaining: Some(1),
+        ..WireFaults::default()
+    }));
+    let e = x.status().await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+
+    faults.set(only(WireFaults {
+        drop_replies: true,
+        ..WireFaults::default()
+    }));
+    let e = x.status().await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+
+    faults.set(WireFaults {
+        link_down: true,
+        ..WireFaults::default()
+    });
+    let e = x.status().await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
+
+    // Cleared: the bus reconnects (after its backoff) and the drive answers again.
+    faults.clear();
+    let mut ok = false;
+    for _ in 0..200 {
+        if x.status().await.is_ok() {
+            ok = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(ok, "the bus never reconnected");
+    assert!(
+        bus.stats()
+            .reconnects
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 2
+    );
+
+    // A unit nobody serves: the gateway's exception over TCP.
+    let e = bus.device(30).read_input(0, 1).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::DeviceException, "{e}");
+
+    // A frozen encoder: the drive moves, the readback does not.
+    devices.drive(PlateId::XPlus).freeze_position(true);
+    let p0 = x.status().await.unwrap().position_m;
+    x.command(AxisCommand::MoveTo {
+        position_m: p0 - 0.005,
+        velocity_m_per_s: 0.002,
+        acceleration_m_per_s2: 0.01,
+    })
+    .await
+    .unwrap();
+    let mut saw_moving = false;
+    for _ in 0..50 {
+        let s = x.status().await.unwrap();
+        assert_eq!(s.position_m, p0, "the frozen readback changed");
+        saw_moving |= s.state == AxisState::Moving;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert!(saw_moving);
+    devices.drive(PlateId::XPlus).freeze_position(false);
+
+    // An amplifier overload is a fault of the cell.
+    let mut cell = biax_hardware::modbus::amplifier::ModbusLoadCell::new(
+        LoadCellId::Lc2,
+        bus.device(12),
+        amplifier_map(),
+        ValidRig::braunschweig()
+            .load_cell(LoadCellId::Lc2)
+            .0
+            .calibration
+            .clone(),
+        Clock::real(),
+    );
+    use biax_hardware::LoadCell;
+    cell.read().await.unwrap();
+    devices.set_overload(LoadCellId::Lc2, true);
+    assert_eq!(cell.read().await.unwrap_err().kind(), ErrorKind::Fault);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_write_whose_reply_is_lost_is_read_back_not_sent_again() {
+    let devices = devices("generic_positioning.toml");
+    let (addr, faults) = serve(&devices).await;
+    let bus = tcp_bus(addr, 300, 2);
+    let mut x = axis(&bus, PlateId::XPlus, "generic_positioning.toml");
+    x.enable(true).await.unwrap();
+    let p0 = x.status().await.unwrap().position_m;
+    // The next request to x_plus (the setpoint write) is acted on, its answer lost.
+    faults.set(WireFaults {
+        unit: Some(2),
+        remaining: Some(1),
+        drop_replies: true,
+        ..WireFaults::default()
+    });
+    let target = p0 - 0.002;
+    x.command(AxisCommand::MoveTo {
+        position_m: target,
+        velocity_m_per_s: 0.002,
+        acceleration_m_per_s2: 0.01,
+    })
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(faults.get(), WireFaults::default(), "the fault was used");
+    for _ in 0..1000 {
+        let s = x.status().await.unwrap();
+        if s.state == AxisState::Idle && (s.position_m - target).abs() < 1e-6 {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    panic!("x_plus never reached {target}");
+}
+
+fn rtu_bus(path: &std::path::Path, timeout_ms: u64, retries: u32) -> Bus {
+    let mut c = BusConfig::new(
+        Link::Rtu(SerialSettings {
+            path: path.to_path_buf(),
+            baud: 115_200,
+            parity: Parity::Even,
+            stop_bits: 1,
+        }),
+        timeout_ms,
+    );
+    c.read_retries = retries;
+    c.flush_quiet_ms = 3 * timeout_ms;
+    Bus::spawn(c)
+}
+
+fn serve_on_pty(
+    path: &std::path::Path,
+    devices: &biax_hardware::modbus::sim_device::SimDevices,
+) -> FaultHandle {
+    let port = biax_hardware::modbus::bus::open_serial(&SerialSettings {
+        path: path.to_path_buf(),
+        baud: 115_200,
+        parity: Parity::Even,
+        stop_bits: 1,
+    })
+    .unwrap();
+    let faults = FaultHandle::default();
+    tokio::spawn(serve_rtu(port, devices.clone(), faults.clone()));
+    faults
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_real_rig_runs_over_rtu_on_a_pty_pair() {
+    let pty = PtyPair::new("rig");
+    let devices = devices("compact_servo.toml");
+    let _faults = serve_on_pty(&pty.b, &devices);
+    let rig = valid_rig(&real_rig_toml(
+        &serial_link("line", &pty.a),
+        ["line"; 4],
+        "line",
+        "compact_servo",
+        1000,
+    ));
+    let home = rig.home_positions_m();
+    let (mut rig, _buses) = real_rig(rig, Clock::real())
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let s = rig.sample().await.unwrap();
+    assert!((s.axis(PlateId::YMinus).position_m - home[2]).abs() < 1e-6);
+    move_and_check(&mut rig, PlateId::YMinus, home[2] + 0.004).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rtu_faults_and_a_late_reply_that_is_discarded() {
+    let pty = PtyPair::new("faults");
+    let devices = devices("generic_positioning.toml");
+    let faults = serve_on_pty(&pty.b, &devices);
+    let bus = rtu_bus(&pty.a, 200, 0);
+    let x = bus.device(2);
+    // Two holding registers with different contents and the same frame shape: target
+    // position (2–3) and profile velocity (4–5).
+    x.write(2, &[0x0001, 0x1111]).await.unwrap();
+    x.write(4, &[0x0002, 0x2222]).await.unwrap();
+
+    // The answer to the first read comes after the timeout ...
+    faults.set(WireFaults {
+        unit: Some(2),
+        remaining: Some(1),
+        delay_ms: 350,
+        ..WireFaults::default()
+    });
+    let e = x.read_holding(2, 2).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+    // ... and is thrown away: the next read gets its own answer.
+    assert_eq!(x.read_holding(4, 2).await.unwrap(), vec![0x0002, 0x2222]);
+    assert!(
+        bus.stats()
+            .flushed_bytes
+            .load(std::sync::atomic::Ordering::Relaxed)
+            > 0,
+        "the late reply was never seen"
+    );
+    assert_eq!(x.read_holding(2, 2).await.unwrap(), vec![0x0001, 0x1111]);
+
+    faults.set(WireFaults {
+        corrupt_crc: true,
+        ..WireFaults::default()
+    });
+    let e = x.read_holding(2, 2).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Garbled, "{e}");
+
+    faults.set(WireFaults {
+        exception: Some(2),
+        ..WireFaults::default()
+    });
+    let e = x.read_holding(2, 2).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::DeviceException, "{e}");
+
+    // A dead line (or a unit that is not there) is silence on RTU.
+    faults.set(WireFaults {
+        link_down: true,
+        ..WireFaults::default()
+    });
+    let e = x.read_holding(2, 2).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+    faults.clear();
+    let e = bus.device(40).read_holding(0, 1).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_rtu_read_with_retries_rides_over_one_damaged_answer() {
+    let pty = PtyPair::new("retry");
+    let devices = devices("generic_positioning.toml");
+    let faults = serve_on_pty(&pty.b, &devices);
+    let x = rtu_bus(&pty.a, 200, 2).device(2);
+    x.write(2, &[0x0001, 0x1111]).await.unwrap();
+    faults.set(WireFaults {
+        corrupt_crc: true,
+        remaining: Some(1),
+        ..WireFaults::default()
+    });
+    assert_eq!(x.read_holding(2, 2).await.unwrap(), vec![0x0001, 0x1111]);
+    assert_eq!(
+        x.bus()
+            .stats()
+            .timeouts
+            .load(std::sync::atomic::Ordering::Relaxed),
+        1
+    );
+}
