@@ -339,8 +339,26 @@ pub fn spawn<R: Rig + 'static>(
                         warn!(message = "Sampling failed.", error = %e);
                     }
                     last_error = Some(msg.clone());
-                    if let Some(run) = active.as_mut() {
-                        run.exec.fault(msg);
+                    // A run cannot go on without samples, and the executor only takes a fault
+                    // with the next sample, which a lost link may never bring: close the run
+                    // as faulted here, with the reason.
+                    if let Some(mut run) = active.take() {
+                        run.exec.fault(msg.clone());
+                        let reason = msg;
+                        let stop = RunStop {
+                            state: RunState::Faulted,
+                            reason: reason.clone(),
+                            fault: Some(reason),
+                        };
+                        info!(message = "Run ended.", run = run.id.0, state = ?stop.state, reason = %stop.reason);
+                        publish(StreamBody::Event(
+                            "run",
+                            Arc::new(
+                                json!({ "run_id": run.id.0, "state": stop.state, "reason": stop.reason, "fault": stop.fault }),
+                            ),
+                        ));
+                        rig.set_specimen(None);
+                        finish(run, stop, &mut finishing);
                     }
                     snap_publish(
                         &snap_tx,

@@ -125,10 +125,22 @@ impl<A: Axis, L: LoadCell> ComposedRig<A, L> {
     }
 
     async fn stop_all(&mut self) -> Result<(), Error> {
+        let all = PlateId::ALL.map(|plate| PlateCommand {
+            plate,
+            command: AxisCommand::Stop,
+        });
+        self.stop_plates(&all).await
+    }
+
+    /// Stop the plates of `commands` (all stops), each even if another fails.
+    async fn stop_plates(&mut self, commands: &[PlateCommand]) -> Result<(), Error> {
         let now = self.clock.now_s();
         let mut first_err = None;
         let statuses = self.last_status;
         for (i, a) in self.axes.iter_mut().enumerate() {
+            if !commands.iter().any(|c| c.plate.index() == i) {
+                continue;
+            }
             // Send to every axis even if one fails: stopping the others matters more.
             if let Err(e) = a.command(AxisCommand::Stop).await {
                 first_err.get_or_insert(e);
@@ -193,11 +205,21 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
                 "the rig is emergency-stopped: reset it before commanding motion",
             ));
         }
+
         let now = self.clock.now_s();
         let max_age_s = 2.0 / self.rig.description.control.control_rate_hz;
         let statuses = match self.last_status {
             Some(s) if s.iter().all(|a| now - a.time_s <= max_age_s) => s,
-            _ => self.read_axes().await?,
+            _ => match self.read_axes().await {
+                Ok(s) => s,
+                // Stops need no readback: when a plate cannot be read (a lost link), still
+                // stop every plate that can be reached, then report why the rest could not.
+                Err(e) if all_stops => {
+                    let _ = self.stop_plates(commands).await;
+                    return Err(e);
+                }
+                Err(e) => return Err(e),
+            },
         };
         for c in commands {
             if matches!(c.command, AxisCommand::Stop) {
@@ -240,8 +262,19 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
             }
         });
         let accepted = limits::accept(&self.limits, now, &self.planned, &states, commands)?;
+        let mut first_err = None;
         for c in commands {
-            self.axes[c.plate.index()].command(c.command).await?;
+            if let Err(e) = self.axes[c.plate.index()].command(c.command).await {
+                // A stop goes to every plate even if one fails; any other command stops at
+                // the first failure.
+                if !all_stops {
+                    return Err(e);
+                }
+                first_err.get_or_insert(e);
+            }
+        }
+        if let Some(e) = first_err {
+            return Err(e);
         }
         for (i, changed) in accepted.changed.iter().enumerate() {
             if *changed {

@@ -34,6 +34,14 @@ async fn sample_until<R: Rig>(
     panic!("the condition never held; last readbacks {last:#?}");
 }
 
+fn move_to(position_m: f64) -> AxisCommand {
+    AxisCommand::MoveTo {
+        position_m,
+        velocity_m_per_s: 0.002,
+        acceleration_m_per_s2: 0.01,
+    }
+}
+
 async fn move_and_check<R: Rig>(rig: &mut R, plate: PlateId, target_m: f64) {
     rig.apply(&[PlateCommand {
         plate,
@@ -75,24 +83,48 @@ async fn the_real_rig_runs_against_simulated_devices_over_tcp_with_both_drive_ma
             assert!((a.position_m - home[i]).abs() < 1e-6, "{file}: {a:?}");
             assert_eq!(a.state, AxisState::Idle, "{file}: enabled at start: {a:?}");
         }
-        // x_plus inward by 2 mm: the plate gets there, the sim drive agrees.
-        let target = home[1] - 0.002;
-        move_and_check(&mut rig, PlateId::XPlus, target).await;
-        assert!((devices.drive(PlateId::XPlus).position_m() - target).abs() < 1e-6);
-        // The load cells read the simulated powder through their calibrations: the readings
-        // carry the calibration ids and the normal forces are finite and non-negative.
+        // Both x plates inward by 5 mm: they get there, the sim drives agree.
+        let (t0, t1) = (home[0] + 0.005, home[1] - 0.005);
+        rig.apply(&[
+            PlateCommand {
+                plate: PlateId::XMinus,
+                command: move_to(t0),
+            },
+            PlateCommand {
+                plate: PlateId::XPlus,
+                command: move_to(t1),
+            },
+        ])
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        sample_until(&mut rig, |s| {
+            [(0, t0), (1, t1)].iter().all(|&(i, t)| {
+                s.axes[i].state == AxisState::Idle && (s.axes[i].position_m - t).abs() < 1e-6
+            })
+        })
+        .await;
+        assert!((devices.drive(PlateId::XPlus).position_m() - t1).abs() < 1e-6);
+        // The load cells read the simulated powder through their calibrations: each reading
+        // carries its calibration id and is the true load, off by the simulated amplifier's
+        // drift (σ 0.5 N for the bridge cells) and noise.
         let s = rig.sample().await.unwrap();
+        let desc = rig.description().clone();
+        let locations = desc.load_cells.clone().map(|(_, loc)| loc);
+        let truth = biax_hardware::sim::loads::PowderLoads::for_rig(&desc)
+            .wrenches(devices.positions_m(), &locations);
         for id in LoadCellId::ALL {
             let r = s.load_cell(id);
-            assert_eq!(
-                r.calibration_id,
-                rig.description().load_cell(id).0.calibration.id
-            );
+            assert_eq!(r.calibration_id, desc.load_cell(id).0.calibration.id);
+            let t = truth[id.index()];
             assert!(
-                r.wrench.normal_force_n.is_finite() && r.wrench.normal_force_n >= -1e-3,
-                "{r:?}"
+                (r.wrench.normal_force_n - t.normal_force_n).abs() < 5.0,
+                "{file}: {r:?} vs the true {t:?}"
             );
         }
+        assert!(
+            truth[1].normal_force_n > 1.0,
+            "compacting loads lc2: {truth:?}"
+        );
         // A bounded velocity command is a position move that ends where the run ends.
         let before = s.axis(PlateId::XMinus).position_m;
         let command = AxisCommand::Velocity {

@@ -7,5 +7,6 @@ mod auth;
 mod cli;
 mod crash;
 mod modbus;
+mod real;
 mod runs;
 mod stream;

@@ -19,6 +19,9 @@ use std::collections::BTreeMap;
 use std::future;
 use std::sync::{Arc, Mutex};
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 use tokio_modbus::prelude::{ExceptionCode, Request, Response, SlaveRequest};
 
 use crate::calibration::Calibration;
@@ -254,6 +257,12 @@ impl SimDrive {
 #[derive(Debug)]
 struct SimAmplifier {
     calibration: Calibration,
+    /// The amplifier's actual zero: the calibration's offsets plus a drift, so a tare matters.
+    true_offsets: [f64; 5],
+    /// Seeded channel noise: a real amplifier never reads the same twice, and the supervisor
+    /// takes unchanging channels for a frozen one.
+    rng: Mutex<ChaCha8Rng>,
+    noise: Option<Normal<f64>>,
 }
 
 /// The three amplifiers and the powder they read.
@@ -307,11 +316,30 @@ impl SimDevices {
     ) -> Self {
         let limits = Limits::from_rig(rig);
         let mut devices = Self::new(drive_map, limits.plates, clock, rig.home_positions_m());
+        let sim = &rig.description.sim;
+        // Validated descriptions have a finite, non-negative noise; anything else means none.
+        let normal = |sd: f64| Normal::new(0.0, sd).ok();
+        let noise = normal(sim.raw_noise);
+        let drift = normal(sim.raw_noise * 50.0);
+        let mut drift_rng = ChaCha8Rng::seed_from_u64(sim.seed.wrapping_add(1000));
         devices.amplifiers = Some(Arc::new(SimAmplifiers {
             map: amplifier_map.clone(),
             locations: rig.load_cells.clone().map(|(_, loc)| loc),
-            cells: LoadCellId::ALL.map(|id| SimAmplifier {
-                calibration: rig.load_cell(id).0.calibration.clone(),
+            cells: LoadCellId::ALL.map(|id| {
+                let calibration = rig.load_cell(id).0.calibration.clone();
+                let true_offsets = std::array::from_fn(|k| {
+                    calibration.offsets[k] + drift.map_or(0.0, |d| d.sample(&mut drift_rng))
+                });
+                SimAmplifier {
+                    calibration,
+                    true_offsets,
+                    rng: Mutex::new(ChaCha8Rng::seed_from_u64(
+                        sim.seed
+                            .wrapping_mul(131)
+                            .wrapping_add(100 + id.index() as u64),
+                    )),
+                    noise,
+                }
             }),
             loads: Mutex::new(PowderLoads::for_rig(rig)),
             overload: Mutex::new([false; 3]),
@@ -448,11 +476,20 @@ impl SimAmplifiers {
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .wrenches(positions_m, &self.locations)[cell];
-        let calibration = &self.cells[cell].calibration;
-        // The amplifier reports what the calibration, applied, turns back into the true load.
-        let raw = calibration
+        let amp = &self.cells[cell];
+        // The amplifier reports what the calibration, applied, turns back into the true load,
+        // off by its drift and noise.
+        let mut raw = amp
+            .calibration
             .invert(&wrench)
             .ok_or(exception::SERVER_DEVICE_FAILURE)?;
+        {
+            let mut rng = amp.rng.lock().unwrap_or_else(|e| e.into_inner());
+            for (k, r) in raw.iter_mut().enumerate() {
+                *r += amp.true_offsets[k] - amp.calibration.offsets[k]
+                    + amp.noise.map_or(0.0, |n| n.sample(&mut *rng));
+            }
+        }
         let overload = self.overload.lock().unwrap_or_else(|e| e.into_inner())[cell];
         let width = ch.value_type.width();
         (0..quantity)

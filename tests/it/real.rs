@@ -1,0 +1,279 @@
+//! The daemon on the real backend, against the simulated devices (drives and amplifiers behind
+//! our Modbus servers): a compaction protocol runs to done through the API over TCP and over
+//! RTU on a socat pty pair; a link lost mid-run stops the other plates, faults the run with the
+//! reason and keeps every stored sample.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use biax_hardware::description::{BRAUNSCHWEIG_TOML, Backend};
+use biax_hardware::modbus::amplifier::AmplifierMap;
+use biax_hardware::modbus::bus::{Parity, SerialSettings, open_serial};
+use biax_hardware::modbus::map::DriveMap;
+use biax_hardware::modbus::sim_device::SimDevices;
+use biax_hardware::modbus::sim_server::{
+    FaultHandle, WireFaults, serve_rtu, serve_tcp_with_faults,
+};
+use biax_hardware::{Clock, PlateId, ValidRig};
+
+use crate::common::{self, OPERATOR, VIEWER, call, json, wait_for_run};
+
+fn devices() -> SimDevices {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("hardware");
+    SimDevices::for_rig(
+        &ValidRig::braunschweig(),
+        &DriveMap::from_file(&root.join("drives/generic_positioning.toml")).unwrap(),
+        &AmplifierMap::from_file(&root.join("amplifiers/generic_5ch.toml")).unwrap(),
+        &Clock::real(),
+    )
+}
+
+async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultHandle) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let faults = FaultHandle::default();
+    tokio::spawn(serve_tcp_with_faults(
+        listener,
+        devices.clone(),
+        faults.clone(),
+    ));
+    (addr, faults)
+}
+
+/// The built-in description with a `[real]` section: `links` are `[real.links.*]` tables,
+/// plates on `plate_links` (PlateId::ALL order), the amplifiers on `cell_link`.
+fn real_rig(links: &str, plate_links: [&str; 4], cell_link: &str) -> ValidRig {
+    // Generous timeouts: the test machines are loaded, and a timeout here would fault a run.
+    let mut s = format!("{BRAUNSCHWEIG_TOML}\n[real]\ntimeout_ms = 2000\n{links}\n");
+    for (i, plate) in PlateId::ALL.iter().enumerate() {
+        s += &format!(
+            "[real.plates.{plate}]\nlink = \"{}\"\nunit = {}\ndrive_map = \"generic_positioning\"\n",
+            plate_links[i],
+            i + 1
+        );
+    }
+    for (i, cell) in ["lc1", "lc2", "lc3"].iter().enumerate() {
+        s += &format!(
+            "[real.load_cells.{cell}]\nlink = \"{cell_link}\"\nunit = {}\namplifier_map = \"generic_5ch\"\n",
+            11 + i
+        );
+    }
+    ValidRig::from_toml(&s, "test").unwrap_or_else(|e| panic!("{e}"))
+}
+
+async fn start_daemon(tag: &str, rig: ValidRig) -> biax::daemon::Daemon {
+    let mut config = common::config(tag);
+    // Each sample is 14 Modbus round trips here; 50 Hz keeps a debug build on a loaded
+    // machine on time.
+    config.control_rate_hz = Some(50.0);
+    let d = biax::daemon::start(config, rig, Backend::Real)
+        .await
+        .unwrap_or_else(|e| panic!("{e:#}"));
+    let mut snap = d.control.snapshot.clone();
+    snap.wait_for(|s| s.sample.is_some()).await.unwrap();
+    d
+}
+
+fn take_control(base: &str) {
+    let (s, b) = call(
+        "POST",
+        &format!("{base}/api/v1/rig/control"),
+        Some(OPERATOR),
+        None,
+    );
+    assert_eq!(s, 200, "{b}");
+}
+
+fn post_run(base: &str, protocol: &str) -> i64 {
+    let (s, b) = call(
+        "POST",
+        &format!("{base}/api/v1/runs"),
+        Some(OPERATOR),
+        Some(protocol),
+    );
+    assert_eq!(s, 201, "{b}");
+    json(&b)["id"].as_i64().unwrap()
+}
+
+fn csv_rows(base: &str, id: i64) -> usize {
+    let (s, text) = call(
+        "GET",
+        &format!("{base}/api/v1/runs/{id}/samples?format=csv"),
+        Some(VIEWER),
+        None,
+    );
+    assert_eq!(s, 200, "{text}");
+    csv::Reader::from_reader(text.as_bytes()).records().count()
+}
+
+/// Run the short compaction protocol to done and check what was stored.
+async fn compaction_runs_to_done(tag: &str, rig: ValidRig, devices: &SimDevices) {
+    let home = rig.home_positions_m();
+    let d = start_daemon(tag, rig).await;
+    let base = format!("http://{}", d.local_addr);
+    let b = base.clone();
+    let run = tokio::task::spawn_blocking(move || {
+        take_control(&b);
+        let id = post_run(&b, &common::short_protocol(1.0));
+        let run = wait_for_run(&b, id, 120.0);
+        (run.clone(), csv_rows(&b, id))
+    })
+    .await
+    .unwrap();
+    let (run, rows) = run;
+    assert_eq!(run["state"], "done", "{run}");
+    assert_eq!(run["start"]["backend"], "real", "{run}");
+    let n = run["sample_count"].as_u64().unwrap();
+    assert!(n > 20, "{run}");
+    assert_eq!(rows as u64, n);
+    // The x plates compacted the simulated powder, the y plates held.
+    let p = devices.positions_m();
+    assert!(p[PlateId::XPlus.index()] < home[1] - 1e-4, "{p:?}");
+    assert!((p[PlateId::YMinus.index()] - home[2]).abs() < 1e-6, "{p:?}");
+    d.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_compaction_protocol_runs_to_done_on_the_real_backend_over_tcp() {
+    let devices = devices();
+    let (addr, _) = serve(&devices).await;
+    let rig = real_rig(
+        &format!("[real.links.sim]\ntcp = \"{addr}\"\n"),
+        ["sim"; 4],
+        "sim",
+    );
+    compaction_runs_to_done("real-tcp", rig, &devices).await;
+}
+
+/// A socat pty pair; killed and reaped on drop.
+struct PtyPair {
+    child: Child,
+    a: PathBuf,
+    b: PathBuf,
+}
+
+impl PtyPair {
+    fn new(tag: &str) -> PtyPair {
+        let dir = std::env::temp_dir();
+        let a = dir.join(format!("biax-it-pty-{}-{tag}-a", std::process::id()));
+        let b = dir.join(format!("biax-it-pty-{}-{tag}-b", std::process::id()));
+        let pair = PtyPair {
+            child: Command::new("socat")
+                .arg(format!("pty,raw,echo=0,link={}", a.display()))
+                .arg(format!("pty,raw,echo=0,link={}", b.display()))
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("socat is installed by scripts/test-all (apt-get install socat)"),
+            a,
+            b,
+        };
+        for _ in 0..500 {
+            if pair.a.exists() && pair.b.exists() {
+                return pair;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        panic!("socat made no pty pair at {}", pair.a.display());
+    }
+}
+
+impl Drop for PtyPair {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_compaction_protocol_runs_to_done_on_the_real_backend_over_rtu() {
+    let pty = PtyPair::new("rtu");
+    let devices = devices();
+    let serial = SerialSettings {
+        path: pty.b.clone(),
+        baud: 115_200,
+        parity: Parity::Even,
+        stop_bits: 1,
+    };
+    tokio::spawn(serve_rtu(
+        open_serial(&serial).unwrap(),
+        devices.clone(),
+        FaultHandle::default(),
+    ));
+    let rig = real_rig(
+        &format!(
+            "[real.links.line]\nserial = \"{}\"\nbaud = 115200\nparity = \"even\"\n",
+            pty.a.display()
+        ),
+        ["line"; 4],
+        "line",
+    );
+    compaction_runs_to_done("real-rtu", rig, &devices).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_link_lost_mid_run_stops_the_other_plates_faults_the_run_and_keeps_its_samples() {
+    let devices = devices();
+    // x plates and the amplifiers on one link, y plates on another.
+    let (addr_a, _) = serve(&devices).await;
+    let (addr_b, faults_b) = serve(&devices).await;
+    let rig = real_rig(
+        &format!("[real.links.a]\ntcp = \"{addr_a}\"\n[real.links.b]\ntcp = \"{addr_b}\"\n"),
+        ["a", "a", "b", "b"],
+        "a",
+    );
+    let home = rig.home_positions_m();
+    let d = start_daemon("real-link-lost", rig).await;
+    let base = format!("http://{}", d.local_addr);
+    let b = base.clone();
+    let id = tokio::task::spawn_blocking(move || {
+        take_control(&b);
+        post_run(&b, &common::short_protocol(30.0))
+    })
+    .await
+    .unwrap();
+    // Wait (by position, not time) until x_plus is compacting, then cut link b.
+    let mut moving = false;
+    for _ in 0..6000 {
+        if devices.positions_m()[PlateId::XPlus.index()] < home[1] - 2e-4 {
+            moving = true;
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    assert!(moving, "x_plus never started compacting");
+    faults_b.set(WireFaults {
+        link_down: true,
+        ..WireFaults::default()
+    });
+    let b = base.clone();
+    let (run, rows) = tokio::task::spawn_blocking(move || {
+        let run = wait_for_run(&b, id, 60.0);
+        (run.clone(), csv_rows(&b, id))
+    })
+    .await
+    .unwrap();
+    assert_eq!(run["state"], "faulted", "{run}");
+    let text = run.to_string();
+    assert!(
+        text.contains(&addr_b.to_string()),
+        "the reason names the lost link: {run}"
+    );
+    // Every sample stored before the fault is still there.
+    let n = run["sample_count"].as_u64().unwrap();
+    assert!(n > 0, "{run}");
+    assert_eq!(rows as u64, n);
+    // The plates on the live link were stopped: x_plus comes to rest, well short of where
+    // 30 s of compaction would take it.
+    let mut at_rest = false;
+    for _ in 0..1000 {
+        let p0 = devices.positions_m();
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        let p1 = devices.positions_m();
+        if p0[1] == p1[1] && p0[0] == p1[0] {
+            at_rest = true;
+            break;
+        }
+    }
+    assert!(at_rest, "the x plates kept moving after the fault");
+    d.shutdown().await.unwrap();
+}
