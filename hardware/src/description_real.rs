@@ -370,3 +370,104 @@ pub fn problems(real: Option<&RealConfig>, backend: Backend) -> Vec<Problem> {
         Some(r) => r.resolve().err().unwrap_or_default(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::description::{BRAUNSCHWEIG_TOML, ValidRig};
+
+    const EXAMPLE: &str = include_str!("../examples/real-sim-devices.toml");
+
+    fn problems(text: &str) -> String {
+        ValidRig::from_toml(text, "test.toml")
+            .map(|_| String::new())
+            .unwrap_or_else(|e| e.to_string())
+    }
+
+    #[test]
+    fn the_shipped_example_is_valid_and_resolves() {
+        let rig =
+            ValidRig::from_toml(EXAMPLE, "real-sim-devices.toml").unwrap_or_else(|e| panic!("{e}"));
+        let real = rig.description.real.as_ref().unwrap().resolve().unwrap();
+        assert_eq!(real.links.len(), 1);
+        assert_eq!(real.plates[3].unit, 4);
+        assert_eq!(real.load_cells[0].unit, 11);
+        // The slowest map on the link sets its timeout: both are 50 ms.
+        assert_eq!(real.links["sim"].timeout_ms, 50);
+    }
+
+    #[test]
+    fn bad_values_are_reported_with_their_dotted_keys() {
+        let e = problems(&EXAMPLE.replace("tcp = \"127.0.0.1:5020\"", "tcp = \"localhost\""));
+        assert!(
+            e.contains("real.links.sim.tcp = \"localhost\" is not an address"),
+            "{e}"
+        );
+        let e = problems(&EXAMPLE.replacen("unit = 2\n", "unit = 0\n", 1));
+        assert!(
+            e.contains("real.plates.x_plus.unit = 0 must be a unit id 1–247"),
+            "{e}"
+        );
+        let e = problems(&EXAMPLE.replacen("unit = 2\n", "unit = 1\n", 1));
+        assert!(
+            e.contains("real.plates.x_plus.unit = 1 on link sim is also real.plates.x_minus"),
+            "{e}"
+        );
+        let e =
+            problems(&EXAMPLE.replacen("link = \"sim\"\nunit = 3", "link = \"bus9\"\nunit = 3", 1));
+        assert!(
+            e.contains("real.plates.y_minus.link = \"bus9\" is not a link in real.links"),
+            "{e}"
+        );
+        let e = problems(&EXAMPLE.replacen(
+            "drive_map = \"generic_positioning\"",
+            "drive_map = \"turbo\"",
+            1,
+        ));
+        assert!(
+            e.contains("real.plates.x_minus.drive_map `turbo` is neither a shipped map"),
+            "{e}"
+        );
+        let e = problems(&EXAMPLE.replacen(
+            "drive_map = \"generic_positioning\"",
+            "drive_map = \"/nonexistent/map.toml\"",
+            1,
+        ));
+        assert!(
+            e.contains("real.plates.x_minus.drive_map") && e.contains("/nonexistent/map.toml"),
+            "{e}"
+        );
+        let e = problems(&EXAMPLE.replace(
+            "tcp = \"127.0.0.1:5020\"",
+            "serial = \"/dev/ttyUSB0\"\nbaud = 12\nstop_bits = 3",
+        ));
+        assert!(
+            e.contains("real.links.sim.baud = 12 must be given, 300–4000000 bit/s"),
+            "{e}"
+        );
+        assert!(
+            e.contains("real.links.sim.stop_bits = 3 must be 1 or 2"),
+            "{e}"
+        );
+        let e = problems(&EXAMPLE.replace(
+            "tcp = \"127.0.0.1:5020\"",
+            "tcp = \"127.0.0.1:5020\"\nserial = \"/dev/ttyS0\"",
+        ));
+        assert!(
+            e.contains("real.links.sim needs exactly one of tcp or serial"),
+            "{e}"
+        );
+        let cut = EXAMPLE.find("[real.load_cells.lc3]").unwrap();
+        let e = problems(&EXAMPLE[..cut]);
+        assert!(e.contains("real.load_cells.lc3 is missing"), "{e}");
+        let e = problems(&EXAMPLE.replace("[real.plates.y_plus]", "[real.plates.z_top]"));
+        assert!(e.contains("real.plates.z_top is not a plate"), "{e}");
+        assert!(e.contains("real.plates.y_plus is missing"), "{e}");
+        // The real backend without the section.
+        let e =
+            problems(&BRAUNSCHWEIG_TOML.replace("backend = \"kinematic\"", "backend = \"real\""));
+        assert!(
+            e.contains("real is missing: rig.backend = \"real\" needs a [real] section"),
+            "{e}"
+        );
+    }
+}

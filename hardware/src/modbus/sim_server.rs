@@ -237,17 +237,20 @@ async fn serve_tcp_connection(
     devices: &SimDevices,
     faults: &FaultHandle,
 ) -> std::io::Result<()> {
+    let (reader, mut stream) = stream.split();
+    // Header and PDU usually arrive together: one read for both.
+    let mut reader = tokio::io::BufReader::new(reader);
     let mut header = [0u8; 7];
     let mut pdu = Vec::with_capacity(260);
     loop {
-        stream.read_exact(&mut header).await?;
+        reader.read_exact(&mut header).await?;
         let length = usize::from(u16::from_be_bytes([header[4], header[5]]));
         if !(2..=254).contains(&length) || header[2..4] != [0, 0] {
             // Not Modbus: a real server closes such a connection.
             return Ok(());
         }
         pdu.resize(length - 1, 0);
-        stream.read_exact(&mut pdu).await?;
+        reader.read_exact(&mut pdu).await?;
         if faults.link_down() {
             return Ok(());
         }

@@ -7,7 +7,7 @@ use std::process::{Child, Command, Stdio};
 
 use biax_hardware::description::BRAUNSCHWEIG_TOML;
 use biax_hardware::modbus::amplifier::AmplifierMap;
-use biax_hardware::modbus::map::DriveMap;
+use biax_hardware::modbus::map::{DriveMap, Table, encode};
 use biax_hardware::modbus::sim_device::SimDevices;
 use biax_hardware::modbus::sim_server::{FaultHandle, serve_tcp_with_faults};
 use biax_hardware::{Clock, ValidRig};
@@ -150,4 +150,99 @@ impl Drop for PtyPair {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+pub const POSITION_M: f64 = 0.0123;
+pub const VELOCITY_M_PER_S: f64 = -0.0005;
+
+/// The map's registers as two tables, with a drive at rest at POSITION_M, ready and on
+/// target, moving at VELOCITY_M_PER_S (a readback only).
+pub fn layout(map: &DriveMap) -> serde_json::Value {
+    let mut tables = [Vec::<u16>::new(), Vec::<u16>::new()];
+    let status = (1u16 << map.status_bits["ready"]) | (1 << map.status_bits["target_reached"]);
+    for (role, reg) in &map.registers {
+        let t = &mut tables[(reg.table == Table::Input) as usize];
+        let end = usize::from(reg.address + reg.value_type.width());
+        if t.len() < end {
+            t.resize(end, 0);
+        }
+        let value = match role.as_str() {
+            "actual_position" | "target_position" => POSITION_M,
+            "actual_velocity" => VELOCITY_M_PER_S,
+            "status_word" => f64::from(status),
+            _ => 0.0,
+        };
+        let words = encode(reg, map.drive.word_order, value).unwrap();
+        t[usize::from(reg.address)..end].copy_from_slice(&words);
+    }
+    serde_json::json!({ "units": { "2": { "holding": tables[0], "input": tables[1] } } })
+}
+
+/// A pymodbus server; killed and reaped on drop.
+pub struct Pymodbus(pub Child);
+
+impl Drop for Pymodbus {
+    fn drop(&mut self) {
+        let _ = Command::new("kill")
+            .args(["-CONT", &self.0.id().to_string()])
+            .status();
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Pymodbus {
+    pub fn start(map: &DriveMap, args: &[String]) -> Pymodbus {
+        let dir = std::env::temp_dir().join(format!(
+            "biax-pymodbus-{}-{}",
+            std::process::id(),
+            map.drive.name.replace(' ', "_")
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        let layout_file = dir.join(format!("layout-{}.json", args.join("_").replace('/', "_")));
+        std::fs::write(&layout_file, layout(map).to_string()).unwrap();
+        let script: PathBuf =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/pymodbus/server.py");
+        let mut child = Pymodbus(
+            Command::new("python3")
+                .arg(script)
+                .arg("--layout")
+                .arg(&layout_file)
+                .args(args)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::inherit())
+                .spawn()
+                .expect("python3 with pymodbus 3.16.1 (scripts/test-all installs it)"),
+        );
+        let mut line = String::new();
+        use std::io::BufRead;
+        std::io::BufReader::new(child.0.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert_eq!(
+            line.trim(),
+            "ready",
+            "pymodbus did not start (is pymodbus 3.16.1 installed?)"
+        );
+        child
+    }
+
+    pub fn pause(&self, paused: bool) {
+        let sig = if paused { "-STOP" } else { "-CONT" };
+        assert!(
+            Command::new("kill")
+                .args([sig, &self.0.id().to_string()])
+                .status()
+                .unwrap()
+                .success()
+        );
+    }
+}
+
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }

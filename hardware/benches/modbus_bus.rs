@@ -1,0 +1,275 @@
+//! Modbus round trips (`cargo bench -p biax-hardware --bench modbus_bus`; needs python3 with
+//! pymodbus 3.16.1 and pyserial, and socat, as scripts/test-all installs).
+//!
+//! One request at a time, reading the generic drive's readback block (5 input registers at 2:
+//! position, velocity, fault code), for a few seconds each:
+//! - TCP on 127.0.0.1: our bus against our simulated devices and against a pymodbus server,
+//!   beside the pymodbus client doing the same polling against both;
+//! - RTU at 115200 baud, 8E1 on the wire (11 bits a byte), through a line emulator between two
+//!   socat pty pairs (a pty has no baud rate: the emulator holds every byte for its wire time
+//!   and keeps 3.5 characters of silence between frames), the same four pairings.
+//!
+//! Prints round trips per second and latency p50/p99. Goals: our bus ≥ 5× the pymodbus
+//! client's rate on TCP; on RTU within 10 % of the line's theoretical limit for the frame size.
+
+#[path = "../tests/modbus_common/mod.rs"]
+mod modbus_common;
+
+use std::io::{Read, Write};
+use std::path::Path;
+use std::process::Command;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use biax_hardware::modbus::bus::{Bus, BusConfig, Link, Parity, SerialSettings, open_serial};
+use biax_hardware::modbus::sim_server::{FaultHandle, serve_rtu, serve_tcp};
+use hdrhistogram::Histogram;
+use modbus_common::*;
+
+const SECONDS: f64 = 3.0;
+const ADDRESS: u16 = 2;
+const COUNT: u16 = 5;
+const BAUD: u32 = 115_200;
+const BITS_PER_BYTE: u32 = 11;
+
+struct Figures {
+    rate_per_s: f64,
+    p50_us: f64,
+    p99_us: f64,
+    errors: u64,
+}
+
+fn print(what: &str, f: &Figures) {
+    println!(
+        "{what:<52} {:>9.0} round trips/s   p50 {:>8.1} µs   p99 {:>8.1} µs{}",
+        f.rate_per_s,
+        f.p50_us,
+        f.p99_us,
+        if f.errors > 0 {
+            format!("   ({} errors)", f.errors)
+        } else {
+            String::new()
+        }
+    );
+}
+
+/// Our bus polling one device for SECONDS.
+fn ours(rt: &tokio::runtime::Runtime, link: Link) -> Figures {
+    rt.block_on(async move {
+        let mut config = BusConfig::new(link, 2000);
+        config.read_retries = 0;
+        let device = Bus::spawn(config).device(2);
+        // Connect and warm up.
+        for _ in 0..100 {
+            if device.read_input(ADDRESS, COUNT).await.is_ok() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let mut h = Histogram::<u64>::new(3).unwrap();
+        let mut errors = 0;
+        let t0 = Instant::now();
+        let mut n = 0u64;
+        while t0.elapsed().as_secs_f64() < SECONDS {
+            let t = Instant::now();
+            if device.read_input(ADDRESS, COUNT).await.is_err() {
+                errors += 1;
+            }
+            let _ = h.record(t.elapsed().as_nanos() as u64);
+            n += 1;
+        }
+        let f = Figures {
+            rate_per_s: n as f64 / t0.elapsed().as_secs_f64(),
+            p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
+            p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
+            errors,
+        };
+        // Let the bus task see its last handle go and close the port (serial ports are
+        // opened exclusively: the pymodbus client comes next).
+        drop(device);
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        f
+    })
+}
+
+/// The pymodbus client polling the same block for SECONDS.
+fn theirs(args: &[String]) -> Figures {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/pymodbus/client_bench.py");
+    let out = Command::new("python3")
+        .arg(script)
+        .args(args)
+        .args([
+            "--address",
+            &ADDRESS.to_string(),
+            "--count",
+            &COUNT.to_string(),
+        ])
+        .args(["--seconds", &SECONDS.to_string()])
+        .output()
+        .expect("python3");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| {
+        panic!(
+            "pymodbus client said {text:?} ({e}); stderr: {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    Figures {
+        rate_per_s: v["rate_per_s"].as_f64().unwrap_or(0.0),
+        p50_us: v["p50_us"].as_f64().unwrap_or(0.0),
+        p99_us: v["p99_us"].as_f64().unwrap_or(0.0),
+        errors: v["errors"].as_u64().unwrap_or(0),
+    }
+}
+
+/// A half-duplex RTU line between two pty ends: bytes pass after their wire time, and a new
+/// frame (a change of direction, or a sender starting again after the line fell silent) goes
+/// on the wire only after 3.5 characters of silence.
+struct LineEmulator;
+
+impl LineEmulator {
+    fn start(a: &Path, b: &Path) {
+        let byte = Duration::from_secs_f64(f64::from(BITS_PER_BYTE) / f64::from(BAUD));
+        let gap = byte.mul_f64(3.5);
+        // (when the wire is next free, which end sent last)
+        let wire = Arc::new(Mutex::new((Instant::now(), 0u8)));
+        let open = |p: &Path| {
+            std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .open(p)
+                .unwrap()
+        };
+        for (dir, from, to) in [(1u8, open(a), open(b)), (2u8, open(b), open(a))] {
+            let wire = wire.clone();
+            std::thread::spawn(move || {
+                let (mut from, mut to) = (from, to);
+                let mut buf = [0u8; 512];
+                loop {
+                    let n = match from.read(&mut buf) {
+                        Ok(0) | Err(_) => return,
+                        Ok(n) => n,
+                    };
+                    let now = Instant::now();
+                    let done = {
+                        let mut w = wire.lock().unwrap();
+                        let new_frame = w.1 != dir || now > w.0;
+                        let start = if new_frame {
+                            w.0.max(now - gap) + gap
+                        } else {
+                            w.0
+                        };
+                        let start = start.max(now);
+                        let done = start + byte * n as u32;
+                        *w = (done, dir);
+                        done
+                    };
+                    // The receiver sees the bytes when the last one has crossed the wire.
+                    let left = done.saturating_duration_since(Instant::now());
+                    if left > Duration::from_micros(200) {
+                        std::thread::sleep(left - Duration::from_micros(150));
+                    }
+                    while Instant::now() < done {
+                        std::hint::spin_loop();
+                    }
+                    if to.write_all(&buf[..n]).is_err() {
+                        return;
+                    }
+                }
+            });
+        }
+    }
+}
+
+fn main() {
+    if Command::new("socat").arg("-V").output().is_err()
+        || !Command::new("python3")
+            .args(["-c", "import pymodbus, serial"])
+            .status()
+            .is_ok_and(|s| s.success())
+    {
+        eprintln!(
+            "modbus_bus: needs socat, python3 with pymodbus 3.16.1 and pyserial (scripts/test-all installs them); skipping"
+        );
+        return;
+    }
+    let map = drive_map("generic_positioning.toml");
+    let client_rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    // Our simulated devices get a runtime (and thread) of their own, as pymodbus gets a process.
+    let server_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+
+    println!(
+        "== Modbus TCP on 127.0.0.1: read {COUNT} input registers, one request at a time, {SECONDS} s each"
+    );
+    let devices = devices("generic_positioning.toml");
+    let listener = server_rt
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .unwrap();
+    let sim_addr = listener.local_addr().unwrap();
+    server_rt.spawn(serve_tcp(listener, devices.clone()));
+    let port = free_port();
+    let _pymodbus = Pymodbus::start(&map, &["--tcp".into(), port.to_string()]);
+    let pm_addr = format!("127.0.0.1:{port}").parse().unwrap();
+
+    let a = ours(&client_rt, Link::Tcp(sim_addr));
+    print("biax bus      → biax sim-devices", &a);
+    let b = theirs(&["--tcp".into(), sim_addr.port().to_string()]);
+    print("pymodbus client → biax sim-devices", &b);
+    let c = ours(&client_rt, Link::Tcp(pm_addr));
+    print("biax bus      → pymodbus server", &c);
+    let d = theirs(&["--tcp".into(), port.to_string()]);
+    print("pymodbus client → pymodbus server", &d);
+    println!(
+        "   biax bus / pymodbus client: {:.1}× against biax sim-devices, {:.1}× against the pymodbus server (goal ≥ 5×)",
+        a.rate_per_s / b.rate_per_s,
+        c.rate_per_s / d.rate_per_s
+    );
+
+    // RTU: request 8 bytes, response 3 + 2·COUNT + 2, and 3.5 characters of silence after each.
+    let request = 8.0;
+    let response = 5.0 + 2.0 * f64::from(COUNT);
+    let limit = f64::from(BAUD) / (f64::from(BITS_PER_BYTE) * (request + response + 2.0 * 3.5));
+    println!(
+        "== Modbus RTU at {BAUD} baud, 8E1 on the wire ({BITS_PER_BYTE} bits a byte), through a line emulator: \
+         {request} + {response} bytes + 2 × 3.5 characters a round trip → theoretical limit {limit:.1} round trips/s"
+    );
+    let serial = |path: &Path| SerialSettings {
+        path: path.to_path_buf(),
+        baud: BAUD,
+        parity: Parity::None,
+        stop_bits: 1,
+    };
+    // Our devices on one line.
+    let (c1, s1) = (PtyPair::new("bench-c1"), PtyPair::new("bench-s1"));
+    LineEmulator::start(&c1.b, &s1.a);
+    let port = {
+        // The port registers with the reactor of the runtime that serves it.
+        let _g = server_rt.enter();
+        open_serial(&serial(&s1.b)).unwrap()
+    };
+    server_rt.spawn(serve_rtu(port, devices.clone(), FaultHandle::default()));
+    let e = ours(&client_rt, Link::Rtu(serial(&c1.a)));
+    print("biax bus      → biax sim-devices (RTU)", &e);
+    let f = theirs(&["--serial".into(), c1.a.display().to_string()]);
+    print("pymodbus client → biax sim-devices (RTU)", &f);
+    // pymodbus on another.
+    let (c2, s2) = (PtyPair::new("bench-c2"), PtyPair::new("bench-s2"));
+    LineEmulator::start(&c2.b, &s2.a);
+    let _pm_rtu = Pymodbus::start(&map, &["--serial".into(), s2.b.display().to_string()]);
+    let g = ours(&client_rt, Link::Rtu(serial(&c2.a)));
+    print("biax bus      → pymodbus server (RTU)", &g);
+    let h = theirs(&["--serial".into(), c2.a.display().to_string()]);
+    print("pymodbus client → pymodbus server (RTU)", &h);
+    println!(
+        "   biax bus at {:.1} % (biax sim-devices) and {:.1} % (pymodbus server) of the line's limit (goal ≥ 90 %)",
+        100.0 * e.rate_per_s / limit,
+        100.0 * g.rate_per_s / limit
+    );
+}
