@@ -14,6 +14,10 @@
 //! link = "drives"
 //! unit = 11
 //! amplifier_map = "generic_5ch"       # a shipped map, or a path to a map file
+//! [real.load_cells.lc2]               # or an amplifier streaming ASCII lines:
+//! stream_port = "/dev/ttyUSB1"
+//! stream_baud = 115200
+//! stream_format = "ascii_stream"      # a shipped format, or a path to a format file
 //! ```
 //! Every plate and load cell needs an entry; every problem is reported with its dotted key.
 
@@ -23,6 +27,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::amplifier_stream::StreamFormat;
 use crate::description::{Backend, Problem};
 use crate::modbus::amplifier::AmplifierMap;
 use crate::modbus::bus::{BusConfig, Link, Parity, SerialSettings};
@@ -47,6 +52,12 @@ pub const SHIPPED_AMPLIFIER_MAPS: [(&str, &str); 1] = [(
     include_str!("../amplifiers/generic_5ch.toml"),
 )];
 
+/// Amplifier stream formats shipped with biax, by name.
+pub const SHIPPED_STREAM_FORMATS: [(&str, &str); 1] = [(
+    "ascii_stream",
+    include_str!("../amplifiers/ascii_stream.toml"),
+)];
+
 /// The `[real]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -65,7 +76,7 @@ pub struct RealConfig {
     /// Drives by plate key.
     pub plates: BTreeMap<String, DeviceConfig>,
     /// Amplifiers by load-cell key.
-    pub load_cells: BTreeMap<String, DeviceConfig>,
+    pub load_cells: BTreeMap<String, CellConfig>,
 }
 
 fn default_read_retries() -> u32 {
@@ -93,7 +104,7 @@ pub struct LinkConfig {
     pub stop_bits: Option<u8>,
 }
 
-/// One device: where it is and how it is laid out.
+/// One drive: where it is and how it is laid out.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DeviceConfig {
@@ -101,12 +112,51 @@ pub struct DeviceConfig {
     pub link: String,
     /// Modbus unit id (1–247).
     pub unit: u8,
-    /// Drives: a shipped map name or a map file.
+    /// A shipped drive map name or a map file.
     #[serde(default)]
     pub drive_map: Option<String>,
-    /// Amplifiers: a shipped map name or a map file.
+    /// Not for drives (said, so a misplaced key is reported by name).
     #[serde(default)]
     pub amplifier_map: Option<String>,
+}
+
+/// A load cell's amplifier: on a Modbus link (`link`, `unit`, `amplifier_map`), or streaming
+/// ASCII lines on a serial port of its own (`stream_port`, `stream_baud`, `stream_format`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellConfig {
+    /// Modbus: the link's name in `real.links`.
+    #[serde(default)]
+    pub link: Option<String>,
+    /// Modbus: unit id (1–247).
+    #[serde(default)]
+    pub unit: Option<u8>,
+    /// Modbus: a shipped amplifier map name or a map file.
+    #[serde(default)]
+    pub amplifier_map: Option<String>,
+    /// Streaming: the serial port.
+    #[serde(default)]
+    pub stream_port: Option<PathBuf>,
+    /// Streaming: baud rate (default 115200).
+    #[serde(default)]
+    pub stream_baud: Option<u32>,
+    /// Streaming: a shipped format name or a format file.
+    #[serde(default)]
+    pub stream_format: Option<String>,
+}
+
+/// A load cell's amplifier, resolved.
+#[derive(Debug, Clone)]
+pub enum ResolvedCell {
+    /// On a Modbus link.
+    Modbus(Resolved<AmplifierMap>),
+    /// Streaming lines on a serial port.
+    Stream {
+        /// The port (8N1).
+        port: SerialSettings,
+        /// The line format.
+        format: StreamFormat,
+    },
 }
 
 /// A device resolved: its link's name, unit and map.
@@ -128,7 +178,7 @@ pub struct ResolvedReal {
     /// Drives in [`PlateId::ALL`] order.
     pub plates: [Resolved<DriveMap>; 4],
     /// Amplifiers in [`LoadCellId::ALL`] order.
-    pub load_cells: [Resolved<AmplifierMap>; 3],
+    pub load_cells: [ResolvedCell; 3],
     /// See [`RealConfig::poll_interval_ms`].
     pub poll_interval_ms: u64,
 }
@@ -221,46 +271,41 @@ impl RealConfig {
         }
         // The slowest device on a link sets its timeout.
         let mut timeout_ms: BTreeMap<String, u64> = BTreeMap::new();
-        let device = |bad: &mut dyn FnMut(String, String),
-                      section: &str,
-                      key: &str,
-                      d: Option<&DeviceConfig>|
-         -> Option<(String, u8)> {
-            let k = format!("real.{section}.{key}");
-            let Some(d) = d else {
-                bad(k, "is missing".into());
-                return None;
+        let device =
+            |bad: &mut dyn FnMut(String, String), k: &str, link: &str, unit: u8| -> (String, u8) {
+                if !self.links.contains_key(link) {
+                    bad(
+                        format!("{k}.link"),
+                        format!("= {link:?} is not a link in real.links"),
+                    );
+                }
+                if !(1..=247).contains(&unit) {
+                    bad(
+                        format!("{k}.unit"),
+                        format!("= {unit} must be a unit id 1–247"),
+                    );
+                }
+                (link.to_string(), unit)
             };
-            if !self.links.contains_key(&d.link) {
-                bad(
-                    format!("{k}.link"),
-                    format!("= {:?} is not a link in real.links", d.link),
-                );
-            }
-            if !(1..=247).contains(&d.unit) {
-                bad(
-                    format!("{k}.unit"),
-                    format!("= {} must be a unit id 1–247", d.unit),
-                );
-            }
-            Some((d.link.clone(), d.unit))
-        };
         let mut seen: BTreeMap<(String, u8), String> = BTreeMap::new();
         let mut plates = Vec::new();
         for plate in PlateId::ALL {
-            let d = self.plates.get(plate.key());
             let k = format!("real.plates.{}", plate.key());
-            let Some((link, unit)) = device(&mut bad, "plates", plate.key(), d) else {
+            let Some(d) = self.plates.get(plate.key()) else {
+                bad(k, "is missing".into());
                 continue;
             };
+            let (link, unit) = device(&mut bad, &k, &d.link, d.unit);
             if let Some(other) = seen.insert((link.clone(), unit), k.clone()) {
                 bad(
                     format!("{k}.unit"),
                     format!("= {unit} on link {link} is also {other}"),
                 );
             }
-            let spec = d.and_then(|d| d.drive_map.clone());
-            let Some(spec) = spec else {
+            if d.amplifier_map.is_some() {
+                bad(format!("{k}.amplifier_map"), "is for load cells".into());
+            }
+            let Some(spec) = d.drive_map.clone() else {
                 bad(format!("{k}.drive_map"), "is missing".into());
                 continue;
             };
@@ -281,23 +326,65 @@ impl RealConfig {
         }
         let mut cells = Vec::new();
         for cell in LoadCellId::ALL {
-            let d = self.load_cells.get(cell.key());
             let k = format!("real.load_cells.{}", cell.key());
-            let Some((link, unit)) = device(&mut bad, "load_cells", cell.key(), d) else {
+            let Some(d) = self.load_cells.get(cell.key()) else {
+                bad(k, "is missing".into());
                 continue;
             };
+            let modbus = d.link.is_some() || d.unit.is_some() || d.amplifier_map.is_some();
+            let stream =
+                d.stream_port.is_some() || d.stream_baud.is_some() || d.stream_format.is_some();
+            if modbus == stream {
+                bad(
+                    k,
+                    "needs either link, unit and amplifier_map (Modbus) or stream_port and stream_format (a streaming amplifier)".into(),
+                );
+                continue;
+            }
+            if stream {
+                let baud = d.stream_baud.unwrap_or(115_200);
+                if !(300..=4_000_000).contains(&baud) {
+                    bad(
+                        format!("{k}.stream_baud"),
+                        format!("= {baud} must be 300–4000000 bit/s"),
+                    );
+                }
+                let (Some(path), Some(spec)) = (&d.stream_port, &d.stream_format) else {
+                    bad(k, "needs stream_port and stream_format".into());
+                    continue;
+                };
+                match load_map(
+                    spec,
+                    &SHIPPED_STREAM_FORMATS,
+                    |t, n| StreamFormat::from_toml(t, n).map_err(|e| e.to_string()),
+                    |p| StreamFormat::from_file(p).map_err(|e| e.to_string()),
+                ) {
+                    Ok(format) => cells.push(ResolvedCell::Stream {
+                        port: SerialSettings {
+                            path: path.clone(),
+                            baud,
+                            parity: Parity::None,
+                            stop_bits: 1,
+                        },
+                        format,
+                    }),
+                    Err(e) => bad(format!("{k}.stream_format"), e),
+                }
+                continue;
+            }
+            let (Some(link), Some(unit), Some(spec)) = (&d.link, d.unit, &d.amplifier_map) else {
+                bad(k, "needs link, unit and amplifier_map".into());
+                continue;
+            };
+            let (link, unit) = device(&mut bad, &k, link, unit);
             if let Some(other) = seen.insert((link.clone(), unit), k.clone()) {
                 bad(
                     format!("{k}.unit"),
                     format!("= {unit} on link {link} is also {other}"),
                 );
             }
-            let Some(spec) = d.and_then(|d| d.amplifier_map.clone()) else {
-                bad(format!("{k}.amplifier_map"), "is missing".into());
-                continue;
-            };
             match load_map(
-                &spec,
+                spec,
                 &SHIPPED_AMPLIFIER_MAPS,
                 |t, n| AmplifierMap::from_toml(t, n).map_err(|e| e.to_string()),
                 |p| AmplifierMap::from_file(p).map_err(|e| e.to_string()),
@@ -306,7 +393,7 @@ impl RealConfig {
                     let t = (map.amplifier.timeout_s * 1000.0).ceil() as u64;
                     let e = timeout_ms.entry(link.clone()).or_default();
                     *e = (*e).max(t);
-                    cells.push(Resolved { link, unit, map });
+                    cells.push(ResolvedCell::Modbus(Resolved { link, unit, map }));
                 }
                 Err(e) => bad(format!("{k}.amplifier_map"), e),
             }
@@ -390,7 +477,7 @@ mod tests {
         let real = rig.description.real.as_ref().unwrap().resolve().unwrap();
         assert_eq!(real.links.len(), 1);
         assert_eq!(real.plates[3].unit, 4);
-        assert_eq!(real.load_cells[0].unit, 11);
+        assert!(matches!(&real.load_cells[0], super::ResolvedCell::Modbus(c) if c.unit == 11));
         // The slowest map on the link sets its timeout: both are 50 ms.
         assert_eq!(real.links["sim"].timeout_ms, 50);
     }
@@ -462,6 +549,24 @@ mod tests {
         let e = problems(&EXAMPLE.replace("[real.plates.y_plus]", "[real.plates.z_top]"));
         assert!(e.contains("real.plates.z_top is not a plate"), "{e}");
         assert!(e.contains("real.plates.y_plus is missing"), "{e}");
+        let e = problems(&EXAMPLE.replacen(
+            "amplifier_map = \"generic_5ch\"",
+            "amplifier_map = \"generic_5ch\"\nstream_port = \"/dev/ttyUSB1\"",
+            1,
+        ));
+        assert!(
+            e.contains("real.load_cells.lc1 needs either link, unit and amplifier_map"),
+            "{e}"
+        );
+        let e = problems(&EXAMPLE.replacen(
+            "link = \"sim\"\nunit = 11\namplifier_map = \"generic_5ch\"",
+            "stream_port = \"/dev/ttyUSB1\"\nstream_format = \"morse\"",
+            1,
+        ));
+        assert!(
+            e.contains("real.load_cells.lc1.stream_format `morse` is neither a shipped map"),
+            "{e}"
+        );
         // The real backend without the section.
         let e =
             problems(&BRAUNSCHWEIG_TOML.replace("backend = \"kinematic\"", "backend = \"real\""));

@@ -11,6 +11,7 @@
 //! - [`sim`]: the kinematic simulator;
 //! - [`modbus`]: the real backend (Modbus drives and amplifiers) and simulated Modbus devices.
 
+pub mod amplifier_stream;
 pub mod calibration;
 pub mod clock;
 pub mod composed;

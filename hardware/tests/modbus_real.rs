@@ -434,3 +434,136 @@ async fn an_rtu_read_with_retries_rides_over_one_damaged_answer() {
         1
     );
 }
+
+fn stream_format() -> biax_hardware::amplifier_stream::StreamFormat {
+    biax_hardware::amplifier_stream::StreamFormat::from_file(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("amplifiers/ascii_stream.toml"),
+    )
+    .unwrap()
+}
+
+/// The simulated amplifier of `cell` streaming lines on `path`; every `bad_every`-th line with
+/// a damaged checksum (0: none).
+fn stream_cell(
+    path: &std::path::Path,
+    devices: &biax_hardware::modbus::sim_device::SimDevices,
+    cell: LoadCellId,
+    bad_every: u64,
+) -> tokio::task::JoinHandle<()> {
+    use tokio::io::AsyncWriteExt;
+    let mut port = biax_hardware::modbus::bus::open_serial(&SerialSettings {
+        path: path.to_path_buf(),
+        baud: 115_200,
+        parity: Parity::None,
+        stop_bits: 1,
+    })
+    .unwrap();
+    let (devices, format) = (devices.clone(), stream_format());
+    tokio::spawn(async move {
+        let mut tick = tokio::time::interval(Duration::from_millis(2));
+        for n in 1u64.. {
+            tick.tick().await;
+            let mut line = format.format_line(&devices.amplifier_raw(cell).unwrap());
+            if bad_every > 0 && n % bad_every == 0 {
+                // Damage the checksum's last digit.
+                let at = line.len() - 3;
+                let c = if &line[at..at + 1] == "0" { "1" } else { "0" };
+                line.replace_range(at..at + 1, c);
+            }
+            if port.write_all(line.as_bytes()).await.is_err() {
+                return;
+            }
+        }
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_streaming_amplifier_feeds_the_real_rig_and_bad_or_missing_lines_are_caught() {
+    use biax_hardware::LoadCell;
+    use biax_hardware::amplifier_stream::StreamLoadCell;
+    let devices = devices("generic_positioning.toml");
+    let (addr, _) = serve(&devices).await;
+    // lc2 streams ASCII lines on a pty; the other cells and the drives are on Modbus TCP.
+    let pty = PtyPair::new("stream-rig");
+    let _writer = stream_cell(&pty.b, &devices, LoadCellId::Lc2, 0);
+    let toml = real_rig_toml(&tcp_link("sim", addr), ["sim"; 4], "sim", "generic_positioning", 1000)
+        .replace(
+            "[real.load_cells.lc2]\nlink = \"sim\"\nunit = 12\namplifier_map = \"generic_5ch\"\n",
+            &format!(
+                "[real.load_cells.lc2]\nstream_port = \"{}\"\nstream_baud = 115200\nstream_format = \"ascii_stream\"\n",
+                pty.a.display()
+            ),
+        );
+    assert!(toml.contains("stream_port"));
+    let rig = valid_rig(&toml);
+    let (mut rig, _) = real_rig(rig, Clock::real())
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let s = sample_until(&mut rig, |_| true).await;
+    let desc = rig.description().clone();
+    let locations = desc.load_cells.clone().map(|(_, loc)| loc);
+    let truth = biax_hardware::sim::loads::PowderLoads::for_rig(&desc)
+        .wrenches(devices.positions_m(), &locations);
+    let r = s.load_cell(LoadCellId::Lc2);
+    assert_eq!(
+        r.calibration_id,
+        desc.load_cell(LoadCellId::Lc2).0.calibration.id
+    );
+    assert!(
+        (r.wrench.normal_force_n - truth[1].normal_force_n).abs() < 5.0,
+        "{r:?}"
+    );
+
+    // A cell on its own stream: damaged lines are skipped and counted; a stream that stops
+    // becomes a timeout, not a frozen reading.
+    let pty = PtyPair::new("stream-cell");
+    let writer = stream_cell(&pty.b, &devices, LoadCellId::Lc3, 3);
+    let port = biax_hardware::modbus::bus::open_serial(&SerialSettings {
+        path: pty.a.clone(),
+        baud: 115_200,
+        parity: Parity::None,
+        stop_bits: 1,
+    })
+    .unwrap();
+    let mut cell = StreamLoadCell::spawn(
+        LoadCellId::Lc3,
+        port,
+        "test pty",
+        stream_format(),
+        desc.load_cell(LoadCellId::Lc3).0.calibration.clone(),
+        Clock::real(),
+    );
+    let mut good = 0;
+    for _ in 0..2000 {
+        if cell.read().await.is_ok() {
+            good += 1;
+        }
+        if good >= 10
+            && cell
+                .stats()
+                .rejected
+                .load(std::sync::atomic::Ordering::Relaxed)
+                >= 3
+        {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    assert!(good >= 10);
+    assert!(
+        cell.stats()
+            .rejected
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 3
+    );
+    writer.abort();
+    let mut kind = None;
+    for _ in 0..2000 {
+        if let Err(e) = cell.read().await {
+            kind = Some(e.kind());
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    assert_eq!(kind, Some(ErrorKind::Timeout));
+}

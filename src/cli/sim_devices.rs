@@ -7,6 +7,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use anyhow::Context;
+use biax_hardware::amplifier_stream::{StreamFormat, stream_lines};
 use biax_hardware::modbus::amplifier::AmplifierMap;
 use biax_hardware::modbus::bus::{Parity, SerialSettings, open_serial};
 use biax_hardware::modbus::map::DriveMap;
@@ -14,13 +15,15 @@ use biax_hardware::modbus::sim_device::SimDevices;
 use biax_hardware::modbus::sim_server::{
     FaultHandle, WireFaults, serve_rtu, serve_tcp_with_faults,
 };
-use biax_hardware::{Clock, PlateId, ValidRig};
+use biax_hardware::{Clock, LoadCellId, PlateId, ValidRig};
 use clap::{Args, ValueEnum};
 
 /// The generic positioning drive's map, built in.
 const GENERIC_MAP: &str = include_str!("../../hardware/drives/generic_positioning.toml");
 /// The generic amplifier's map, built in.
 const GENERIC_AMPLIFIER: &str = include_str!("../../hardware/amplifiers/generic_5ch.toml");
+/// The generic ASCII stream format, built in.
+const GENERIC_STREAM: &str = include_str!("../../hardware/amplifiers/ascii_stream.toml");
 
 /// Parity on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -82,6 +85,27 @@ pub struct SimDevicesArgs {
     /// Fault: this plate's position readback is frozen (repeatable).
     #[arg(long)]
     pub freeze_position: Vec<PlateId>,
+    /// Also stream a load cell's channels as ASCII lines on a serial port: `lc2=/tmp/pty`
+    /// (repeatable; the format of `--stream-format`).
+    #[arg(long, value_parser = parse_stream)]
+    pub stream: Vec<(LoadCellId, PathBuf)>,
+    /// Line format of the streams (TOML); the generic ASCII stream if omitted.
+    #[arg(long)]
+    pub stream_format: Option<PathBuf>,
+    /// Lines per second on each stream.
+    #[arg(long, default_value_t = 200.0)]
+    pub stream_rate_hz: f64,
+}
+
+fn parse_stream(s: &str) -> Result<(LoadCellId, PathBuf), String> {
+    let (cell, path) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected CELL=PATH, e.g. lc2=/tmp/pty"))?;
+    let cell = LoadCellId::ALL
+        .into_iter()
+        .find(|c| c.key() == cell)
+        .ok_or_else(|| format!("`{cell}` is not a load cell (lc1, lc2, lc3)"))?;
+    Ok((cell, PathBuf::from(path)))
 }
 
 /// Run `biax sim-devices` until interrupted.
@@ -98,6 +122,19 @@ pub fn run(args: SimDevicesArgs) -> anyhow::Result<()> {
         Some(p) => ValidRig::from_file(p)?,
         None => ValidRig::braunschweig(),
     };
+    let stream_format = match &args.stream_format {
+        Some(p) => StreamFormat::from_file(p)?,
+        None => StreamFormat::from_toml(GENERIC_STREAM, "ascii_stream.toml (built in)")?,
+    };
+    if !(args.stream_rate_hz.is_finite()
+        && args.stream_rate_hz > 0.0
+        && args.stream_rate_hz <= 10_000.0)
+    {
+        anyhow::bail!(
+            "--stream-rate-hz {} must be in (0, 10000]",
+            args.stream_rate_hz
+        );
+    }
     if !(1..=2).contains(&args.stop_bits) {
         anyhow::bail!("--stop-bits {} must be 1 or 2", args.stop_bits);
     }
@@ -159,6 +196,28 @@ pub fn run(args: SimDevicesArgs) -> anyhow::Result<()> {
                 args.baud
             );
             servers.spawn(serve_rtu(port, devices.clone(), faults.clone()));
+        }
+        for (cell, path) in &args.stream {
+            let port = open_serial(&SerialSettings {
+                path: path.clone(),
+                baud: args.baud,
+                parity: Parity::None,
+                stop_bits: 1,
+            })
+            .with_context(|| format!("cannot open the stream port {}", path.display()))?;
+            eprintln!(
+                "biax sim-devices: load cell {cell} streaming {} lines/s ({}) on {}",
+                args.stream_rate_hz,
+                stream_format.amplifier.name,
+                path.display()
+            );
+            let (devices, cell) = (devices.clone(), *cell);
+            servers.spawn(stream_lines(
+                port,
+                stream_format.clone(),
+                args.stream_rate_hz,
+                move || devices.amplifier_raw(cell),
+            ));
         }
         tokio::select! {
             r = servers.join_next() => match r {

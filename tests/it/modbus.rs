@@ -137,3 +137,143 @@ fn mbpoll_reads_and_moves_a_simulated_drive() {
         "{text}"
     );
 }
+
+/// A socat pty pair for RTU; killed and reaped on drop.
+fn pty_pair(tag: &str) -> (Proc, std::path::PathBuf, std::path::PathBuf) {
+    let dir = std::env::temp_dir();
+    let a = dir.join(format!("biax-cli-pty-{}-{tag}-a", std::process::id()));
+    let b = dir.join(format!("biax-cli-pty-{}-{tag}-b", std::process::id()));
+    let p = Proc(
+        Command::new("socat")
+            .arg(format!("pty,raw,echo=0,link={}", a.display()))
+            .arg(format!("pty,raw,echo=0,link={}", b.display()))
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("socat is installed by scripts/test-all (apt-get install socat)"),
+    );
+    for _ in 0..500 {
+        if a.exists() && b.exists() {
+            return (p, a, b);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    panic!("socat made no pty pair");
+}
+
+fn sim_devices(args: &[&str]) -> Proc {
+    let mut child = Proc(
+        Command::new(env!("CARGO_BIN_EXE_biax"))
+            .arg("sim-devices")
+            .args(args)
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let banner = BufReader::new(child.0.stderr.take().unwrap())
+        .lines()
+        .next()
+        .unwrap()
+        .unwrap();
+    assert!(banner.contains("biax sim-devices:"), "{banner}");
+    child
+}
+
+fn mbpoll_rtu(port: &std::path::Path, args: &[&str]) -> String {
+    let out = Command::new("mbpoll")
+        .args([
+            "-m", "rtu", "-a", "2", "-1", "-b", "115200", "-P", "even", "-o", "2",
+        ])
+        .args(args)
+        .arg(port)
+        .output()
+        .expect("mbpoll");
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+#[test]
+fn mbpoll_reads_the_simulated_drives_over_rtu_and_sees_an_injected_exception() {
+    let (_socat, a, b) = pty_pair("rtu");
+    let _sim = sim_devices(&["--rtu", b.to_str().unwrap(), "--baud", "115200"]);
+    let out = mbpoll_rtu(&a, &["-r", "3", "-c", "2", "-t", "3:int", "-B"]);
+    assert_eq!(value(&out, 3), 650_000, "x_plus at home, 65 mm:\n{out}");
+    // The amplifier of lc2 (unit 12) answers too: 5 channels of 2 registers.
+    let out = mbpoll_rtu(&a, &["-a", "12", "-r", "1", "-c", "10", "-t", "3"]);
+    assert!(out.contains("[10]:"), "{out}");
+
+    let (_socat2, a2, b2) = pty_pair("rtu-exception");
+    let _sim2 = sim_devices(&[
+        "--rtu",
+        b2.to_str().unwrap(),
+        "--exception",
+        "4",
+        "--fault-unit",
+        "2",
+    ]);
+    let out = mbpoll_rtu(&a2, &["-r", "1", "-t", "3"]);
+    assert!(
+        out.to_lowercase()
+            .contains("slave device or server failure"),
+        "{out}"
+    );
+}
+
+#[test]
+fn biax_serve_runs_the_real_backend_against_biax_sim_devices() {
+    let port = free_port();
+    let _sim = sim_devices(&["--tcp", &format!("127.0.0.1:{port}")]);
+    let dir = crate::common::temp_dir("serve-real");
+    let rig_file = dir.join("rig.toml");
+    let example = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("hardware/examples/real-sim-devices.toml"),
+    )
+    .unwrap();
+    std::fs::write(
+        &rig_file,
+        example.replace("127.0.0.1:5020", &format!("127.0.0.1:{port}")),
+    )
+    .unwrap();
+    let http = free_port();
+    let _serve = Proc(
+        Command::new(env!("CARGO_BIN_EXE_biax"))
+            .args([
+                "serve",
+                "--rig",
+                "real",
+                "--listen",
+                &format!("127.0.0.1:{http}"),
+            ])
+            .arg("--rig-file")
+            .arg(&rig_file)
+            .arg("--data-dir")
+            .arg(dir.join("data"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let token_file = dir.join("data/admin.token");
+    let mut body = None;
+    for _ in 0..600 {
+        if let Ok(token) = std::fs::read_to_string(&token_file) {
+            let url = format!("http://127.0.0.1:{http}/api/v1/rig");
+            let agent = crate::common::agent();
+            if let Ok(mut r) = agent
+                .get(&url)
+                .header("Authorization", format!("Bearer {}", token.trim()))
+                .call()
+                && r.status() == 200
+            {
+                body = Some(r.body_mut().read_to_string().unwrap());
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let body = body.expect("biax serve --rig real never answered");
+    assert!(body.contains("\"backend\":\"real\""), "{body}");
+}

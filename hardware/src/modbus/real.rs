@@ -1,23 +1,59 @@
-//! The real backend: a [`ComposedRig`] of Modbus drives and Modbus load-cell amplifiers, built
+//! The real backend: a [`ComposedRig`] of Modbus drives and load-cell amplifiers (on Modbus, or
+//! streaming ASCII lines on a serial port), built
 //! from a rig description's `[real]` section. One bus task per named link; the drives are
 //! enabled when the rig is built, so an unreachable drive stops the daemon at start-up with
 //! the reason instead of faulting the first run.
 
 use std::collections::BTreeMap;
 
+use crate::amplifier_stream::StreamLoadCell;
+use crate::calibration::TareRecord;
 use crate::clock::Clock;
 use crate::composed::ComposedRig;
 use crate::description::ValidRig;
+use crate::description_real::ResolvedCell;
 use crate::error::{Error, ErrorKind};
 use crate::limits::Limits;
 use crate::modbus::amplifier::ModbusLoadCell;
-use crate::modbus::bus::Bus;
+use crate::modbus::bus::{Bus, open_serial};
 use crate::modbus::drive::ModbusAxis;
-use crate::traits::Axis;
-use crate::types::{LoadCellId, PlateId};
+use crate::traits::{Axis, LoadCell};
+use crate::types::{LoadCellId, LoadCellReading, PlateId};
 
 /// The real rig.
-pub type RealRig = ComposedRig<ModbusAxis, ModbusLoadCell>;
+pub type RealRig = ComposedRig<ModbusAxis, RealLoadCell>;
+
+/// A load cell of the real rig: on a Modbus amplifier or a streaming one.
+#[derive(Debug)]
+pub enum RealLoadCell {
+    /// Channels in Modbus registers.
+    Modbus(ModbusLoadCell),
+    /// Channels in ASCII lines on a serial port.
+    Stream(StreamLoadCell),
+}
+
+impl LoadCell for RealLoadCell {
+    fn id(&self) -> LoadCellId {
+        match self {
+            RealLoadCell::Modbus(c) => c.id(),
+            RealLoadCell::Stream(c) => c.id(),
+        }
+    }
+
+    async fn read(&mut self) -> Result<LoadCellReading, Error> {
+        match self {
+            RealLoadCell::Modbus(c) => c.read().await,
+            RealLoadCell::Stream(c) => c.read().await,
+        }
+    }
+
+    async fn tare(&mut self) -> Result<TareRecord, Error> {
+        match self {
+            RealLoadCell::Modbus(c) => c.tare().await,
+            RealLoadCell::Stream(c) => c.tare().await,
+        }
+    }
+}
 
 /// The buses of a real rig, by link name (for their counters).
 #[derive(Debug, Clone)]
@@ -72,14 +108,35 @@ pub async fn real_rig(rig: ValidRig, clock: Clock) -> Result<(RealRig, RealBuses
     }
     let mut cells = Vec::with_capacity(3);
     for (i, id) in LoadCellId::ALL.into_iter().enumerate() {
-        let d = &resolved.load_cells[i];
-        cells.push(ModbusLoadCell::new(
-            id,
-            bus(&d.link)?.device(d.unit),
-            d.map.clone(),
-            rig.load_cell(id).0.calibration.clone(),
-            clock.clone(),
-        ));
+        let calibration = rig.load_cell(id).0.calibration.clone();
+        cells.push(match &resolved.load_cells[i] {
+            ResolvedCell::Modbus(d) => RealLoadCell::Modbus(ModbusLoadCell::new(
+                id,
+                bus(&d.link)?.device(d.unit),
+                d.map.clone(),
+                calibration,
+                clock.clone(),
+            )),
+            ResolvedCell::Stream { port, format } => {
+                let serial = open_serial(port).map_err(|e| {
+                    Error::new(
+                        ErrorKind::Disconnected,
+                        format!(
+                            "load cell {id}: cannot open the stream port {}: {e}",
+                            port.path.display()
+                        ),
+                    )
+                })?;
+                RealLoadCell::Stream(StreamLoadCell::spawn(
+                    id,
+                    serial,
+                    &port.path.display().to_string(),
+                    format.clone(),
+                    calibration,
+                    clock.clone(),
+                ))
+            }
+        });
     }
     for a in &mut axes {
         a.enable(true).await?;
@@ -87,7 +144,7 @@ pub async fn real_rig(rig: ValidRig, clock: Clock) -> Result<(RealRig, RealBuses
     let axes: [ModbusAxis; 4] = axes
         .try_into()
         .map_err(|_| Error::new(ErrorKind::Other, "four drives expected"))?;
-    let cells: [ModbusLoadCell; 3] = cells
+    let cells: [RealLoadCell; 3] = cells
         .try_into()
         .map_err(|_| Error::new(ErrorKind::Other, "three load cells expected"))?;
     Ok((ComposedRig::new(rig, clock, axes, cells)?, RealBuses(buses)))

@@ -361,6 +361,13 @@ impl SimDevices {
         }
     }
 
+    /// A cell's raw amplifier channels now (amplifier units), for a streaming amplifier;
+    /// `None` without amplifiers.
+    pub fn amplifier_raw(&self, cell: LoadCellId) -> Option<[f64; 5]> {
+        let positions = self.positions_m();
+        self.amplifiers.as_ref()?.raw(positions, cell.index()).ok()
+    }
+
     /// True plate positions now (m).
     pub fn positions_m(&self) -> [f64; 4] {
         PlateId::ALL.map(|p| self.drive(p).position_m())
@@ -469,28 +476,10 @@ impl SimAmplifiers {
         if quantity == 0 || quantity > 125 {
             return Err(exception::ILLEGAL_DATA_VALUE);
         }
+        let raw = self.raw(positions_m, cell)?;
+        let overload = self.overload.lock().unwrap_or_else(|e| e.into_inner())[cell];
         let ch = self.map.channels;
         let n = self.map.channels_len() as u16;
-        let wrench = self
-            .loads
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .wrenches(positions_m, &self.locations)[cell];
-        let amp = &self.cells[cell];
-        // The amplifier reports what the calibration, applied, turns back into the true load,
-        // off by its drift and noise.
-        let mut raw = amp
-            .calibration
-            .invert(&wrench)
-            .ok_or(exception::SERVER_DEVICE_FAILURE)?;
-        {
-            let mut rng = amp.rng.lock().unwrap_or_else(|e| e.into_inner());
-            for (k, r) in raw.iter_mut().enumerate() {
-                *r += amp.true_offsets[k] - amp.calibration.offsets[k]
-                    + amp.noise.map_or(0.0, |n| n.sample(&mut *rng));
-            }
-        }
-        let overload = self.overload.lock().unwrap_or_else(|e| e.into_inner())[cell];
         let width = ch.value_type.width();
         (0..quantity)
             .map(|k| {
@@ -513,6 +502,31 @@ impl SimAmplifiers {
                 Err(exception::ILLEGAL_DATA_ADDRESS)
             })
             .collect()
+    }
+
+    /// A cell's raw channels with the plates at `positions_m` (amplifier units).
+    fn raw(&self, positions_m: [f64; 4], cell: usize) -> Result<[f64; 5], u8> {
+        use crate::modbus::sim_server::exception;
+        let wrench = self
+            .loads
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .wrenches(positions_m, &self.locations)[cell];
+        let amp = &self.cells[cell];
+        // The amplifier reports what the calibration, applied, turns back into the true load,
+        // off by its drift and noise.
+        let mut raw = amp
+            .calibration
+            .invert(&wrench)
+            .ok_or(exception::SERVER_DEVICE_FAILURE)?;
+        {
+            let mut rng = amp.rng.lock().unwrap_or_else(|e| e.into_inner());
+            for (k, r) in raw.iter_mut().enumerate() {
+                *r += amp.true_offsets[k] - amp.calibration.offsets[k]
+                    + amp.noise.map_or(0.0, |n| n.sample(&mut *rng));
+            }
+        }
+        Ok(raw)
     }
 }
 
