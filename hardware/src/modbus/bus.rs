@@ -96,6 +96,10 @@ pub struct BusConfig {
     pub read_retries: u32,
     /// RTU: after a failure, how long the line must stay quiet before the next request (ms).
     pub flush_quiet_ms: u64,
+    /// RTU: silence kept on the line between the end of one frame and the start of the next
+    /// (µs): a slave finds where a request ends by this silence. 3.5 character times by
+    /// default; the Modbus serial-line guide recommends a fixed 1750 µs above 19200 baud.
+    pub inter_frame_gap_us: u64,
     /// TCP: the first wait before reconnecting after a failed attempt (ms); doubles per failure.
     pub reconnect_min_ms: u64,
     /// TCP: the longest wait between reconnection attempts (ms).
@@ -105,11 +109,16 @@ pub struct BusConfig {
 impl BusConfig {
     /// Defaults for a link: 2 read retries, a quiet time of twice the timeout, 50 ms–2 s backoff.
     pub fn new(link: Link, timeout_ms: u64) -> Self {
+        let inter_frame_gap_us = match &link {
+            Link::Rtu(s) => (3.5 * s.byte_time_s() * 1e6).ceil() as u64,
+            Link::Tcp(_) => 0,
+        };
         BusConfig {
             link,
             timeout_ms,
             read_retries: 2,
             flush_quiet_ms: timeout_ms.saturating_mul(2).max(20),
+            inter_frame_gap_us,
             reconnect_min_ms: 50,
             reconnect_max_ms: 2000,
         }
@@ -297,6 +306,8 @@ struct Connection {
     dirty: bool,
     /// RTU: bytes received on the open port, to tell "nothing came" from "garbage came".
     received: Arc<AtomicU64>,
+    /// RTU: when the line last carried a frame's end (the next frame waits the gap after it).
+    line_quiet_since: Option<std::time::Instant>,
     stats: Arc<BusStats>,
 }
 
@@ -309,6 +320,7 @@ async fn run(config: BusConfig, mut rx: mpsc::Receiver<Job>, stats: Arc<BusStats
         next_attempt: None,
         dirty: false,
         received: Arc::new(AtomicU64::new(0)),
+        line_quiet_since: None,
         stats,
     };
     while let Some(job) = rx.recv().await {
@@ -366,6 +378,9 @@ impl Connection {
             return Err(Failure::Disconnected("not connected".into()));
         };
         ctx.set_slave(Slave(unit));
+        if let Some(t) = self.line_quiet_since {
+            wait_until(t + Duration::from_micros(self.config.inter_frame_gap_us)).await;
+        }
         let received_before = self.received.load(Ordering::Relaxed);
         let answer = tokio::time::timeout(timeout, async {
             match op {
@@ -382,6 +397,9 @@ impl Connection {
             }
         })
         .await;
+        if matches!(self.config.link, Link::Rtu(_)) {
+            self.line_quiet_since = Some(std::time::Instant::now());
+        }
         let failure = match answer {
             Ok(Ok(Ok(words))) => {
                 self.stats.answered.fetch_add(1, Ordering::Relaxed);
@@ -505,6 +523,25 @@ impl Connection {
         };
         self.ctx = Some(tokio_modbus::client::rtu::attach_slave(port, Slave(0)));
         Ok(())
+    }
+}
+
+/// Wait until `deadline` more finely than tokio's 1 ms timer: sleep on the timer while more
+/// than a few milliseconds are left, then yield until the moment (RTU gaps are a fraction of a
+/// millisecond at high baud rates, and rounding each up to a millisecond would cost a third of
+/// the line's throughput at 115200 baud).
+async fn wait_until(deadline: std::time::Instant) {
+    loop {
+        let now = std::time::Instant::now();
+        if now >= deadline {
+            return;
+        }
+        let left = deadline - now;
+        if left > Duration::from_millis(3) {
+            tokio::time::sleep(left - Duration::from_millis(2)).await;
+        } else {
+            tokio::task::yield_now().await;
+        }
     }
 }
 
