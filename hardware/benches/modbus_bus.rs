@@ -26,7 +26,15 @@ use biax_hardware::modbus::sim_server::{FaultHandle, serve_rtu, serve_tcp};
 use hdrhistogram::Histogram;
 use modbus_common::*;
 
-const SECONDS: f64 = 3.0;
+/// Seconds per measurement: 3 under `cargo bench`, a short smoke run under `cargo test`
+/// (which runs bench targets without `--bench`).
+fn seconds() -> f64 {
+    if std::env::args().any(|a| a == "--bench") {
+        3.0
+    } else {
+        0.3
+    }
+}
 const ADDRESS: u16 = 2;
 const COUNT: u16 = 5;
 const BAUD: u32 = 115_200;
@@ -53,7 +61,7 @@ fn print(what: &str, f: &Figures) {
     );
 }
 
-/// Our bus polling one device for SECONDS.
+/// Our bus polling one device for `seconds()`.
 fn ours(rt: &tokio::runtime::Runtime, link: Link) -> Figures {
     rt.block_on(async move {
         let mut config = BusConfig::new(link, 2000);
@@ -70,7 +78,7 @@ fn ours(rt: &tokio::runtime::Runtime, link: Link) -> Figures {
         let mut errors = 0;
         let t0 = Instant::now();
         let mut n = 0u64;
-        while t0.elapsed().as_secs_f64() < SECONDS {
+        while t0.elapsed().as_secs_f64() < seconds() {
             let t = Instant::now();
             if device.read_input(ADDRESS, COUNT).await.is_err() {
                 errors += 1;
@@ -92,7 +100,7 @@ fn ours(rt: &tokio::runtime::Runtime, link: Link) -> Figures {
     })
 }
 
-/// The pymodbus client polling the same block for SECONDS.
+/// The pymodbus client polling the same block for `seconds()`.
 fn theirs(args: &[String]) -> Figures {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/pymodbus/client_bench.py");
     let out = Command::new("python3")
@@ -104,7 +112,7 @@ fn theirs(args: &[String]) -> Figures {
             "--count",
             &COUNT.to_string(),
         ])
-        .args(["--seconds", &SECONDS.to_string()])
+        .args(["--seconds", &seconds().to_string()])
         .output()
         .expect("python3");
     let text = String::from_utf8_lossy(&out.stdout);
@@ -206,7 +214,8 @@ fn main() {
         .unwrap();
 
     println!(
-        "== Modbus TCP on 127.0.0.1: read {COUNT} input registers, one request at a time, {SECONDS} s each"
+        "== Modbus TCP on 127.0.0.1: read {COUNT} input registers, one request at a time, {} s each",
+        seconds()
     );
     let devices = devices("generic_positioning.toml");
     let listener = server_rt
