@@ -310,7 +310,16 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
 
     async fn reset(&mut self) -> Result<(), Error> {
         self.estopped = false;
-        Ok(())
+        // Clear the drive faults that can be cleared; one that cannot stays visible in the
+        // readback and keeps its plate from moving.
+        let mut first_err = None;
+        for a in &mut self.axes {
+            if let Err(e) = a.reset_fault().await {
+                first_err.get_or_insert(e);
+            }
+        }
+        self.last_status = None;
+        first_err.map_or(Ok(()), Err)
     }
 
     async fn tare(&mut self, cells: &[LoadCellId]) -> Result<Vec<(LoadCellId, TareRecord)>, Error> {

@@ -25,6 +25,11 @@ pub trait Axis: Send {
 
     /// Switch the power stage on or off.
     fn enable(&mut self, enabled: bool) -> impl Future<Output = Result<(), Error>> + Send;
+
+    /// Clear a drive fault the drive lets clear; drives that cannot do nothing.
+    fn reset_fault(&mut self) -> impl Future<Output = Result<(), Error>> + Send {
+        async { Ok(()) }
+    }
 }
 
 /// One five-component load cell and its amplifier.

@@ -147,6 +147,13 @@ async fn the_real_rig_runs_against_simulated_devices_over_tcp_with_both_drive_ma
             a.state == AxisState::Idle && (a.position_m - expected).abs() < 1.5e-6
         })
         .await;
+        // A drive fault shows in the samples; resetting the rig clears it at the drive.
+        devices.drive(PlateId::YPlus).inject_fault(7);
+        let s = rig.sample().await.unwrap();
+        assert_eq!(s.axis(PlateId::YPlus).state, AxisState::Fault { code: 7 });
+        rig.reset().await.unwrap_or_else(|e| panic!("{e}"));
+        let s = rig.sample().await.unwrap();
+        assert_eq!(s.axis(PlateId::YPlus).state, AxisState::Idle, "{file}");
     }
 }
 
@@ -250,6 +257,17 @@ async fn each_fault_over_tcp_ends_in_its_error_kind() {
     }
     assert!(saw_moving);
     devices.drive(PlateId::XPlus).freeze_position(false);
+
+    // A drive fault: read back with its code, the drive refuses to move, a reset clears it.
+    devices.drive(PlateId::XPlus).inject_fault(42);
+    assert_eq!(
+        x.status().await.unwrap().state,
+        AxisState::Fault { code: 42 }
+    );
+    assert_eq!(x.fault_code().await.unwrap(), 42);
+    x.reset_fault().await.unwrap();
+    assert_eq!(x.status().await.unwrap().state, AxisState::Idle);
+    assert_eq!(x.fault_code().await.unwrap(), 0);
 
     // An amplifier overload is a fault of the cell.
     let mut cell = biax_hardware::modbus::amplifier::ModbusLoadCell::new(

@@ -200,7 +200,7 @@ impl ModbusAxis {
     }
 
     /// Clear a drive fault (a rising `fault_reset`), leaving the drive enabled.
-    pub async fn reset_fault(&mut self) -> Result<(), Error> {
+    async fn clear_fault(&mut self) -> Result<(), Error> {
         let enable = self.bit("enable");
         self.write_control(enable).await?;
         self.write_control(enable | self.bit("fault_reset")).await?;
@@ -349,6 +349,10 @@ impl Axis for ModbusAxis {
         self.last = None;
         self.write_control(if enabled { self.bit("enable") } else { 0 })
             .await
+    }
+
+    async fn reset_fault(&mut self) -> Result<(), Error> {
+        self.clear_fault().await
     }
 }
 
