@@ -149,8 +149,19 @@ pub async fn start(
             )
         }
         Backend::Real => {
-            anyhow::bail!(
-                "backend {backend:?} is not part of this build yet; use --rig kinematic or --rig twin"
+            // The bus tasks run on this (the daemon's) runtime; the control thread talks to
+            // them over channels.
+            let (real, _buses) = biax_hardware::modbus::real::real_rig(rig.clone(), Clock::real())
+                .await
+                .context("starting the real backend")?;
+            control::spawn(
+                SupervisedRig::new(real, supervisor_cfg),
+                rate,
+                config.stream_capacity,
+                writer_config,
+                store.clone(),
+                metrics.clone(),
+                None,
             )
         }
     };

@@ -87,6 +87,9 @@ pub struct RigDescription {
     /// Settings of the DEM-backed twin.
     #[serde(default)]
     pub twin: crate::sim::twin::TwinConfig,
+    /// How the real backend reaches its drives and amplifiers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub real: Option<crate::description_real::RealConfig>,
 }
 
 /// Identification of the rig.
@@ -743,6 +746,12 @@ fn validate(description: RigDescription, source_name: &str) -> Result<ValidRig, 
     for p in description.twin.problems() {
         bad(p.key, p.message);
     }
+
+    // The real backend's links, devices and maps (so `biax rig check` reports them too).
+    problems.extend(crate::description_real::problems(
+        description.real.as_ref(),
+        description.rig.backend,
+    ));
 
     if !problems.is_empty() {
         return Err(DescriptionError {

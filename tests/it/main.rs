@@ -8,6 +8,7 @@ mod auth;
 mod cli;
 mod crash;
 mod modbus;
+mod real;
 mod runs;
 mod stream;
 mod twin;

@@ -3,6 +3,7 @@
 //! simulator fills the box with an analytic powder; the twin ([`twin`]) with a DEM packing.
 
 pub mod kinematic;
+pub mod loads;
 pub mod powder;
 pub mod specimen;
 pub mod twin;
