@@ -29,12 +29,35 @@ pub enum DemCommand {
     Precompact(PrecompactArgs),
     /// Compact a configuration under one stress σ with a piston, run to static, print the result.
     Compact(CompactArgs),
-    /// Sweep x = F_C/(σ r) over decades for one or more configurations: CSV table and SVG figure.
+    /// Sweep x = F_C/(σ r) over decades for one or more configurations: CSV table, SVG and PNG figure.
     Sweep(SweepArgs),
     /// The standard benchmark: 10⁴ discs compacted at x = 1, on one thread and on all threads.
     Bench(BenchArgs),
     /// Continue a saved world (from `compact --world-out` or a previous resume) bit-identically.
     Resume(ResumeArgs),
+    /// Rasterise a figure (e.g. a sweep's `sweep.svg`) to PNG with the system's fonts.
+    Png(PngArgs),
+}
+
+/// Parameters of `biax dem png`.
+#[derive(Debug, Args)]
+pub struct PngArgs {
+    /// The SVG figure.
+    svg: PathBuf,
+    /// The PNG to write (default: the SVG's path with `.png`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Write `svg`'s PNG next to it (or to `out`).
+fn write_png(svg_path: &std::path::Path, out: Option<&std::path::Path>) -> anyhow::Result<PathBuf> {
+    let text = std::fs::read_to_string(svg_path)
+        .with_context(|| format!("cannot read {}", svg_path.display()))?;
+    let renderer = crate::analysis::figures::PngRenderer::new()?;
+    let png = renderer.render(&svg_path.display().to_string(), &text)?;
+    let out = out.map_or_else(|| svg_path.with_extension("png"), |p| p.to_path_buf());
+    std::fs::write(&out, png).with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(out)
 }
 
 /// Parameters of a resumed run.
@@ -396,6 +419,10 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
             }
         }
         DemCommand::Sweep(a) => sweep(a)?,
+        DemCommand::Png(a) => {
+            let out = write_png(&a.svg, a.out.as_deref())?;
+            println!("wrote {}", out.display());
+        }
         DemCommand::Resume(a) => {
             let text = std::fs::read_to_string(&a.world)
                 .with_context(|| format!("reading the world {}", a.world.display()))?;
@@ -638,5 +665,10 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
         a.out_dir.join("sweep.csv").display(),
         a.out_dir.join("sweep.svg").display()
     );
+    // The PNG needs a system font; without one the SVG and CSV stand, with a note.
+    match write_png(&a.out_dir.join("sweep.svg"), None) {
+        Ok(p) => println!("wrote {}", p.display()),
+        Err(e) => eprintln!("biax dem sweep: no PNG: {e:#}"),
+    }
     Ok(())
 }
