@@ -279,3 +279,29 @@ fn analyze_reads_a_dem_sweep_as_curves_of_porosity_against_the_cohesion_ratio() 
         "Fig. 4's abscissa with the 2D exponent"
     );
 }
+
+#[test]
+fn dem_png_rasterises_a_figure_and_names_a_missing_file() {
+    let dir = crate::common::temp_dir("dem-png");
+    let svg = dir.join("fig.svg");
+    std::fs::write(
+        &svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="120" height="80"><rect width="120" height="80" fill="white"/><text x="10" y="40" font-size="12">ε vs x</text></svg>"#,
+    )
+    .unwrap();
+    let out = biax().args(["dem", "png"]).arg(&svg).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let png = std::fs::read(dir.join("fig.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let out = biax()
+        .args(["dem", "png"])
+        .arg(dir.join("missing.svg"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.svg"));
+}
