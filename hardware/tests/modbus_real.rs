@@ -585,3 +585,62 @@ async fn a_streaming_amplifier_feeds_the_real_rig_and_bad_or_missing_lines_are_c
     }
     assert_eq!(kind, Some(ErrorKind::Timeout));
 }
+
+/// The Modbus face fronts the twin: the simulated amplifiers read a DEM slice; the real
+/// backend compacts it over TCP and its LC2 reads the slice's growing reaction.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_real_rig_compacts_the_twin_behind_the_simulated_devices() {
+    use biax_hardware::sim::twin::{
+        ThreadedTwin, TwinConfig, TwinPrecompaction, prepare_specimen, recipe_at,
+    };
+    let devices = devices("generic_positioning.toml");
+    let desc = ValidRig::braunschweig();
+    let config = TwinConfig {
+        disc_count: 300,
+        ..TwinConfig::default()
+    };
+    let recipe = recipe_at(
+        &desc,
+        devices.positions_m(),
+        1.94e-6,
+        7800.0,
+        Some(1.35),
+        TwinPrecompaction::None,
+    );
+    let prepared = prepare_specimen(&config, &recipe).unwrap();
+    devices.install_specimen(Box::new(ThreadedTwin::spawn(prepared.specimen).unwrap()));
+    let (addr, _) = serve(&devices).await;
+    let rig = valid_rig(&real_rig_toml(
+        &tcp_link("sim", addr),
+        ["sim"; 4],
+        "sim",
+        "generic_positioning",
+        1000,
+    ));
+    let home = rig.home_positions_m();
+    let (mut rig, _buses) = real_rig(rig, Clock::real()).await.unwrap();
+    let before = rig
+        .sample()
+        .await
+        .unwrap()
+        .load_cell(LoadCellId::Lc2)
+        .wrench;
+    // x+ inward by 15 mm at 2 mm/s: the slice is compacted by 11.5 %.
+    rig.apply(&[PlateCommand {
+        plate: PlateId::XPlus,
+        command: move_to(home[1] - 0.015),
+    }])
+    .await
+    .unwrap_or_else(|e| panic!("{e}"));
+    let s = sample_until(&mut rig, |s| {
+        let a = s.axis(PlateId::XPlus);
+        a.state == AxisState::Idle && (a.position_m - (home[1] - 0.015)).abs() < 1e-6
+    })
+    .await;
+    let after = s.load_cell(LoadCellId::Lc2).wrench;
+    assert!(
+        after.normal_force_n > before.normal_force_n.abs() + 0.5,
+        "LC2 before {before:?}, after {after:?}"
+    );
+    assert!(s.derived.stress_x_pa > 100.0, "{:?}", s.derived);
+}

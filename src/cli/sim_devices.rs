@@ -95,6 +95,39 @@ pub struct SimDevicesArgs {
     /// Lines per second on each stream.
     #[arg(long, default_value_t = 200.0)]
     pub stream_rate_hz: f64,
+    /// Front the DEM twin: the amplifiers read a twin slice built from this protocol's
+    /// specimen (its preparation history) with the rig description's `[twin]` settings,
+    /// instead of the analytic powder.
+    #[arg(long)]
+    pub twin: Option<PathBuf>,
+}
+
+/// The twin slice for the specimen of the protocol in `path`, on its own thread.
+fn twin_specimen(
+    rig: &ValidRig,
+    path: &std::path::Path,
+    positions_m: [f64; 4],
+) -> anyhow::Result<biax_hardware::sim::twin::ThreadedTwin> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read the protocol {}", path.display()))?;
+    let plan = biax_protocols::plan::parse_and_validate(
+        &text,
+        &biax_protocols::plan::RigContext::from_rig(rig),
+    )
+    .map_err(|e| anyhow::anyhow!("{} is not a valid protocol: {e}", path.display()))?;
+    let recipe = biax_protocols::dry_run::twin_recipe_for(rig, &plan, positions_m);
+    let prepared = biax_hardware::sim::twin::prepare_specimen(&rig.description.twin, &recipe)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let r = prepared.specimen.report();
+    eprintln!(
+        "biax sim-devices: the amplifiers read the twin: {} discs, {}; solid fraction {:.3}, {:.4} kg in the box, σ0 = {:.4e} Pa",
+        r.discs, r.configuration, r.solid_fraction, r.mass_kg, r.units.sigma0_pa
+    );
+    for w in &r.warnings {
+        eprintln!("biax sim-devices: twin: {w}");
+    }
+    biax_hardware::sim::twin::ThreadedTwin::spawn(prepared.specimen)
+        .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 fn parse_stream(s: &str) -> Result<(LoadCellId, PathBuf), String> {
@@ -139,6 +172,9 @@ pub fn run(args: SimDevicesArgs) -> anyhow::Result<()> {
         anyhow::bail!("--stop-bits {} must be 1 or 2", args.stop_bits);
     }
     let devices = SimDevices::for_rig(&rig, &map, &amplifier, &Clock::real());
+    if let Some(path) = &args.twin {
+        devices.install_specimen(Box::new(twin_specimen(&rig, path, devices.positions_m())?));
+    }
     for plate in &args.freeze_position {
         devices.drive(*plate).freeze_position(true);
     }

@@ -27,11 +27,12 @@ use tokio_modbus::prelude::{ExceptionCode, Request, Response, SlaveRequest};
 use crate::calibration::Calibration;
 use crate::clock::Clock;
 use crate::description::ValidRig;
+use crate::geometry::BoxGeometry;
 use crate::limits::{Limits, PlateLimits};
 use crate::modbus::amplifier::AmplifierMap;
 use crate::modbus::map::{DriveMap, Table, decode, encode};
 use crate::motion::{self, Trajectory};
-use crate::sim::loads::PowderLoads;
+use crate::sim::specimen::{AnalyticSpecimen, BoxState, SpecimenModel};
 use crate::types::{LoadCellId, LoadCellLocation, PlateId};
 
 pub use crate::modbus::sim_server::serve_tcp;
@@ -265,13 +266,24 @@ struct SimAmplifier {
     noise: Option<Normal<f64>>,
 }
 
+/// What the amplifiers' cells are loaded by: a specimen in the box (the description's analytic
+/// powder, or a twin slice installed with [`SimDevices::install_specimen`]).
+#[derive(Debug)]
+struct DeviceBox {
+    lz_m: f64,
+    /// Plate positions when the specimen was filled in (m).
+    filled_positions_m: [f64; 4],
+    specimen: Box<dyn SpecimenModel>,
+    clock: Clock,
+}
+
 /// The three amplifiers and the powder they read.
 #[derive(Debug)]
 struct SimAmplifiers {
     map: AmplifierMap,
     locations: [LoadCellLocation; 3],
     cells: [SimAmplifier; 3],
-    loads: Mutex<PowderLoads>,
+    loads: Mutex<DeviceBox>,
     /// Per cell: report an overload (fault injection).
     overload: Mutex<[bool; 3]>,
 }
@@ -341,7 +353,12 @@ impl SimDevices {
                     noise,
                 }
             }),
-            loads: Mutex::new(PowderLoads::for_rig(rig)),
+            loads: Mutex::new(DeviceBox {
+                lz_m: rig.lz_m(),
+                filled_positions_m: rig.home_positions_m(),
+                specimen: Box::new(AnalyticSpecimen::new(sim.powder.clone())),
+                clock: clock.clone(),
+            }),
             overload: Mutex::new([false; 3]),
         }));
         devices
@@ -352,6 +369,17 @@ impl SimDevices {
         self.drives[plate.index()]
             .lock()
             .unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Fill the box the amplifiers read with `specimen` at the drives' current positions (the
+    /// twin's slice, for instance); strains count from here. Without amplifiers, nothing.
+    pub fn install_specimen(&self, specimen: Box<dyn SpecimenModel>) {
+        let positions = self.positions_m();
+        if let Some(a) = &self.amplifiers {
+            let mut b = a.loads.lock().unwrap_or_else(|e| e.into_inner());
+            b.filled_positions_m = positions;
+            b.specimen = specimen;
+        }
     }
 
     /// Make a cell's amplifier report an overload (fault injection), or stop.
@@ -507,11 +535,16 @@ impl SimAmplifiers {
     /// A cell's raw channels with the plates at `positions_m` (amplifier units).
     fn raw(&self, positions_m: [f64; 4], cell: usize) -> Result<[f64; 5], u8> {
         use crate::modbus::sim_server::exception;
-        let wrench = self
-            .loads
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .wrenches(positions_m, &self.locations)[cell];
+        let wrench = {
+            let mut b = self.loads.lock().unwrap_or_else(|e| e.into_inner());
+            let state = BoxState {
+                geometry: BoxGeometry::new(positions_m, b.lz_m),
+                filled_positions_m: b.filled_positions_m,
+                locations: &self.locations,
+                time_s: b.clock.now_s(),
+            };
+            b.specimen.wrenches(&state)[cell]
+        };
         let amp = &self.cells[cell];
         // The amplifier reports what the calibration, applied, turns back into the true load,
         // off by its drift and noise.
