@@ -109,6 +109,18 @@ pub async fn start(
         test_disk_limit_extra_pages: config.test_store_page_limit,
         ..crate::store::WriterConfig::default()
     };
+    // The simulated backends: the same rig type, each with its own way to fill the box.
+    let spawn_sim = |sim: biax_hardware::sim::KinematicRig, prepare: control::RunPrepare| {
+        control::spawn(
+            SupervisedRig::new(sim, supervisor_cfg),
+            rate,
+            config.stream_capacity,
+            writer_config.clone(),
+            store.clone(),
+            metrics.clone(),
+            Some(prepare),
+        )
+    };
     let (handle, control_task) = match backend {
         Backend::Kinematic => {
             let (sim, sim_handle) = biax_hardware::sim::kinematic_rig(rig.clone(), Clock::real())
@@ -124,28 +136,14 @@ pub async fn start(
                     events: Vec::new(),
                 })
             });
-            control::spawn(
-                SupervisedRig::new(sim, supervisor_cfg),
-                rate,
-                config.stream_capacity,
-                writer_config,
-                store.clone(),
-                metrics.clone(),
-                Some(prepare),
-            )
+            spawn_sim(sim, prepare)
         }
         Backend::Twin => {
             let (sim, sim_handle) = biax_hardware::sim::twin::twin_rig(rig.clone(), Clock::real())
                 .context("starting the twin")?;
-            let prepare = crate::twin::run_prepare(&rig, sim_handle, config.data_dir.clone());
-            control::spawn(
-                SupervisedRig::new(sim, supervisor_cfg),
-                rate,
-                config.stream_capacity,
-                writer_config,
-                store.clone(),
-                metrics.clone(),
-                Some(prepare),
+            spawn_sim(
+                sim,
+                crate::twin::run_prepare(&rig, sim_handle, config.data_dir.clone()),
             )
         }
         Backend::Real => {

@@ -129,6 +129,17 @@ pub fn short_protocol(compact_s: f64) -> String {
     p.to_string()
 }
 
+/// Take the control lease as the operator.
+pub fn take_control(base: &str) {
+    let (s, b) = call(
+        "POST",
+        &format!("{base}/api/v1/rig/control"),
+        Some(OPERATOR),
+        None,
+    );
+    assert_eq!(s, 200, "{b}");
+}
+
 /// Poll a run until it reaches a terminal state (or panic after `timeout_s`).
 pub fn wait_for_run(base: &str, id: i64, timeout_s: f64) -> serde_json::Value {
     let t0 = std::time::Instant::now();

@@ -16,7 +16,7 @@ use biax_hardware::modbus::sim_server::{
 };
 use biax_hardware::{Clock, PlateId, ValidRig};
 
-use crate::common::{self, OPERATOR, VIEWER, call, json, wait_for_run};
+use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 
 fn devices() -> SimDevices {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("hardware");
@@ -72,16 +72,6 @@ async fn start_daemon(tag: &str, rig: ValidRig) -> biax::daemon::Daemon {
     let mut snap = d.control.snapshot.clone();
     snap.wait_for(|s| s.sample.is_some()).await.unwrap();
     d
-}
-
-fn take_control(base: &str) {
-    let (s, b) = call(
-        "POST",
-        &format!("{base}/api/v1/rig/control"),
-        Some(OPERATOR),
-        None,
-    );
-    assert_eq!(s, 200, "{b}");
 }
 
 fn post_run(base: &str, protocol: &str) -> i64 {

@@ -2,17 +2,7 @@
 //! rig, is stored and exported; queued runs follow; pause/abort; e-stop; shutdown closes a
 //! running run as aborted.
 
-use crate::common::{self, ADMIN, OPERATOR, VIEWER, call, json, wait_for_run};
-
-fn take_control(base: &str) {
-    let (s, b) = call(
-        "POST",
-        &format!("{base}/api/v1/rig/control"),
-        Some(OPERATOR),
-        None,
-    );
-    assert_eq!(s, 200, "{b}");
-}
+use crate::common::{self, ADMIN, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_protocol_runs_to_done_is_stored_and_exports_as_csv_and_json() {

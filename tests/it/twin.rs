@@ -6,7 +6,7 @@ use biax::daemon::Daemon;
 use biax_hardware::ValidRig;
 use biax_hardware::description::Backend;
 
-use crate::common::{self, OPERATOR, VIEWER, call, json, wait_for_run};
+use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 
 async fn start_twin(tag: &str) -> Daemon {
     let mut rig = ValidRig::braunschweig();
@@ -96,13 +96,7 @@ async fn the_papers_experiment_on_the_twin_shows_history_dependence_through_the_
     let base = format!("http://{}", d.local_addr);
     let data_dir = d.state.config.data_dir.clone();
     tokio::task::spawn_blocking(move || {
-        let (s, b) = call(
-            "POST",
-            &format!("{base}/api/v1/rig/control"),
-            Some(OPERATOR),
-            None,
-        );
-        assert_eq!(s, 200, "{b}");
+        take_control(&base);
         let mut ids = Vec::new();
         for pre in [None, Some(300.0)] {
             let (s, b) = call(
@@ -176,13 +170,7 @@ async fn twin_runs_with_radii_r_and_2r_follow_one_curve_against_sigma_over_sigma
     let d = start_twin("twin-scaling").await;
     let base = format!("http://{}", d.local_addr);
     tokio::task::spawn_blocking(move || {
-        let (s, b) = call(
-            "POST",
-            &format!("{base}/api/v1/rig/control"),
-            Some(OPERATOR),
-            None,
-        );
-        assert_eq!(s, 200, "{b}");
+        take_control(&base);
         let mut ids = Vec::new();
         for diameter in [1.94e-6, 3.88e-6] {
             let (s, b) = call(
