@@ -103,8 +103,11 @@ impl SimHandle {
         let mut w = lock(&self.world);
         let now = w.clock.now_s();
         w.filled_positions_m = w.true_positions_m(now);
-        w.specimen = specimen;
+        let old = std::mem::replace(&mut w.specimen, specimen);
         w.last_raw = [None; 3];
+        // The old specimen goes after the lock: the cells must not wait for its teardown.
+        drop(w);
+        drop(old);
     }
 
     /// Run `f` on the specimen in the box.

@@ -120,11 +120,12 @@ fn run(mut specimen: TwinSpecimen, shared: &Shared) {
 
 impl Drop for ThreadedTwin {
     fn drop(&mut self) {
+        // Tell the worker to stop and let it finish on its own: joining here would hold
+        // whoever drops the specimen (the control loop, when the next run fills the box) for
+        // as long as the worker's current update takes.
         lock(&self.shared.slot).stop = true;
         self.shared.wake.notify_all();
-        if let Some(w) = self.worker.take() {
-            let _ = w.join();
-        }
+        drop(self.worker.take());
     }
 }
 
