@@ -248,3 +248,20 @@ fn ramp_and_independent_sweeps_and_the_svg() {
     let cs = biax_dem::measure::contact_stats(&w);
     assert!(cs.coordination > 2.5 && cs.coordination < 4.5, "{cs:?}");
 }
+
+/// P1: deposits of different system sizes (the same capture radius, so the same initial
+/// density; 4× the discs in a box twice as wide) give the same porosity against x = F_C/(σ r),
+/// within 0.02, in the memory regime, the collapse and the dense limit. (Measured: 0.013, 0.010
+/// and 0.002 at x = 1000, 10, 0.1 for 300 and 1200 discs; their as-built porosities differ by
+/// 0.007.)
+#[test]
+fn p1_system_sizes_collapse_against_x() {
+    let p = CompactionParams::default();
+    let small = deposit(300, 24.0, 2.5, 4);
+    let large = deposit(1200, 48.0, 2.5, 4);
+    for x in [1000.0, 10.0, 0.1] {
+        let (a, b) = (eps(&small, x, &p), eps(&large, x, &p));
+        println!("x = {x}: ε {a:.4} (300 discs) vs {b:.4} (1200 discs)");
+        assert!((a - b).abs() < 0.02, "x = {x}: {a} vs {b}");
+    }
+}

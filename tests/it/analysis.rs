@@ -96,7 +96,15 @@ async fn two_compaction_runs_are_analysed_through_the_api() {
         let collapse = &r["collapse"];
         assert_eq!(collapse["verdict"], "collapsed", "{collapse}");
         let history = r["history"].as_array().unwrap();
-        assert_eq!(history.len(), 1, "{}", r["history"]);
+        assert_eq!(
+            history.len(),
+            1,
+            "no history offset; curves' ranges {} and {}, {} and {} samples",
+            curves[0]["stress_range_pa"],
+            curves[1]["stress_range_pa"],
+            curves[0]["samples"],
+            curves[1]["samples"]
+        );
         let offset = history[0]["offset"].as_f64().unwrap();
         assert!(offset.abs() < 0.01, "offset {offset}");
         assert!(
