@@ -68,6 +68,13 @@ async function login(token) {
     $('#login').hidden = true;
     $('#app').hidden = false;
     $('#rigname').textContent = `— ${rig.name} (${rig.backend})`;
+    // The twin models σy (plane strain): say so where it is shown.
+    const sy = (rig.modelled || []).find((m) => m.quantity === 'stress_y_pa');
+    if (sy) {
+      const label = $('#sy').parentElement.querySelector('label');
+      label.textContent = 'σy (modelled)';
+      label.title = sy.how;
+    }
     $('#who').textContent = `${rig.you.name} (${rig.you.role})`;
     $('#lz').textContent = (rig.geometry.lz_m * 1e3).toFixed(1);
     applyRole();

@@ -6,6 +6,7 @@ use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
+use biax_hardware::description::Backend;
 use biax_hardware::{LoadCellId, PlateId};
 use serde::Deserialize;
 use serde_json::json;
@@ -66,6 +67,19 @@ pub async fn get_rig(
         "name": d.rig.name,
         "you": { "name": caller.name, "role": caller.role },
         "backend": state.backend,
+        // Quantities the backend models rather than measures or simulates: the twin's 2D
+        // slice has no y direction, so its σy is ν (σx + σz) (plane strain).
+        "modelled": if state.backend == Backend::Twin {
+            vec![json!({
+                "quantity": "stress_y_pa",
+                "how": format!(
+                    "plane strain in the twin's 2D slice: σy = {} (σx + σz), not simulated",
+                    state.rig.description.twin.plane_strain_ratio
+                ),
+            })]
+        } else {
+            Vec::new()
+        },
         "control_rate_hz": state.ctx.control_rate_hz,
         "geometry": {
             "lz_m": state.rig.lz_m(),

@@ -27,6 +27,11 @@ async fn get_rig_serves_a_live_sample_with_provenance() {
     let (s, v) = send(&d.state, "GET", "/api/v1/rig", Some(VIEWER), "").await;
     assert_eq!(s, StatusCode::OK);
     assert_eq!(v["backend"], "kinematic");
+    assert_eq!(
+        v["modelled"],
+        serde_json::json!([]),
+        "the kinematic rig models nothing extra"
+    );
     assert!((v["sample"]["derived"]["lx_m"].as_f64().unwrap() - 0.130).abs() < 1e-5);
     assert_eq!(
         v["sample"]["load_cells"][1]["calibration_id"],

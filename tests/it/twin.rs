@@ -96,6 +96,12 @@ async fn the_papers_experiment_on_the_twin_shows_history_dependence_through_the_
     let base = format!("http://{}", d.local_addr);
     let data_dir = d.state.config.data_dir.clone();
     tokio::task::spawn_blocking(move || {
+        // The rig says which of its quantities the twin models rather than simulates.
+        let (s, b) = call("GET", &format!("{base}/api/v1/rig"), Some(VIEWER), None);
+        assert_eq!(s, 200, "{b}");
+        let rig = json(&b);
+        assert_eq!(rig["backend"], "twin");
+        assert_eq!(rig["modelled"][0]["quantity"], "stress_y_pa", "{b}");
         take_control(&base);
         let mut ids = Vec::new();
         for pre in [None, Some(300.0)] {
