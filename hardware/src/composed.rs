@@ -262,8 +262,16 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
             }
         });
         let accepted = limits::accept(&self.limits, now, &self.planned, &states, commands)?;
+        let extra: Vec<PlateCommand> = accepted
+            .also_stopped
+            .iter()
+            .map(|&plate| PlateCommand {
+                plate,
+                command: AxisCommand::Stop,
+            })
+            .collect();
         let mut first_err = None;
-        for c in commands {
+        for c in commands.iter().chain(&extra) {
             if let Err(e) = self.axes[c.plate.index()].command(c.command).await {
                 // A stop goes to every plate even if one fails; any other command stops at
                 // the first failure.

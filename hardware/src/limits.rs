@@ -308,6 +308,9 @@ pub struct AcceptedMotion {
     pub trajectories: [Trajectory; 4],
     /// Which plates got a new command.
     pub changed: [bool; 4],
+    /// Plates not in the commands that must be stopped as well (a partial stop would have let
+    /// them run into a limit).
+    pub also_stopped: Vec<PlateId>,
 }
 
 /// Check a set of commands against the current motion of all plates; on success, return the
@@ -341,11 +344,25 @@ pub fn accept(
         && commands
             .iter()
             .all(|c| matches!(c.command, AxisCommand::Stop));
+    let mut also_stopped = Vec::new();
     if !all_stops {
         limits.check_trajectories(&next, now_s)?;
+    } else if limits.check_trajectories(&next, now_s).is_err() {
+        // Stopping only some plates can let the others run on into a limit: the partner of a
+        // translation closing in on the plate that stopped. Then every plate still moving
+        // stops too (stops are always legal), rather than the stop being refused.
+        for (i, plate) in PlateId::ALL.into_iter().enumerate() {
+            if !changed[i] && current[i].is_moving_at(now_s) {
+                let (p, v) = states[i];
+                next[i] = limits.plan(plate, now_s, p, v, &AxisCommand::Stop)?;
+                changed[i] = true;
+                also_stopped.push(plate);
+            }
+        }
     }
     Ok(AcceptedMotion {
         trajectories: next,
         changed,
+        also_stopped,
     })
 }

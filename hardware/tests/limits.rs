@@ -227,6 +227,54 @@ fn stop_is_always_accepted_and_estop_blocks_motion_until_reset() {
     apply(&mut rig, &[move_to(PlateId::YMinus, -0.04, 0.002)]).unwrap();
 }
 
+/// A stop of one plate of a translation whose partner closes in on it stops the partner too
+/// (found by the property test below): otherwise the box would shrink below 70 mm.
+#[test]
+fn stopping_one_plate_of_a_closing_translation_stops_its_partner() {
+    let (mut rig, _, clock, limits) = rig();
+    // Ly = 77.8 mm, then translate by +8 mm with y− fast and y+ slow: the distance first
+    // closes to about 70.6 mm, then opens again. Stopping y+ early would leave 69.9 mm.
+    apply(
+        &mut rig,
+        &[
+            move_to(PlateId::YMinus, -0.0389, 0.002),
+            move_to(PlateId::YPlus, 0.0389, 0.002),
+        ],
+    )
+    .unwrap();
+    run(&mut rig, &clock, 20.0);
+    apply(
+        &mut rig,
+        &[
+            move_to(PlateId::YMinus, -0.0309, 0.002),
+            move_to(PlateId::YPlus, 0.0469, 0.0002),
+        ],
+    )
+    .unwrap();
+    run(&mut rig, &clock, 0.5);
+    // Stop the slow, receding plate: the fast one must not run on into it.
+    apply(
+        &mut rig,
+        &[PlateCommand {
+            plate: PlateId::YPlus,
+            command: AxisCommand::Stop,
+        }],
+    )
+    .unwrap();
+    for _ in 0..2000 {
+        run(&mut rig, &clock, 0.01);
+        let s = futures_lite_block(rig.sample()).unwrap();
+        let p = s.axes.map(|a| a.position_m);
+        assert_legal(&limits, &p, "after a partial stop");
+    }
+    let s = futures_lite_block(rig.sample()).unwrap();
+    assert_eq!(
+        s.axis(PlateId::YMinus).velocity_m_per_s,
+        0.0,
+        "y− was not stopped"
+    );
+}
+
 fn assert_legal(limits: &Limits, positions: &[f64; 4], context: &str) {
     let tol = GEOMETRY_TOLERANCE_M;
     for p in PlateId::ALL {
