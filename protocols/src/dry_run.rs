@@ -162,18 +162,8 @@ pub fn dry_run_twin(
     plan: Plan,
     max_duration_s: f64,
 ) -> Result<(DryRunReport, PreparationReport), biax_hardware::Error> {
-    let ctx = RigContext::from_rig(rig);
-    let period = 1.0 / ctx.control_rate_hz;
     let (mut sim, _handle, clock, prep) = simulated_twin(rig, &plan)?;
-    let mut exec = Executor::new(plan, ctx, ExecutorConfig::default());
-    let report = drive(
-        &mut sim,
-        &mut exec,
-        period,
-        max_duration_s,
-        |dt| clock.advance(dt),
-        |_, _| {},
-    )?;
+    let report = run_to_end(rig, &mut sim, &clock, plan, max_duration_s)?;
     Ok((report, prep))
 }
 
@@ -294,12 +284,23 @@ pub fn dry_run(
     plan: Plan,
     max_duration_s: f64,
 ) -> Result<DryRunReport, biax_hardware::Error> {
+    let (mut sim, _handle, clock) = simulated_rig(rig, &plan)?;
+    run_to_end(rig, &mut sim, &clock, plan, max_duration_s)
+}
+
+/// Run `plan` on a simulated rig on its stepped clock, as fast as the CPU allows.
+fn run_to_end(
+    rig: &ValidRig,
+    sim: &mut SupervisedRig<biax_hardware::sim::KinematicRig>,
+    clock: &Clock,
+    plan: Plan,
+    max_duration_s: f64,
+) -> Result<DryRunReport, biax_hardware::Error> {
     let ctx = RigContext::from_rig(rig);
     let period = 1.0 / ctx.control_rate_hz;
-    let (mut sim, _handle, clock) = simulated_rig(rig, &plan)?;
     let mut exec = Executor::new(plan, ctx, ExecutorConfig::default());
     drive(
-        &mut sim,
+        sim,
         &mut exec,
         period,
         max_duration_s,

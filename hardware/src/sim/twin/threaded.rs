@@ -7,7 +7,6 @@
 
 use std::any::Any;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
-use std::thread::JoinHandle;
 
 use crate::geometry::BoxGeometry;
 use crate::sim::specimen::{BoxState, SpecimenModel};
@@ -46,7 +45,6 @@ fn lock(m: &Mutex<Slot>) -> MutexGuard<'_, Slot> {
 pub struct ThreadedTwin {
     shared: Arc<Shared>,
     mass: SpecimenMass,
-    worker: Option<JoinHandle<()>>,
 }
 
 impl ThreadedTwin {
@@ -66,15 +64,12 @@ impl ThreadedTwin {
             wake: Condvar::new(),
         });
         let s = shared.clone();
-        let worker = std::thread::Builder::new()
+        // Detached: the worker ends by itself once told to stop (see `Drop`).
+        std::thread::Builder::new()
             .name("biax-twin".into())
             .spawn(move || run(specimen, &s))
             .map_err(|e| format!("starting the twin's thread: {e}"))?;
-        Ok(ThreadedTwin {
-            shared,
-            mass,
-            worker: Some(worker),
-        })
+        Ok(ThreadedTwin { shared, mass })
     }
 
     /// Counters of the worker.
@@ -125,7 +120,6 @@ impl Drop for ThreadedTwin {
         // as long as the worker's current update takes.
         lock(&self.shared.slot).stop = true;
         self.shared.wake.notify_all();
-        drop(self.worker.take());
     }
 }
 
