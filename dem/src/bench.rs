@@ -61,6 +61,8 @@ pub struct BenchReport {
     pub state_hash: String,
     /// Estimated heap memory per disc (bytes).
     pub bytes_per_disc: f64,
+    /// Wall time per stage over the run (s): neighbour search, contact update, solve, integrate.
+    pub stage_times_s: [f64; 4],
 }
 
 /// Run the benchmark on `threads` threads (a fresh rayon pool).
@@ -90,6 +92,12 @@ pub fn run(problem: &BenchProblem, threads: usize) -> Result<BenchReport> {
             porosity: res.porosity,
             state_hash: w.state_hash(),
             bytes_per_disc: w.memory_bytes() as f64 / w.discs.len().max(1) as f64,
+            stage_times_s: [
+                t.time_neighbour_s,
+                t.time_contacts_s,
+                t.time_solve_s,
+                t.time_integrate_s,
+            ],
         })
     })
 }

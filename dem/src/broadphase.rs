@@ -105,6 +105,23 @@ impl CellList {
         y: &[f64],
         reach: f64,
         period: Option<Period>,
+        f: impl FnMut(Candidate),
+    ) {
+        self.for_each_pair_in_columns(0, self.nx, x, y, reach, period, f);
+    }
+
+    /// The pairs whose first disc (`a`) lies in cell columns `[c0, c1)`: those within the
+    /// columns and those with the next column to the right (across the periodic wrap too).
+    /// Over all columns, every pair exactly once.
+    #[allow(clippy::too_many_arguments)]
+    pub fn for_each_pair_in_columns(
+        &self,
+        c0: usize,
+        c1: usize,
+        x: &[f64],
+        y: &[f64],
+        reach: f64,
+        period: Option<Period>,
         mut f: impl FnMut(Candidate),
     ) {
         let (nx, ny) = (self.nx, self.ny);
@@ -129,7 +146,7 @@ impl CellList {
                 });
             }
         };
-        for cx in 0..nx {
+        for cx in c0..c1.min(nx) {
             let right = if cx + 1 < nx {
                 Some(cx + 1)
             } else if period.is_some() && nx >= 3 {

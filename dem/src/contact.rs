@@ -1,17 +1,84 @@
 //! The local contact laws: one function per shape pair, each one exact local solve of one
 //! contact with all others frozen (DEM.md section 3).
 
+use std::sync::atomic::AtomicU64;
+use std::sync::atomic::Ordering::Relaxed;
+
 use serde::{Deserialize, Serialize};
 
 /// Solver-side copy of one body's velocity and inverse inertia, packed in one cache line.
-#[derive(Debug, Clone, Copy, Default)]
+///
+/// The velocities are atomics so that the parallel sweep's threads can share one array without
+/// `unsafe`: at any moment each body is written by at most one thread (the phases of
+/// `crate::team` hand out disjoint strips), so plain relaxed loads and stores are enough (on
+/// x86-64 and AArch64 they compile to ordinary moves); the barriers between phases order them.
+#[derive(Debug, Default)]
 #[repr(C, align(64))]
 pub(crate) struct SolverBody {
-    pub vx: f64,
-    pub vy: f64,
-    pub w: f64,
-    pub inv_m: f64,
-    pub inv_i: f64,
+    vx: AtomicU64,
+    vy: AtomicU64,
+    w: AtomicU64,
+    inv_m: AtomicU64,
+    inv_i: AtomicU64,
+}
+
+impl SolverBody {
+    pub fn new(vx: f64, vy: f64, w: f64, inv_m: f64, inv_i: f64) -> Self {
+        let b = Self::default();
+        b.set(vx, vy, w, inv_m, inv_i);
+        b
+    }
+
+    /// Set every field (the parallel step fills its strips' bodies in place).
+    #[inline(always)]
+    pub fn set(&self, vx: f64, vy: f64, w: f64, inv_m: f64, inv_i: f64) {
+        self.set_velocity(vx, vy, w);
+        self.inv_m.store(inv_m.to_bits(), Relaxed);
+        self.inv_i.store(inv_i.to_bits(), Relaxed);
+    }
+
+    /// `(vx, vy, ω)`.
+    #[inline(always)]
+    pub fn velocity(&self) -> (f64, f64, f64) {
+        (
+            f64::from_bits(self.vx.load(Relaxed)),
+            f64::from_bits(self.vy.load(Relaxed)),
+            f64::from_bits(self.w.load(Relaxed)),
+        )
+    }
+
+    #[inline(always)]
+    pub fn inv_m(&self) -> f64 {
+        f64::from_bits(self.inv_m.load(Relaxed))
+    }
+
+    #[inline(always)]
+    pub fn inv_i(&self) -> f64 {
+        f64::from_bits(self.inv_i.load(Relaxed))
+    }
+
+    #[inline(always)]
+    pub fn set_velocity(&self, vx: f64, vy: f64, w: f64) {
+        self.vx.store(vx.to_bits(), Relaxed);
+        self.vy.store(vy.to_bits(), Relaxed);
+        self.w.store(w.to_bits(), Relaxed);
+    }
+
+    /// Add an impulse `(jx, jy)` and an angular impulse `a` (the body's inverse mass and
+    /// inertia are applied here).
+    #[inline(always)]
+    pub fn apply(&self, jx: f64, jy: f64, a: f64) {
+        let (vx, vy, w) = self.velocity();
+        let (im, ii) = (self.inv_m(), self.inv_i());
+        self.set_velocity(vx + jx * im, vy + jy * im, w + a * ii);
+    }
+}
+
+impl Clone for SolverBody {
+    fn clone(&self) -> Self {
+        let (vx, vy, w) = self.velocity();
+        Self::new(vx, vy, w, self.inv_m(), self.inv_i())
+    }
 }
 
 /// A disc–disc candidate contact as the solver sees it (hot data, streamed in sweep order).
@@ -151,19 +218,19 @@ pub(crate) fn solve_tangent_rolling_block(
 #[inline(always)]
 pub(crate) fn contact_disc_disc<const VELOCITY_NORMS: bool>(
     c: &mut PairContact,
-    bodies: &mut [SolverBody],
+    bodies: &[SolverBody],
     dt: f64,
     norms: &mut SweepNorms,
 ) {
-    let ia = c.a as usize;
-    let ib = c.b as usize;
-    let ba = bodies[ia];
-    let bb = bodies[ib];
-    let dvx = bb.vx - ba.vx;
-    let dvy = bb.vy - ba.vy;
+    let ba = &bodies[c.a as usize];
+    let bb = &bodies[c.b as usize];
+    let (avx, avy, aw) = ba.velocity();
+    let (bvx, bvy, bw) = bb.velocity();
+    let dvx = bvx - avx;
+    let dvy = bvy - avy;
     let un = dvx * c.nx + dvy * c.ny;
-    let ut = -dvx * c.ny + dvy * c.nx - (c.ra * ba.w + c.rb * bb.w);
-    let wrel = bb.w - ba.w;
+    let ut = -dvx * c.ny + dvy * c.nx - (c.ra * aw + c.rb * bw);
+    let wrel = bw - aw;
 
     let viol = un + c.rhs_n;
     norms.sum_overlap += (-viol).max(0.0) * dt;
@@ -198,18 +265,16 @@ pub(crate) fn contact_disc_disc<const VELOCITY_NORMS: bool>(
 
     let jx = dpn * c.nx - dpt * c.ny;
     let jy = dpn * c.ny + dpt * c.nx;
-    {
-        let a = &mut bodies[ia];
-        a.vx -= jx * a.inv_m;
-        a.vy -= jy * a.inv_m;
-        a.w += (-c.ra * dpt - dmr) * a.inv_i;
-    }
-    {
-        let b = &mut bodies[ib];
-        b.vx += jx * b.inv_m;
-        b.vy += jy * b.inv_m;
-        b.w += (-c.rb * dpt + dmr) * b.inv_i;
-    }
+    ba.set_velocity(
+        avx - jx * ba.inv_m(),
+        avy - jy * ba.inv_m(),
+        aw + (-c.ra * dpt - dmr) * ba.inv_i(),
+    );
+    bb.set_velocity(
+        bvx + jx * bb.inv_m(),
+        bvy + jy * bb.inv_m(),
+        bw + (-c.rb * dpt + dmr) * bb.inv_i(),
+    );
 
     norms.sum_dp += dpn.abs() + dpt.abs() + dmr.abs() * c.inv_rm;
     norms.sum_p += pn_new + pt_new.abs() + mr_new.abs() * c.inv_rm;
@@ -232,7 +297,7 @@ pub(crate) fn contact_disc_disc<const VELOCITY_NORMS: bool>(
 /// One Gauss–Seidel pass over `cs` (the C2 norms only when asked for).
 pub(crate) fn sweep_pairs(
     cs: &mut [PairContact],
-    bodies: &mut [SolverBody],
+    bodies: &[SolverBody],
     dt: f64,
     velocity_norms: bool,
     norms: &mut SweepNorms,
@@ -287,23 +352,24 @@ pub(crate) struct SolverWall {
 #[inline]
 pub(crate) fn contact_disc_wall(
     c: &mut WallContact,
-    bodies: &mut [SolverBody],
+    bodies: &[SolverBody],
     walls: &mut [SolverWall],
     dt: f64,
     norms: &mut SweepNorms,
 ) {
-    let d = bodies[c.disc as usize];
+    let d = &bodies[c.disc as usize];
+    let (dvx0, dvy0, dw0) = d.velocity();
     let w = walls[c.wall as usize];
     let (wvx, wvy) = if w.vertical {
         (w.velocity, 0.0)
     } else {
         (0.0, w.velocity)
     };
-    let dvx = d.vx - wvx;
-    let dvy = d.vy - wvy;
+    let dvx = dvx0 - wvx;
+    let dvy = dvy0 - wvy;
     let un = dvx * c.nx + dvy * c.ny;
-    let ut = -dvx * c.ny + dvy * c.nx - c.r * d.w;
-    let wrel = d.w;
+    let ut = -dvx * c.ny + dvy * c.nx - c.r * dw0;
+    let wrel = dw0;
 
     let viol = un + c.rhs_n;
     norms.sum_overlap += (-viol).max(0.0) * dt;
@@ -334,12 +400,11 @@ pub(crate) fn contact_disc_wall(
 
     let jx = dpn * c.nx - dpt * c.ny;
     let jy = dpn * c.ny + dpt * c.nx;
-    {
-        let b = &mut bodies[c.disc as usize];
-        b.vx += jx * b.inv_m;
-        b.vy += jy * b.inv_m;
-        b.w += (-c.r * dpt + dmr) * b.inv_i;
-    }
+    d.set_velocity(
+        dvx0 + jx * d.inv_m(),
+        dvy0 + jy * d.inv_m(),
+        dw0 + (-c.r * dpt + dmr) * d.inv_i(),
+    );
     walls[c.wall as usize].velocity -= dpn * c.n_axis * w.inv_m;
 
     norms.sum_dp += dpn.abs() + dpt.abs() + dmr.abs() / c.r;

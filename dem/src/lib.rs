@@ -49,12 +49,14 @@
 
 pub mod bench;
 pub(crate) mod broadphase;
+pub(crate) mod candidates;
 pub(crate) mod contact;
 pub mod error;
 pub mod experiment;
 pub mod generators;
 pub mod measure;
 pub mod params;
+pub(crate) mod team;
 pub mod wall;
 pub mod world;
 

@@ -11,16 +11,61 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::broadphase::{CellList, Period};
+use crate::candidates::ContactBuild;
 use crate::contact::{
     PairContact, SolverBody, SolverWall, StoredImpulse, SweepNorms, WallContact, contact_disc_wall,
-    pair_key, sweep_pairs, wall_key,
+    sweep_pairs,
 };
 use crate::error::{DemError, Result, finite, positive};
 use crate::measure::StaticCriteria;
-use crate::params::{
-    ContactLaw, RollingLever, RollingLoad, SolverParams, SweepOrder, VelocityNorm, WallLaw,
-};
+use crate::params::{ContactLaw, SolverParams, SweepOrder, VelocityNorm, WallLaw};
+use crate::team::{self, StripContacts, TeamStep, warm_pairs, warm_walls};
 use crate::wall::{Side, Wall, WallContactForce, WallForces, WallKind};
+
+/// Sort impulses by key in O(m): a counting sort by the key's high half (the lower disc of a
+/// pair; every wall key lands in the last bucket), then each small bucket by the full key. The
+/// keys are unique, so this is exactly the order a comparison sort gives.
+fn sort_by_key_buckets(
+    v: &mut Vec<StoredImpulse>,
+    buffer: &mut Vec<StoredImpulse>,
+    counts: &mut Vec<u32>,
+    n: usize,
+) {
+    let bucket = |p: &StoredImpulse| ((p.key >> 32) as usize).min(n);
+    counts.clear();
+    counts.resize(n + 2, 0);
+    for p in v.iter() {
+        counts[bucket(p) + 1] += 1;
+    }
+    for b in 0..=n {
+        counts[b + 1] += counts[b];
+    }
+    buffer.clear();
+    buffer.resize(
+        v.len(),
+        StoredImpulse {
+            key: 0,
+            normal: 0.0,
+            tangential: 0.0,
+            rolling: 0.0,
+        },
+    );
+    for p in v.iter() {
+        let b = bucket(p);
+        buffer[counts[b] as usize] = *p;
+        counts[b] += 1;
+    }
+    // counts[b] is now the end of bucket b (and the start of b + 1).
+    let mut start = 0;
+    for b in 0..=n {
+        let end = counts[b] as usize;
+        if end - start > 1 {
+            buffer[start..end].sort_unstable_by_key(|p| p.key);
+        }
+        start = end;
+    }
+    std::mem::swap(v, buffer);
+}
 
 /// Periodic boundary in x: the box is `[x_min, x_min + length)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -236,12 +281,18 @@ pub struct RunReport {
 struct Scratch {
     cells: CellList,
     bodies: Vec<SolverBody>,
-    pairs: Vec<PairContact>,
-    wall_contacts: Vec<WallContact>,
-    group_bounds: Vec<usize>,
+    /// Each strip's contacts (one strip when the domain is not split).
+    strip_contacts: Vec<StripContacts>,
+    /// Cell-column bounds of the strips (strips + 1).
+    strip_columns: Vec<usize>,
+    /// Solver-body bounds of the strips (strips + 1).
     strip_bodies: Vec<usize>,
-    boundary: Vec<PairContact>,
-    group_counts: Vec<usize>,
+    /// Contacts with pistons when the domain is split (swept on one thread).
+    pistons: Vec<WallContact>,
+    /// Scatter buffer of the impulse sort.
+    sort_buffer: Vec<StoredImpulse>,
+    /// Where each disc's stored pair impulses start (see `ContactBuild::impulse_start`).
+    impulse_start: Vec<u32>,
     last_dt: f64,
     solver_walls: Vec<SolverWall>,
 }
@@ -384,13 +435,19 @@ impl World {
             (sc.cells.order.capacity() + sc.cells.rank.capacity() + sc.cells.cell_start.capacity())
                 * 4
                 + sc.cells.scratch_bytes();
-        let groups = sc.boundary.capacity() * size_of::<PairContact>();
+        let contacts = sc
+            .strip_contacts
+            .iter()
+            .map(|s| {
+                (s.interior.capacity() + s.boundary.capacity()) * size_of::<PairContact>()
+                    + s.walls.capacity() * size_of::<WallContact>()
+            })
+            .sum::<usize>()
+            + sc.pistons.capacity() * size_of::<WallContact>();
         discs
             + cells
             + sc.bodies.capacity() * size_of::<SolverBody>()
-            + sc.pairs.capacity() * size_of::<PairContact>()
-            + groups
-            + sc.wall_contacts.capacity() * size_of::<WallContact>()
+            + contacts
             + self.impulses.capacity() * size_of::<StoredImpulse>()
             + self.wall_contact_forces.capacity() * size_of::<WallContactForce>()
     }
@@ -409,9 +466,11 @@ impl World {
     /// demand from the solver's scratch (empty after loading until the next step).
     pub fn contacts(&self) -> Vec<ContactRecord> {
         let dt = self.scratch.last_dt;
-        self.scratch
-            .pairs
+        let strips = &self.scratch.strip_contacts;
+        strips
             .iter()
+            .flat_map(|s| &s.interior)
+            .chain(strips.iter().flat_map(|s| &s.boundary))
             .map(|c| {
                 let pn = c.pn - c.shift;
                 let bt = c.mu * c.pn;
@@ -602,150 +661,32 @@ impl World {
             });
         }
         let sc = &mut self.scratch;
-        sc.cells
-            .build(&self.discs.x, &self.discs.y, 2.0 * rmax + alert, period);
+        let reach = 2.0 * rmax + alert;
+        sc.cells.build(&self.discs.x, &self.discs.y, reach, period);
         let nx = sc.cells.nx;
         let strips = strips_wanted.min(nx).max(1);
+        // Strip bounds in cell columns, balanced by disc count (a pure function of the state,
+        // so the split is the same on any number of threads); every strip keeps one column.
+        sc.strip_columns.clear();
+        sc.strip_columns.push(0);
+        for k in 1..strips {
+            let target = k * n / strips;
+            let mut c = sc.strip_columns[k - 1] + 1;
+            while c < nx - (strips - k) && sc.cells.column_range(c, c).0 < target {
+                c += 1;
+            }
+            sc.strip_columns.push(c);
+        }
+        sc.strip_columns.push(nx);
         sc.strip_bodies.clear();
-        for k in 0..=strips {
-            let col = k * nx / strips;
-            sc.strip_bodies.push(sc.cells.column_range(col, col).0);
+        for &c in &sc.strip_columns {
+            sc.strip_bodies.push(sc.cells.column_range(c, c).0);
         }
         let t1 = Instant::now();
 
-        // Stage 2: contact update (candidates, local frames, warm start).
-        sc.bodies.clear();
+        // Stage 2: contact update (solver bodies, candidates, local frames, warm start).
         let d = &self.discs;
-        for s in 0..n {
-            let i = sc.cells.order[s] as usize;
-            let m = d.mass[i];
-            let inertia = d.inertia(i);
-            sc.bodies.push(SolverBody {
-                vx: d.vx[i] + dt * (d.force_x[i] / m),
-                vy: d.vy[i] + dt * (d.force_y[i] / m - self.solver.gravity),
-                w: d.omega[i] + dt * d.torque[i] / inertia,
-                inv_m: 1.0 / m,
-                inv_i: 1.0 / inertia,
-            });
-        }
-        sc.pairs.clear();
-        sc.boundary.clear();
-        sc.group_counts.clear();
-        sc.group_counts.resize(strips, 0);
         sc.last_dt = dt;
-        let strip_of = |s: usize, bounds: &[usize]| -> usize {
-            // bounds is sorted; strips are few.
-            let mut k = 0;
-            while s >= bounds[k + 1] {
-                k += 1;
-            }
-            k
-        };
-        let impulses = &self.impulses;
-        let lookup = |key: u64| -> Option<&StoredImpulse> {
-            impulses
-                .binary_search_by_key(&key, |p| p.key)
-                .ok()
-                .map(|k| &impulses[k])
-        };
-        {
-            let bounds = sc.strip_bodies.clone();
-            let cells = &sc.cells;
-            let bodies = &sc.bodies;
-            let pairs = &mut sc.pairs;
-            let boundary = &mut sc.boundary;
-            let counts = &mut sc.group_counts;
-            let mut last_strip = 0usize;
-            cells.for_each_pair(&d.x, &d.y, 2.0 * rmax + alert, period, |cand| {
-                let (sa, sb) = (cand.a as usize, cand.b as usize);
-                let (ia, ib) = (cells.order[sa] as usize, cells.order[sb] as usize);
-                let (ra, rb) = (d.radius[ia], d.radius[ib]);
-                let gap = cand.dist - ra - rb;
-                if gap >= alert || cand.dist <= 0.0 {
-                    return;
-                }
-                // Orient from the lower disc index to the higher one.
-                let (sa, sb, ia, ib, ra, rb, sign) = if ia < ib {
-                    (sa, sb, ia, ib, ra, rb, 1.0)
-                } else {
-                    (sb, sa, ib, ia, rb, ra, -1.0)
-                };
-                let nx = sign * cand.dx / cand.dist;
-                let ny = sign * cand.dy / cand.dist;
-                let (ba, bb) = (&bodies[sa], &bodies[sb]);
-                let wnn = ba.inv_m + bb.inv_m;
-                let wtt = wnn + ra * ra * ba.inv_i + rb * rb * bb.inv_i;
-                let wrr = ba.inv_i + bb.inv_i;
-                let wtr = ra * ba.inv_i - rb * bb.inv_i;
-                let chi = gap <= law.cohesion_range && law.cohesion_force > 0.0;
-                let shift = if chi { law.cohesion_force * dt } else { 0.0 };
-                let lever = match law.rolling_lever {
-                    RollingLever::Radius => 0.5 * (ra + rb),
-                    RollingLever::ReducedRadius => ra * rb / (ra + rb),
-                };
-                let key = pair_key(ia, ib);
-                let mut c = PairContact {
-                    a: sa as u32,
-                    b: sb as u32,
-                    nx,
-                    ny,
-                    ra,
-                    rb,
-                    rhs_n: gap.max(0.0) / dt,
-                    shift,
-                    inv_wnn: 1.0 / wnn,
-                    inv_wtt: 1.0 / wtt,
-                    inv_wrr: 1.0 / wrr,
-                    wnn,
-                    wtt,
-                    wrr,
-                    wtr,
-                    mu: law.friction,
-                    roll: law.rolling_friction * lever,
-                    roll_normal_only: law.rolling_load == RollingLoad::NormalOnly,
-                    pn: 0.0,
-                    pt: 0.0,
-                    mr: 0.0,
-                    inv_rm: 2.0 / (ra + rb),
-                    key,
-                    gap,
-                };
-                if let Some(p) = lookup(key) {
-                    c.pn = (p.normal + shift).max(0.0);
-                    let bt = c.mu * c.pn;
-                    let load = if c.roll_normal_only {
-                        (c.pn - shift).max(0.0)
-                    } else {
-                        c.pn
-                    };
-                    c.pt = p.tangential.clamp(-bt, bt);
-                    c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
-                }
-                // Pairs come column by column and strips are column ranges, so the contacts
-                // inside strips arrive grouped in strip order; anything else is serial.
-                let (ka, kb) = (strip_of(sa, &bounds), strip_of(sb, &bounds));
-                if ka == kb && ka >= last_strip {
-                    last_strip = ka;
-                    let off = bounds[ka] as u32;
-                    c.a -= off;
-                    c.b -= off;
-                    counts[ka] += 1;
-                    pairs.push(c);
-                } else {
-                    boundary.push(c);
-                }
-            });
-        }
-        sc.group_bounds.clear();
-        sc.group_bounds.push(0);
-        for g in 0..strips {
-            let last = sc.group_bounds[g];
-            sc.group_bounds.push(last + sc.group_counts[g]);
-        }
-        sc.pairs.extend_from_slice(&sc.boundary);
-        sc.group_bounds.push(sc.pairs.len());
-
-        // Disc–wall candidates.
         sc.solver_walls.clear();
         for (k, w) in self.walls.iter().enumerate() {
             let mut velocity = w.velocity;
@@ -766,183 +707,166 @@ impl World {
                 vertical: w.side.is_vertical(),
             });
         }
-        sc.wall_contacts.clear();
-        for (k, w) in self.walls.iter().enumerate() {
-            let nrm = w.side.normal();
-            let n_axis = if w.side.is_vertical() { nrm[0] } else { nrm[1] };
-            for s in 0..n {
-                let i = sc.cells.order[s] as usize;
-                let (x, y, r) = (d.x[i], d.y[i], d.radius[i]);
-                let gap = w.side.gap(w.position, x, y, r);
-                if gap >= alert {
-                    continue;
-                }
-                let b = &sc.bodies[s];
-                let wnn = b.inv_m + sc.solver_walls[k].inv_m;
-                let chi = wl.cohesive && gap <= law.cohesion_range && law.cohesion_force > 0.0;
-                let shift = if chi { law.cohesion_force * dt } else { 0.0 };
-                let point = if w.side.is_vertical() {
-                    [w.position, y]
-                } else {
-                    [x, w.position]
-                };
-                let key = wall_key(k, i);
-                let mut c = WallContact {
-                    disc: s as u32,
-                    wall: k as u32,
-                    nx: nrm[0],
-                    ny: nrm[1],
-                    n_axis,
-                    r,
-                    rhs_n: gap.max(0.0) / dt,
-                    shift,
-                    wnn,
-                    wtt: b.inv_m + r * r * b.inv_i,
-                    wrr: b.inv_i,
-                    wtr: -r * b.inv_i,
-                    mu: wl.friction,
-                    roll: wl.rolling_friction * r,
-                    roll_normal_only: law.rolling_load == RollingLoad::NormalOnly,
-                    pn: 0.0,
-                    pt: 0.0,
-                    mr: 0.0,
-                    key,
-                    point,
-                };
-                if let Some(p) = lookup(key) {
-                    c.pn = (p.normal + shift).max(0.0);
-                    let bt = c.mu * c.pn;
-                    let load = if c.roll_normal_only {
-                        (c.pn - shift).max(0.0)
-                    } else {
-                        c.pn
-                    };
-                    c.pt = p.tangential.clamp(-bt, bt);
-                    c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
-                }
-                sc.wall_contacts.push(c);
+        // Index the stored impulses by their lower disc (pair keys are `lo << 32 | hi`, sorted;
+        // wall keys sort after every pair).
+        sc.impulse_start.clear();
+        sc.impulse_start.resize(n + 1, 0);
+        for p in &self.impulses {
+            let lo = (p.key >> 32) as usize;
+            if lo >= n {
+                break;
             }
+            sc.impulse_start[lo + 1] += 1;
         }
-        stats.pair_contacts = sc.pairs.len();
-        stats.wall_contacts = sc.wall_contacts.len();
+        for i in 0..n {
+            sc.impulse_start[i + 1] += sc.impulse_start[i];
+        }
+        // The contact update reads the walls as they start the step; the sweeps move pistons.
+        let walls_at_start = sc.solver_walls.clone();
+        sc.bodies.resize_with(n, SolverBody::default);
+        sc.strip_contacts.truncate(strips);
+        sc.strip_contacts
+            .resize_with(strips, StripContacts::default);
+        let build = ContactBuild {
+            discs: d,
+            cells: &sc.cells,
+            bodies: &sc.bodies,
+            strip_columns: &sc.strip_columns,
+            strip_bodies: &sc.strip_bodies,
+            impulses: &self.impulses,
+            impulse_start: &sc.impulse_start,
+            walls: &self.walls,
+            solver_walls: &walls_at_start,
+            law,
+            wall_law: wl,
+            dt,
+            gravity: self.solver.gravity,
+            alert,
+            reach,
+            period,
+            single: strips == 1,
+        };
 
-        // Warm start: apply the starting impulses (including the cohesive pull −χ F_C Δt).
-        for g in 0..=strips {
-            let off = if g < strips { sc.strip_bodies[g] } else { 0 };
-            for c in &sc.pairs[sc.group_bounds[g]..sc.group_bounds[g + 1]] {
-                let pn = c.pn - c.shift;
-                let jx = pn * c.nx - c.pt * c.ny;
-                let jy = pn * c.ny + c.pt * c.nx;
-                let a = &mut sc.bodies[c.a as usize + off];
-                a.vx -= jx * a.inv_m;
-                a.vy -= jy * a.inv_m;
-                a.w += (-c.ra * c.pt - c.mr) * a.inv_i;
-                let b = &mut sc.bodies[c.b as usize + off];
-                b.vx += jx * b.inv_m;
-                b.vy += jy * b.inv_m;
-                b.w += (-c.rb * c.pt + c.mr) * b.inv_i;
-            }
-        }
-        for c in &sc.wall_contacts {
-            let pn = c.pn - c.shift;
-            let jx = pn * c.nx - c.pt * c.ny;
-            let jy = pn * c.ny + c.pt * c.nx;
-            let b = &mut sc.bodies[c.disc as usize];
-            b.vx += jx * b.inv_m;
-            b.vy += jy * b.inv_m;
-            b.w += (-c.r * c.pt + c.mr) * b.inv_i;
-            let sw = &mut sc.solver_walls[c.wall as usize];
-            sw.velocity -= pn * c.n_axis * sw.inv_m;
-        }
-
-        // Sweep order.
+        // Sweep order: one generator per strip interior (index k), per boundary (strips + 1 + k)
+        // and one for the walls (strips + 1 with one strip, strips with several).
         let seed = self.solver.seed;
         let step_index = self.steps;
-        let mut rngs: Vec<ChaCha8Rng> = (0..=strips + 1)
-            .map(|g| {
-                let mut r = ChaCha8Rng::seed_from_u64(
-                    seed ^ (g as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-                );
-                r.set_stream(step_index);
-                r
-            })
-            .collect();
-        let order = self.solver.sweep_order;
-        let shuffle = |sc: &mut Scratch, rngs: &mut [ChaCha8Rng]| {
-            for g in 0..=strips {
-                let (s0, s1) = (sc.group_bounds[g], sc.group_bounds[g + 1]);
-                sc.pairs[s0..s1].shuffle(&mut rngs[g]);
-            }
-            sc.wall_contacts.shuffle(&mut rngs[strips + 1]);
+        let rng = |g: usize| {
+            let mut r = ChaCha8Rng::seed_from_u64(
+                seed ^ (g as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            r.set_stream(step_index);
+            r
         };
-        if order != SweepOrder::Spatial {
-            shuffle(sc, &mut rngs);
-        }
-        let t2 = Instant::now();
-
-        // Stage 3: nonlinear Gauss–Seidel.
+        let order = self.solver.sweep_order;
         let conv = self.solver.convergence;
-        let total_contacts = sc.pairs.len() + sc.wall_contacts.len();
-        let mut iterations = 0u32;
-        let mut converged = total_contacts == 0;
+        let max_iterations = self.solver.max_iterations;
         let c2 = conv.velocity_norm != VelocityNorm::Off;
-        while !converged && iterations < self.solver.max_iterations {
-            if order == SweepOrder::ShuffledPerIteration && iterations > 0 {
-                shuffle(sc, &mut rngs);
-            }
-            let mut norms = SweepNorms::default();
-            let (strip_pairs, serial_pairs) = sc.pairs.split_at_mut(sc.group_bounds[strips]);
-            if strips == 1 {
-                let b = &mut sc.bodies[sc.strip_bodies[0]..sc.strip_bodies[1]];
-                sweep_pairs(strip_pairs, b, dt, c2, &mut norms);
-            } else {
-                let mut jobs = Vec::with_capacity(strips);
-                let mut rest_b: &mut [SolverBody] = &mut sc.bodies[..];
-                let mut rest_c: &mut [PairContact] = strip_pairs;
-                for g in 0..strips {
-                    let nb = sc.strip_bodies[g + 1] - sc.strip_bodies[g];
-                    let nc = sc.group_bounds[g + 1] - sc.group_bounds[g];
-                    let (b, rb) = rest_b.split_at_mut(nb);
-                    let (c, rc) = rest_c.split_at_mut(nc);
-                    rest_b = rb;
-                    rest_c = rc;
-                    jobs.push((b, c));
-                }
-                let parts: Vec<SweepNorms> = jobs
-                    .into_par_iter()
-                    .map(|(b, cs)| {
-                        let mut nrm = SweepNorms::default();
-                        sweep_pairs(cs, b, dt, c2, &mut nrm);
-                        nrm
-                    })
-                    .collect();
-                for p in &parts {
-                    norms.merge(p);
-                }
-            }
-            sweep_pairs(serial_pairs, &mut sc.bodies, dt, c2, &mut norms);
-            for c in sc.wall_contacts.iter_mut() {
-                contact_disc_wall(c, &mut sc.bodies, &mut sc.solver_walls, dt, &mut norms);
-            }
-            iterations += 1;
+        let judge = |iterations: u32, norms: &SweepNorms| {
             let cnt = norms.count.max(1) as f64;
-            stats.impulse_change = if norms.sum_p > 0.0 {
+            let impulse_change = if norms.sum_p > 0.0 {
                 norms.sum_dp / norms.sum_p
             } else {
                 0.0
             };
-            stats.mean_overlap = norms.sum_overlap / cnt / rmean;
+            let mean_overlap = norms.sum_overlap / cnt / rmean;
             let vf2 = conv.velocity_floor * conv.velocity_floor;
-            stats.quad_norm = (norms.sum_du2 / (norms.sum_u2 + cnt * vf2)).sqrt();
-            stats.max_norm = (norms.max_du2 / (norms.sum_u2 / cnt + vf2)).sqrt();
-            let c1 = stats.impulse_change < conv.impulse_tolerance
-                && stats.mean_overlap < conv.overlap_tolerance;
+            let quad_norm = (norms.sum_du2 / (norms.sum_u2 + cnt * vf2)).sqrt();
+            let max_norm = (norms.max_du2 / (norms.sum_u2 / cnt + vf2)).sqrt();
+            let c1 =
+                impulse_change < conv.impulse_tolerance && mean_overlap < conv.overlap_tolerance;
             let c2 = match conv.velocity_norm {
                 VelocityNorm::Off => true,
-                VelocityNorm::Quad => stats.quad_norm < conv.velocity_tolerance,
-                VelocityNorm::Maxm => stats.max_norm < conv.velocity_tolerance,
+                VelocityNorm::Quad => quad_norm < conv.velocity_tolerance,
+                VelocityNorm::Maxm => max_norm < conv.velocity_tolerance,
             };
-            converged = iterations >= conv.min_iterations && c1 && c2;
+            let converged = iterations >= conv.min_iterations && c1 && c2;
+            (impulse_change, mean_overlap, quad_norm, max_norm, converged)
+        };
+        let mut iterations = 0u32;
+        let mut last = SweepNorms::default();
+        let t2;
+        if strips == 1 {
+            // One strip: the plain serial step, every wall contact after the discs.
+            build.init_bodies(0, n);
+            let lists = &mut sc.strip_contacts[0];
+            build.strip(0, lists);
+            warm_pairs(&lists.interior, &sc.bodies);
+            warm_walls(&lists.walls, &sc.bodies, Some(&mut sc.solver_walls));
+            t2 = Instant::now();
+
+            // Stage 3: nonlinear Gauss–Seidel.
+            let (mut pair_rng, mut wall_rng) = (rng(0), rng(2));
+            let StripContacts {
+                interior, walls, ..
+            } = lists;
+            let mut converged = interior.is_empty() && walls.is_empty();
+            while !converged && iterations < max_iterations {
+                let shuffle = match order {
+                    SweepOrder::Spatial => false,
+                    SweepOrder::ShuffledPerStep => iterations == 0,
+                    SweepOrder::ShuffledPerIteration => true,
+                };
+                if shuffle {
+                    interior.shuffle(&mut pair_rng);
+                    walls.shuffle(&mut wall_rng);
+                }
+                let mut norms = SweepNorms::default();
+                sweep_pairs(interior, &sc.bodies, dt, c2, &mut norms);
+                for c in walls.iter_mut() {
+                    contact_disc_wall(c, &sc.bodies, &mut sc.solver_walls, dt, &mut norms);
+                }
+                iterations += 1;
+                converged = judge(iterations, &norms).4;
+                last = norms;
+            }
+        } else {
+            // Several strips: a team of threads does the bodies, the contacts, the warm start
+            // and the sweeps (see `team`).
+            let mut rngs: Vec<ChaCha8Rng> = (0..strips)
+                .map(rng)
+                .chain((0..strips).map(|k| rng(strips + 1 + k)))
+                .chain(std::iter::once(rng(strips)))
+                .collect();
+            let done = |it: u32, norms: &SweepNorms| judge(it, norms).4 || it >= max_iterations;
+            let report = team::run_step(
+                TeamStep {
+                    build: &build,
+                    strips: &mut sc.strip_contacts,
+                    pistons: &mut sc.pistons,
+                    solver_walls: &mut sc.solver_walls,
+                    rngs: &mut rngs,
+                    periodic: period.is_some(),
+                    velocity_norms: c2,
+                    shuffle_first: order != SweepOrder::Spatial,
+                    shuffle_every_iteration: order == SweepOrder::ShuffledPerIteration,
+                    threads: rayon::current_num_threads(),
+                },
+                &done,
+            );
+            iterations = report.iterations;
+            last = report.norms;
+            t2 = t1 + std::time::Duration::from_secs_f64(report.contact_update_s);
+        }
+        if strips == 1 {
+            // (left over from a split step)
+            sc.pistons.clear();
+        }
+        let (mut pair_count, mut wall_count) = (0, sc.pistons.len());
+        for s in &sc.strip_contacts {
+            pair_count += s.interior.len() + s.boundary.len();
+            wall_count += s.walls.len();
+        }
+        stats.pair_contacts = pair_count;
+        stats.wall_contacts = wall_count;
+        let total_contacts = pair_count + wall_count;
+        let converged = total_contacts == 0 || (iterations > 0 && judge(iterations, &last).4);
+        if iterations > 0 {
+            let (ic, mo, qn, mn, _) = judge(iterations, &last);
+            stats.impulse_change = ic;
+            stats.mean_overlap = mo;
+            stats.quad_norm = qn;
+            stats.max_norm = mn;
         }
         stats.iterations = iterations;
         stats.converged = converged;
@@ -950,9 +874,11 @@ impl World {
         let t3 = Instant::now();
 
         // Stage 4: integrate and book-keep.
-        let mut stored = Vec::with_capacity(sc.pairs.len() + sc.wall_contacts.len());
-        {
-            for c in &sc.pairs {
+        // The last step's impulses are read: reuse their buffer.
+        let mut stored = std::mem::take(&mut self.impulses);
+        stored.clear();
+        for s in &sc.strip_contacts {
+            for c in s.interior.iter().chain(&s.boundary) {
                 let pn = c.pn - c.shift;
                 if pn != 0.0 || c.pt != 0.0 || c.mr != 0.0 {
                     stored.push(StoredImpulse {
@@ -968,7 +894,12 @@ impl World {
         self.wall_forces
             .resize(self.walls.len(), WallForces::default());
         self.wall_contact_forces.clear();
-        for c in &sc.wall_contacts {
+        let wall_lists = sc
+            .strip_contacts
+            .iter()
+            .map(|s| &s.walls)
+            .chain(std::iter::once(&sc.pistons));
+        for c in wall_lists.flatten() {
             let pn = c.pn - c.shift;
             if pn == 0.0 && c.pt == 0.0 && c.mr == 0.0 {
                 continue;
@@ -1001,25 +932,58 @@ impl World {
             wf.normal_force = -(wf.force[0] * nrm[0] + wf.force[1] * nrm[1]);
             wf.tangential_force = -wf.force[0] * nrm[1] + wf.force[1] * nrm[0];
         }
-        stored.sort_unstable_by_key(|p| p.key);
+        sort_by_key_buckets(&mut stored, &mut sc.sort_buffer, &mut sc.impulse_start, n);
         self.impulses = stored;
 
         let dd = &mut self.discs;
-        for s in 0..n {
-            let i = sc.cells.order[s] as usize;
-            let b = &sc.bodies[s];
-            dd.vx[i] = b.vx;
-            dd.vy[i] = b.vy;
-            dd.omega[i] = b.w;
-            dd.x[i] += dt * b.vx;
-            dd.y[i] += dt * b.vy;
-            dd.angle[i] += dt * b.w;
+        let rank = &sc.cells.rank;
+        let bodies = &sc.bodies;
+        let integrate = |i: usize,
+                         (x, y, vx, vy, angle, omega): (
+            &mut f64,
+            &mut f64,
+            &mut f64,
+            &mut f64,
+            &mut f64,
+            &mut f64,
+        )| {
+            let (bvx, bvy, bw) = bodies[rank[i] as usize].velocity();
+            *vx = bvx;
+            *vy = bvy;
+            *omega = bw;
+            *x += dt * bvx;
+            *y += dt * bvy;
+            *angle += dt * bw;
             if let Some(p) = period {
-                let u = dd.x[i] - p.x_min;
+                let u = *x - p.x_min;
                 if !(0.0..p.length).contains(&u) {
-                    dd.x[i] = p.x_min + u.rem_euclid(p.length);
+                    *x = p.x_min + u.rem_euclid(p.length);
                 }
             }
+        };
+        if strips == 1 {
+            let arrays =
+                dd.x.iter_mut()
+                    .zip(dd.y.iter_mut())
+                    .zip(dd.vx.iter_mut())
+                    .zip(dd.vy.iter_mut())
+                    .zip(dd.angle.iter_mut())
+                    .zip(dd.omega.iter_mut());
+            for (i, (((((x, y), vx), vy), angle), omega)) in arrays.enumerate() {
+                integrate(i, (x, y, vx, vy, angle, omega));
+            }
+        } else {
+            (
+                dd.x.par_iter_mut(),
+                dd.y.par_iter_mut(),
+                dd.vx.par_iter_mut(),
+                dd.vy.par_iter_mut(),
+                dd.angle.par_iter_mut(),
+                dd.omega.par_iter_mut(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .for_each(|(i, arrays)| integrate(i, arrays));
         }
         for (k, w) in self.walls.iter_mut().enumerate() {
             match w.kind {

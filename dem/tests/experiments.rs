@@ -37,7 +37,7 @@ fn parallel_world() -> World {
 /// physics or the solver order changes on purpose; update it then (the test prints the new one).
 /// Recorded on x86-64 Linux; the arithmetic is IEEE-754 only (no fused multiply-add, no
 /// platform maths in the step), so it should hold on any target with the same Rust floats.
-const GOLDEN: &str = "044f166eed1d323221b1558026c13fb21e85bd44ecd1d67bc4a0e821f349faaa";
+const GOLDEN: &str = "08abf11b9c9cee9c4036d9bbec456021ed0aea0e1c89f70cfb577701e9e5e087";
 
 #[test]
 fn determinism_same_seed_same_bits_on_any_thread_count() {
@@ -63,6 +63,21 @@ fn determinism_same_seed_same_bits_on_any_thread_count() {
     w.solver.seed = 99;
     run_steps(&mut w, 300);
     assert_ne!(w.state_hash(), hashes[0]);
+}
+
+/// The golden hash of the same world on one strip (the plain serial sweep the twin uses). It
+/// was recorded before the parallel sweep became a team of threads and must not move with it.
+const GOLDEN_SERIAL: &str = "a6a07bb1b18300ccb13912b81e4e108eac11ebb27d5e694a8f40fc516c9b1cca";
+
+#[test]
+fn determinism_one_strip_is_the_serial_sweep() {
+    let c = deposit(240, 24.0, 2.5, 5);
+    let p = CompactionParams::default();
+    assert_eq!(p.solver.strips, 1);
+    let mut w = compaction_world(&c, 2.0, &p).unwrap();
+    run_steps(&mut w, 300);
+    println!("serial golden hash: {}", w.state_hash());
+    assert_eq!(w.state_hash(), GOLDEN_SERIAL, "serial golden hash changed");
 }
 
 #[test]

@@ -484,6 +484,10 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
                     r.bytes_per_disc,
                     &r.state_hash[..16]
                 );
+                let [ns, cu, so, it] = r.stage_times_s;
+                println!(
+                    "            stages: neighbour search {ns:.2} s, contact update {cu:.2} s, solve {so:.2} s, integrate {it:.2} s"
+                );
                 if let Some(cpu) = cpu {
                     // CPU time is robust against other load on a shared machine; wall time is not.
                     println!(

@@ -1,0 +1,429 @@
+//! The parallel part of a step on a split domain: a team of threads that stays together from
+//! the solver bodies through the contact update, the warm start and every Gauss–Seidel sweep,
+//! with spin barriers between phases.
+//!
+//! Why a team and not rayon fork–joins: a step of the benchmark problem does ~90 sweeps of
+//! ~0.1 ms each on two threads, and on a virtual machine a sleeping worker takes tens to
+//! hundreds of microseconds to wake, so a fork–join per sweep (let alone per phase) costs as
+//! much as the parallelism gains. The team's threads spin at the barriers instead (and yield if
+//! a partner is descheduled, so an oversubscribed machine still makes progress). Each thread
+//! owns a block of whole strips (strip `k` of `S` belongs to thread `k × threads / S`): it fills
+//! their bodies, builds their contacts and then sweeps them, so no list changes hands; the
+//! pistons belong to thread 0.
+//!
+//! Determinism: the domain is cut into `strips` vertical bands (contiguous solver bodies), and
+//! every sweep runs the same phases in the same order:
+//!
+//! 1. inside each strip: its disc–disc contacts, then its contacts with fixed and kinematic walls;
+//! 2. the contacts across boundaries `k | k+1` for even `k`, 3. for odd `k`, 4. the periodic wrap
+//!    boundary when the number of strips is odd (it touches strips `S−1` and `0`, which phase 2
+//!    also touches);
+//! 5. the contacts with pistons (they share the piston's velocity), on one thread.
+//!
+//! The warm start applies the stored impulses in the same phases. Within a phase the jobs touch
+//! disjoint bodies, so which thread runs which job cannot change a bit of the result; the
+//! convergence norms are summed per job and merged in job order (interiors, boundaries,
+//! pistons). The result therefore depends on `strips` but never on the number of threads.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use crossbeam_utils::Backoff;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+
+use crate::candidates::ContactBuild;
+use crate::contact::{
+    PairContact, SolverBody, SolverWall, SweepNorms, WallContact, contact_disc_wall, sweep_pairs,
+};
+
+/// A reusable barrier whose waiters spin, then yield.
+pub(crate) struct SpinBarrier {
+    parties: usize,
+    arrived: AtomicUsize,
+    generation: AtomicUsize,
+    /// Set when a party panicked: the others must not wait for it forever.
+    poisoned: AtomicBool,
+}
+
+impl SpinBarrier {
+    pub fn new(parties: usize) -> Self {
+        Self {
+            parties,
+            arrived: AtomicUsize::new(0),
+            generation: AtomicUsize::new(0),
+            poisoned: AtomicBool::new(false),
+        }
+    }
+
+    /// Wait until all parties have arrived. Everything a party wrote before arriving is visible
+    /// to every party after it returns.
+    pub fn wait(&self) {
+        if self.parties <= 1 {
+            return;
+        }
+        let generation = self.generation.load(Ordering::Acquire);
+        if self.arrived.fetch_add(1, Ordering::AcqRel) + 1 == self.parties {
+            // Last to arrive: reset for the next use, then release the others.
+            self.arrived.store(0, Ordering::Relaxed);
+            self.generation.fetch_add(1, Ordering::Release);
+            return;
+        }
+        let backoff = Backoff::new();
+        while self.generation.load(Ordering::Acquire) == generation {
+            if self.poisoned.load(Ordering::Relaxed) {
+                panic!("another thread of the DEM team panicked");
+            }
+            if backoff.is_completed() {
+                std::thread::yield_now();
+            } else {
+                backoff.snooze();
+            }
+        }
+    }
+}
+
+/// Poisons the barrier if its thread unwinds.
+struct PoisonOnPanic<'a>(&'a SpinBarrier);
+
+impl Drop for PoisonOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.poisoned.store(true, Ordering::Relaxed);
+        }
+    }
+}
+
+/// The contacts of one strip, as the contact update leaves them.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct StripContacts {
+    /// Disc–disc contacts with both discs in the strip.
+    pub interior: Vec<PairContact>,
+    /// Disc–disc contacts with the next strip (`k+1`, or strip 0 across the periodic wrap).
+    pub boundary: Vec<PairContact>,
+    /// Contacts of the strip's discs with walls that have no mass (fixed, kinematic). With a
+    /// single strip, every wall contact (pistons too).
+    pub walls: Vec<WallContact>,
+}
+
+/// What the convergence test needs from one sweep.
+pub(crate) type Norms = SweepNorms;
+
+/// The phase of each kind of job.
+const INTERIOR: usize = 0;
+const WRAP: usize = 3;
+const PISTONS: usize = 4;
+
+/// The inputs of one parallel step.
+pub(crate) struct TeamStep<'a> {
+    pub build: &'a ContactBuild<'a>,
+    pub strips: &'a mut [StripContacts],
+    pub pistons: &'a mut Vec<WallContact>,
+    pub solver_walls: &'a mut [SolverWall],
+    /// One generator per strip interior, per boundary and one for the pistons:
+    /// `2 × strips + 1` in all.
+    pub rngs: &'a mut [ChaCha8Rng],
+    pub periodic: bool,
+    pub velocity_norms: bool,
+    pub shuffle_first: bool,
+    pub shuffle_every_iteration: bool,
+    pub threads: usize,
+}
+
+/// What the team did.
+pub(crate) struct TeamReport {
+    /// Gauss–Seidel sweeps.
+    pub iterations: u32,
+    /// Norms of the last sweep (default when no sweep ran).
+    pub norms: Norms,
+    /// Time the contact update took (bodies, candidates, warm start), s.
+    pub contact_update_s: f64,
+}
+
+/// One strip as its owner thread holds it.
+struct Owned<'a> {
+    k: usize,
+    lists: &'a mut StripContacts,
+    interior_rng: &'a mut ChaCha8Rng,
+    boundary_rng: &'a mut ChaCha8Rng,
+}
+
+/// Thread 0's extra: the pistons.
+struct PistonJob<'a> {
+    contacts: &'a mut Vec<WallContact>,
+    walls: &'a mut [SolverWall],
+    rng: &'a mut ChaCha8Rng,
+}
+
+/// Fill the bodies, build the contacts, warm-start them and run Gauss–Seidel sweeps until
+/// `done(iteration, norms)` says stop (called after every sweep with the 1-based sweep count
+/// and the merged norms; every thread evaluates it, so it must be a pure function of them).
+/// With no contacts at all, no sweep runs.
+pub(crate) fn run_step(t: TeamStep<'_>, done: &(dyn Fn(u32, &Norms) -> bool + Sync)) -> TeamReport {
+    let start = std::time::Instant::now();
+    let s = t.strips.len();
+    let threads = t.threads.clamp(1, s.max(1));
+    let has_pistons = t.build.solver_walls.iter().any(|w| w.inv_m > 0.0);
+    let (interior_rngs, rest) = t.rngs.split_at_mut(s);
+    let (boundary_rngs, piston_rng) = rest.split_at_mut(s);
+    let mut mine: Vec<Vec<Owned<'_>>> = (0..threads).map(|_| Vec::new()).collect();
+    for ((k, lists), (interior_rng, boundary_rng)) in t
+        .strips
+        .iter_mut()
+        .enumerate()
+        .zip(interior_rngs.iter_mut().zip(boundary_rngs.iter_mut()))
+    {
+        mine[k * threads / s].push(Owned {
+            k,
+            lists,
+            interior_rng,
+            boundary_rng,
+        });
+    }
+    let mut pistons = Some(PistonJob {
+        contacts: t.pistons,
+        walls: t.solver_walls,
+        rng: &mut piston_rng[0],
+    });
+    // Job ids (the merge order of the norms): interior k → k, boundary k → s + k, pistons 2s.
+    let jobs = 2 * s + 1;
+    // Two sets of slots, by sweep parity: a fast thread writes sweep n+1 while a slow one is
+    // still reading sweep n.
+    let slots: Vec<Mutex<Norms>> = (0..2 * jobs)
+        .map(|_| Mutex::new(Norms::default()))
+        .collect();
+    let counts: Vec<AtomicUsize> = (0..threads).map(|_| AtomicUsize::new(0)).collect();
+    let barrier = SpinBarrier::new(threads);
+    let ctx = Ctx {
+        build: t.build,
+        walls: t.build.solver_walls,
+        strips: s,
+        odd_wrap: t.periodic && s % 2 == 1 && s > 1,
+        has_pistons,
+        velocity_norms: t.velocity_norms,
+        shuffle_first: t.shuffle_first,
+        shuffle_every_iteration: t.shuffle_every_iteration,
+        slots: &slots,
+        counts: &counts,
+        jobs,
+        barrier: &barrier,
+        done,
+        start,
+    };
+    let mut mine = mine.into_iter();
+    let first = mine.next().unwrap_or_default();
+    if threads == 1 {
+        return ctx.run(0, first, pistons.take());
+    }
+    std::thread::scope(|scope| {
+        for (t, strips) in mine.enumerate() {
+            let ctx = &ctx;
+            scope.spawn(move || ctx.run(t + 1, strips, None));
+        }
+        ctx.run(0, first, pistons.take())
+    })
+}
+
+struct Ctx<'a> {
+    build: &'a ContactBuild<'a>,
+    /// The walls' solver state after the warm start's setup; massless walls never change.
+    walls: &'a [SolverWall],
+    strips: usize,
+    odd_wrap: bool,
+    has_pistons: bool,
+    velocity_norms: bool,
+    shuffle_first: bool,
+    shuffle_every_iteration: bool,
+    slots: &'a [Mutex<Norms>],
+    /// Contacts built per thread (to tell "no contacts at all").
+    counts: &'a [AtomicUsize],
+    jobs: usize,
+    barrier: &'a SpinBarrier,
+    done: &'a (dyn Fn(u32, &Norms) -> bool + Sync),
+    start: std::time::Instant,
+}
+
+impl Ctx<'_> {
+    /// The phase of boundary `k`.
+    fn boundary_phase(&self, k: usize) -> usize {
+        if self.odd_wrap && k == self.strips - 1 {
+            WRAP
+        } else {
+            1 + k % 2
+        }
+    }
+
+    /// Phases that run (the same on every thread).
+    fn phases(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..=PISTONS)
+            .filter(|&p| (p != WRAP || self.odd_wrap) && (p != PISTONS || self.has_pistons))
+    }
+
+    /// One thread's share of the step; every thread returns the same sweep count and norms.
+    fn run(
+        &self,
+        thread: usize,
+        mut strips: Vec<Owned<'_>>,
+        mut pistons: Option<PistonJob<'_>>,
+    ) -> TeamReport {
+        let _poison = PoisonOnPanic(self.barrier);
+        let b = self.build;
+        // Bodies first: a strip's boundary contacts read the next strip's bodies.
+        for o in &strips {
+            b.init_bodies(b.strip_bodies[o.k], b.strip_bodies[o.k + 1]);
+        }
+        self.barrier.wait();
+        let mut built = 0;
+        for o in strips.iter_mut() {
+            b.strip(o.k, o.lists);
+            built += o.lists.interior.len() + o.lists.boundary.len() + o.lists.walls.len();
+        }
+        if let Some(p) = pistons.as_mut() {
+            b.pistons(p.contacts);
+            built += p.contacts.len();
+        }
+        self.counts[thread].store(built, Ordering::Relaxed);
+        self.barrier.wait();
+        let total: usize = self.counts.iter().map(|c| c.load(Ordering::Relaxed)).sum();
+
+        // Warm start, phase by phase.
+        for phase in self.phases() {
+            for o in strips.iter() {
+                if phase == INTERIOR {
+                    warm_pairs(&o.lists.interior, b.bodies);
+                    warm_walls(&o.lists.walls, b.bodies, None);
+                } else if phase == self.boundary_phase(o.k) {
+                    warm_pairs(&o.lists.boundary, b.bodies);
+                }
+            }
+            if phase == PISTONS
+                && let Some(p) = pistons.as_mut()
+            {
+                warm_walls(p.contacts, b.bodies, Some(p.walls));
+            }
+            self.barrier.wait();
+        }
+        let contact_update_s = self.start.elapsed().as_secs_f64();
+        if total == 0 {
+            return TeamReport {
+                iterations: 0,
+                norms: Norms::default(),
+                contact_update_s,
+            };
+        }
+
+        let mut iteration = 0u32;
+        loop {
+            let shuffle = if iteration == 0 {
+                self.shuffle_first
+            } else {
+                self.shuffle_every_iteration
+            };
+            let parity = (iteration % 2) as usize * self.jobs;
+            for phase in self.phases() {
+                for o in strips.iter_mut() {
+                    if phase == INTERIOR {
+                        let norms = self.sweep_interior(o, shuffle);
+                        *lock(&self.slots[parity + o.k]) = norms;
+                    } else if phase == self.boundary_phase(o.k) {
+                        let mut norms = Norms::default();
+                        if shuffle {
+                            o.lists.boundary.shuffle(o.boundary_rng);
+                        }
+                        sweep_pairs(
+                            &mut o.lists.boundary,
+                            b.bodies,
+                            b.dt,
+                            self.velocity_norms,
+                            &mut norms,
+                        );
+                        *lock(&self.slots[parity + self.strips + o.k]) = norms;
+                    }
+                }
+                if phase == PISTONS
+                    && let Some(p) = pistons.as_mut()
+                {
+                    let mut norms = Norms::default();
+                    if shuffle {
+                        p.contacts.shuffle(p.rng);
+                    }
+                    for c in p.contacts.iter_mut() {
+                        contact_disc_wall(c, b.bodies, p.walls, b.dt, &mut norms);
+                    }
+                    *lock(&self.slots[parity + 2 * self.strips]) = norms;
+                }
+                self.barrier.wait();
+            }
+            iteration += 1;
+            let mut merged = Norms::default();
+            for slot in &self.slots[parity..parity + self.jobs] {
+                merged.merge(&lock(slot));
+            }
+            if (self.done)(iteration, &merged) {
+                return TeamReport {
+                    iterations: iteration,
+                    norms: merged,
+                    contact_update_s,
+                };
+            }
+        }
+    }
+
+    fn sweep_interior(&self, o: &mut Owned<'_>, shuffle: bool) -> Norms {
+        let b = self.build;
+        let mut norms = Norms::default();
+        let lists = &mut *o.lists;
+        if shuffle {
+            lists.interior.shuffle(o.interior_rng);
+            lists.walls.shuffle(o.interior_rng);
+        }
+        sweep_pairs(
+            &mut lists.interior,
+            b.bodies,
+            b.dt,
+            self.velocity_norms,
+            &mut norms,
+        );
+        // These walls have no mass, so their solver state never changes: a private copy.
+        let mut fixed = self.walls.to_vec();
+        for c in lists.walls.iter_mut() {
+            contact_disc_wall(c, b.bodies, &mut fixed, b.dt, &mut norms);
+        }
+        norms
+    }
+}
+
+/// Apply the starting impulses of disc–disc contacts (cohesive pull included).
+pub(crate) fn warm_pairs(list: &[PairContact], bodies: &[SolverBody]) {
+    for c in list {
+        let pn = c.pn - c.shift;
+        let jx = pn * c.nx - c.pt * c.ny;
+        let jy = pn * c.ny + c.pt * c.nx;
+        bodies[c.a as usize].apply(-jx, -jy, -c.ra * c.pt - c.mr);
+        bodies[c.b as usize].apply(jx, jy, -c.rb * c.pt + c.mr);
+    }
+}
+
+/// Apply the starting impulses of disc–wall contacts; a piston's velocity takes its share when
+/// the walls are given (massless walls are left alone).
+pub(crate) fn warm_walls(
+    list: &[WallContact],
+    bodies: &[SolverBody],
+    mut walls: Option<&mut [SolverWall]>,
+) {
+    for c in list {
+        let pn = c.pn - c.shift;
+        let jx = pn * c.nx - c.pt * c.ny;
+        let jy = pn * c.ny + c.pt * c.nx;
+        bodies[c.disc as usize].apply(jx, jy, -c.r * c.pt + c.mr);
+        if let Some(walls) = walls.as_deref_mut() {
+            let sw = &mut walls[c.wall as usize];
+            sw.velocity -= pn * c.n_axis * sw.inv_m;
+        }
+    }
+}
+
+fn lock(m: &Mutex<Norms>) -> std::sync::MutexGuard<'_, Norms> {
+    // A panic inside a sweep would poison the slot; the norms are plain numbers, keep going.
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
