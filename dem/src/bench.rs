@@ -63,6 +63,9 @@ pub struct BenchReport {
     pub bytes_per_disc: f64,
     /// Wall time per stage over the run (s): neighbour search, contact update, solve, integrate.
     pub stage_times_s: [f64; 4],
+    /// Steps that ran on the team of threads (the rest alone: calibration, or the team did
+    /// not pay off on a loaded machine).
+    pub team_steps: u64,
 }
 
 /// Run the benchmark on `threads` threads (a fresh rayon pool).
@@ -98,6 +101,7 @@ pub fn run(problem: &BenchProblem, threads: usize) -> Result<BenchReport> {
                 t.time_solve_s,
                 t.time_integrate_s,
             ],
+            team_steps: t.team_steps,
         })
     })
 }

@@ -427,3 +427,127 @@ fn lock(m: &Mutex<Norms>) -> std::sync::MutexGuard<'_, Norms> {
     // A panic inside a sweep would poison the slot; the norms are plain numbers, keep going.
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
+
+/// How many threads the next split step uses: all that are allowed while the team pays off,
+/// one while it does not.
+///
+/// A team synchronises ~5 times per sweep, so it only pays when every thread has a core: with
+/// another process on one of two cores, two threads ran the benchmark at a third of one
+/// thread's speed. The result does not depend on the thread count, so the policy may change it
+/// at any step: it times the step per contact update with the team and alone (one calibration
+/// step first, and one every [`REFRESH_STEPS`] to follow the load), and when the team is not at
+/// least [`MIN_SPEEDUP`] × faster it steps alone for a while (16 steps, doubling on each
+/// consecutive failure up to 1024) before it tries again.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct TeamPolicy {
+    /// Always the team (tests, and callers who know their cores are free).
+    pub always: bool,
+    /// Seconds per contact update, moving averages: alone, and with the team.
+    alone_s: Option<f64>,
+    team_s: Option<f64>,
+    /// Team steps since the team was last (re)tried.
+    team_steps: u32,
+    /// Steps left alone before the team is tried again.
+    alone_left: u32,
+    /// Consecutive failed tries.
+    failures: u32,
+    /// Team steps since the last calibration step alone.
+    since_refresh: u32,
+}
+
+const MIN_SPEEDUP: f64 = 1.25;
+const REFRESH_STEPS: u32 = 256;
+/// Weight of the newest step in the moving averages.
+const EMA: f64 = 0.2;
+
+impl TeamPolicy {
+    /// Threads for the next step, given how many are allowed.
+    pub fn threads(&mut self, allowed: usize) -> usize {
+        if self.always {
+            return allowed.max(1);
+        }
+        if allowed <= 1
+            || self.alone_s.is_none()
+            || self.alone_left > 0
+            || self.since_refresh >= REFRESH_STEPS
+        {
+            1
+        } else {
+            allowed
+        }
+    }
+
+    /// Record a step's time per contact update with `threads` threads.
+    pub fn record(&mut self, threads: usize, seconds_per_update: f64) {
+        if !seconds_per_update.is_finite() || seconds_per_update <= 0.0 {
+            return;
+        }
+        let ema = |old: Option<f64>| {
+            Some(old.map_or(seconds_per_update, |o| o + EMA * (seconds_per_update - o)))
+        };
+        if threads <= 1 {
+            self.alone_s = ema(self.alone_s);
+            self.alone_left = self.alone_left.saturating_sub(1);
+            if self.since_refresh >= REFRESH_STEPS {
+                self.since_refresh = 0;
+            }
+            return;
+        }
+        self.team_s = ema(self.team_s);
+        self.team_steps += 1;
+        self.since_refresh += 1;
+        if let (Some(alone), Some(team)) = (self.alone_s, self.team_s)
+            && self.team_steps >= 4
+        {
+            if team * MIN_SPEEDUP > alone {
+                self.failures = (self.failures + 1).min(6);
+                self.alone_left = 16 << self.failures.saturating_sub(1);
+                self.team_s = None;
+                self.team_steps = 0;
+            } else {
+                self.failures = 0;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Drive the policy for `steps` steps where one thread costs `alone` and the team `team`
+    /// seconds per update; returns the thread counts it chose.
+    fn drive(p: &mut TeamPolicy, steps: usize, alone: f64, team: f64) -> Vec<usize> {
+        (0..steps)
+            .map(|_| {
+                let t = p.threads(2);
+                p.record(t, if t == 1 { alone } else { team });
+                t
+            })
+            .collect()
+    }
+
+    #[test]
+    fn policy_keeps_a_team_that_pays_and_drops_one_that_does_not() {
+        let mut p = TeamPolicy::default();
+        // Calibration step alone, then the team (2× faster) for good, but for one refresh step
+        // alone every 256 team steps.
+        let t = drive(&mut p, 600, 1e-8, 0.5e-8);
+        assert_eq!(t[0], 1);
+        assert!(t[1..257].iter().all(|&n| n == 2));
+        assert_eq!(t[257], 1);
+        assert_eq!(t.iter().filter(|&&n| n == 1).count(), 3);
+        // A loaded machine: the team is slower than one thread. After four team steps it steps
+        // alone for 16, then 32, 64 … steps between tries.
+        let t = drive(&mut p, 400, 1e-8, 3e-8);
+        let team = t.iter().filter(|&&n| n == 2).count();
+        assert!(team <= 4 * 5, "{team} team steps out of 400");
+        // The load goes away: within a few hundred steps the team is back.
+        let t = drive(&mut p, 1200, 1e-8, 0.5e-8);
+        assert!(t[1000..].iter().filter(|&&n| n == 2).count() > 190);
+        // One thread allowed: always alone.
+        let mut q = TeamPolicy::default();
+        assert!(drive(&mut q, 10, 1e-8, 0.5e-8).contains(&1));
+        assert_eq!(q.threads(1), 1);
+    }
+}

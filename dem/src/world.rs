@@ -19,7 +19,7 @@ use crate::contact::{
 use crate::error::{DemError, Result, finite, positive};
 use crate::measure::StaticCriteria;
 use crate::params::{ContactLaw, SolverParams, SweepOrder, VelocityNorm, WallLaw};
-use crate::team::{self, StripContacts, TeamStep, warm_pairs, warm_walls};
+use crate::team::{self, StripContacts, TeamPolicy, TeamStep, warm_pairs, warm_walls};
 use crate::wall::{Side, Wall, WallContactForce, WallForces, WallKind};
 
 /// Sort impulses by key in O(m): a counting sort by the key's high half (the lower disc of a
@@ -241,6 +241,10 @@ pub struct StepStats {
     pub time_solve_s: f64,
     /// Wall time of the integration and bookkeeping (s).
     pub time_integrate_s: f64,
+    /// Threads the step ran on (a split domain uses a team while it pays off; the result does
+    /// not depend on it).
+    #[serde(default)]
+    pub threads: usize,
 }
 
 /// Counters summed over all steps since the world was built or loaded.
@@ -260,6 +264,9 @@ pub struct StepTotals {
     pub time_solve_s: f64,
     /// Integration time (s).
     pub time_integrate_s: f64,
+    /// Steps that ran on more than one thread.
+    #[serde(default)]
+    pub team_steps: u64,
 }
 
 /// Outcome of [`World::run_until_static`].
@@ -295,6 +302,8 @@ struct Scratch {
     impulse_start: Vec<u32>,
     last_dt: f64,
     solver_walls: Vec<SolverWall>,
+    /// When the split step uses a team of threads.
+    policy: TeamPolicy,
 }
 
 /// A 2D contact-dynamics world.
@@ -617,6 +626,14 @@ impl World {
         })
     }
 
+    /// Whether a split domain (`solver.strips` > 1) always steps on a team of all the threads
+    /// the caller allows (rayon's current pool), instead of the default adaptive choice that
+    /// steps alone while the team does not pay off (a loaded machine). Not saved with the
+    /// world; the result is the same either way.
+    pub fn set_always_team(&mut self, always: bool) {
+        self.scratch.policy.always = always;
+    }
+
     /// Advance by one time step.
     pub fn step(&mut self) -> Result<StepStats> {
         self.validate_parameters()?;
@@ -785,6 +802,7 @@ impl World {
         };
         let mut iterations = 0u32;
         let mut last = SweepNorms::default();
+        let mut team_threads = 1;
         let t2;
         if strips == 1 {
             // One strip: the plain serial step, every wall contact after the discs.
@@ -829,6 +847,7 @@ impl World {
                 .chain(std::iter::once(rng(strips)))
                 .collect();
             let done = |it: u32, norms: &SweepNorms| judge(it, norms).4 || it >= max_iterations;
+            team_threads = sc.policy.threads(rayon::current_num_threads()).min(strips);
             let report = team::run_step(
                 TeamStep {
                     build: &build,
@@ -840,7 +859,7 @@ impl World {
                     velocity_norms: c2,
                     shuffle_first: order != SweepOrder::Spatial,
                     shuffle_every_iteration: order == SweepOrder::ShuffledPerIteration,
-                    threads: rayon::current_num_threads(),
+                    threads: team_threads,
                 },
                 &done,
             );
@@ -1002,6 +1021,13 @@ impl World {
         stats.time_contacts_s = (t2 - t1).as_secs_f64();
         stats.time_solve_s = (t3 - t2).as_secs_f64();
         stats.time_integrate_s = (t4 - t3).as_secs_f64();
+        stats.threads = team_threads;
+        if strips > 1 && stats.contact_updates > 0 {
+            sc.policy.record(
+                team_threads,
+                (t4 - t1).as_secs_f64() / stats.contact_updates as f64,
+            );
+        }
         if !dd.x.iter().chain(dd.y.iter()).all(|v| v.is_finite()) {
             return Err(DemError::InvalidConfiguration(format!(
                 "the state became non-finite at step {}: check the time step and loads",
@@ -1017,6 +1043,7 @@ impl World {
         t.time_contacts_s += stats.time_contacts_s;
         t.time_solve_s += stats.time_solve_s;
         t.time_integrate_s += stats.time_integrate_s;
+        t.team_steps += u64::from(stats.threads > 1);
         Ok(stats)
     }
 

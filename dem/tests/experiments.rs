@@ -49,8 +49,13 @@ fn determinism_same_seed_same_bits_on_any_thread_count() {
             .unwrap();
         let h = pool.install(|| {
             let mut w = parallel_world();
+            // Every step on the team (the adaptive default may step alone on a busy machine).
+            w.set_always_team(true);
             run_steps(&mut w, 300);
             assert!(w.last_stats().pair_contacts > 100);
+            assert_eq!(w.last_stats().threads, threads.min(4));
+            let team = if threads > 1 { 300 } else { 0 };
+            assert_eq!(w.totals().team_steps, team);
             w.state_hash()
         });
         hashes.push(h);

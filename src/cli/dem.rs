@@ -486,7 +486,9 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
                 );
                 let [ns, cu, so, it] = r.stage_times_s;
                 println!(
-                    "            stages: neighbour search {ns:.2} s, contact update {cu:.2} s, solve {so:.2} s, integrate {it:.2} s"
+                    "            stages: neighbour search {ns:.2} s, contact update {cu:.2} s, solve {so:.2} s, integrate {it:.2} s; \
+                     {} of {} steps on {} threads",
+                    r.team_steps, r.steps, r.threads
                 );
                 if let Some(cpu) = cpu {
                     // CPU time is robust against other load on a shared machine; wall time is not.
