@@ -9,7 +9,8 @@
 //!   quiet for `flush_quiet_ms` is thrown away, so a late reply to the request that timed out
 //!   is never taken for the answer to the next one (RTU frames carry no transaction id);
 //! - TCP: the connection is dropped and made again, with a backoff between failed attempts so
-//!   a dead link costs a failed request, not a connect storm.
+//!   a dead link costs a failed request, not a connect storm. A TCP link can busy-poll its
+//!   socket for a bounded time while an answer is due ([`BusConfig::busy_poll_us`]).
 //!
 //! Reads may be retried (`read_retries`); writes never are, here: a write that moves a plate
 //! must not be sent twice blindly, so the drive driver reads the target back instead.
@@ -29,6 +30,7 @@ use tokio_modbus::client::{Client, Context, Reader, Writer};
 use tokio_modbus::prelude::{ExceptionCode, Slave, SlaveContext};
 
 use crate::error::{Error, ErrorKind};
+use crate::modbus::spin_stream::SpinStream;
 
 /// Parity of a serial line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -104,10 +106,20 @@ pub struct BusConfig {
     pub reconnect_min_ms: u64,
     /// TCP: the longest wait between reconnection attempts (ms).
     pub reconnect_max_ms: u64,
+    /// TCP: after a request has gone out, read the socket in a spin for up to this long (µs)
+    /// before parking the task to wait for the answer (see [`crate::modbus::spin_stream`]).
+    /// An answer that comes within it is taken without the two thread wake-ups a parked wait
+    /// costs, which dominate a round trip on loopback or a fast LAN. **Cost**: the thread
+    /// burns a CPU core for up to this long on every request (the whole budget when the
+    /// device is slow or silent), and other tasks on that runtime thread wait as long. 0 (the
+    /// default) parks at once. Timeouts, reconnection and error kinds are unchanged. Ignored
+    /// on RTU.
+    pub busy_poll_us: u64,
 }
 
 impl BusConfig {
-    /// Defaults for a link: 2 read retries, a quiet time of twice the timeout, 50 ms–2 s backoff.
+    /// Defaults for a link: 2 read retries, a quiet time of twice the timeout, 50 ms–2 s
+    /// backoff, no busy polling.
     pub fn new(link: Link, timeout_ms: u64) -> Self {
         let inter_frame_gap_us = match &link {
             Link::Rtu(s) => (3.5 * s.byte_time_s() * 1e6).ceil() as u64,
@@ -121,6 +133,7 @@ impl BusConfig {
             inter_frame_gap_us,
             reconnect_min_ms: 50,
             reconnect_max_ms: 2000,
+            busy_poll_us: 0,
         }
     }
 }
@@ -493,6 +506,7 @@ impl Connection {
         self.stats.reconnects.fetch_add(1, Ordering::Relaxed);
         self.next_attempt = None;
         self.backoff_ms = self.config.reconnect_min_ms;
+        let stream = SpinStream::new(stream, Duration::from_micros(self.config.busy_poll_us));
         self.ctx = Some(tokio_modbus::client::tcp::attach_slave(stream, Slave(0)));
         Ok(())
     }
