@@ -3,7 +3,9 @@
 //! [`FaultHandle`]) or `biax sim-devices` (through flags) can set: delay replies, drop them,
 //! answer with an exception, corrupt the CRC, drop the link. The framing is written here rather
 //! than taken from tokio-modbus's server because a server that cannot send a damaged frame
-//! cannot test what a driver does with one.
+//! cannot test what a driver does with one. A TCP server can also keep its connections "always
+//! awake" like a device's firmware loop, busy-polling the socket between requests
+//! ([`TcpServerOptions::busy_poll_us`]).
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -13,6 +15,7 @@ use tokio::net::TcpListener;
 
 use crate::modbus::map::Table;
 use crate::modbus::sim_device::SimDevices;
+use crate::modbus::spin_stream::SpinStream;
 
 /// Modbus exception codes the devices send.
 pub mod exception {
@@ -206,6 +209,17 @@ async fn faulted_answer(
     (answer, f)
 }
 
+/// How a TCP server behaves, besides its faults. The default is a plain server.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TcpServerOptions {
+    /// Keep each connection "always awake", as a device's firmware loop is: when it waits for
+    /// the next request, spin on the socket for up to this long (µs) before parking (see
+    /// [`crate::modbus::spin_stream`]). A request that comes within it is taken without a
+    /// thread wake-up. **Cost**: a CPU core busy for up to this long after every answer, and
+    /// the runtime thread's other tasks (other connections) held up as long. 0: off.
+    pub busy_poll_us: u64,
+}
+
 /// Serve the devices on a TCP listener until the future is dropped, without faults.
 pub async fn serve_tcp(listener: TcpListener, devices: SimDevices) -> std::io::Result<()> {
     serve_tcp_with_faults(listener, devices, FaultHandle::default()).await
@@ -217,6 +231,18 @@ pub async fn serve_tcp_with_faults(
     devices: SimDevices,
     faults: FaultHandle,
 ) -> std::io::Result<()> {
+    serve_tcp_with_options(listener, devices, faults, TcpServerOptions::default()).await
+}
+
+/// Serve the devices on a TCP listener until the future is dropped, with settable faults and
+/// [`TcpServerOptions`].
+pub async fn serve_tcp_with_options(
+    listener: TcpListener,
+    devices: SimDevices,
+    faults: FaultHandle,
+    options: TcpServerOptions,
+) -> std::io::Result<()> {
+    let busy_poll = Duration::from_micros(options.busy_poll_us);
     loop {
         let (stream, _) = listener.accept().await?;
         if faults.link_down() {
@@ -227,19 +253,19 @@ pub async fn serve_tcp_with_faults(
         let devices = devices.clone();
         let faults = faults.clone();
         tokio::spawn(async move {
+            let stream = SpinStream::new(stream, busy_poll);
             let _ = serve_tcp_connection(stream, &devices, &faults).await;
         });
     }
 }
 
 async fn serve_tcp_connection(
-    mut stream: tokio::net::TcpStream,
+    stream: SpinStream,
     devices: &SimDevices,
     faults: &FaultHandle,
 ) -> std::io::Result<()> {
-    let (reader, mut stream) = stream.split();
     // Header and PDU usually arrive together: one read for both.
-    let mut reader = tokio::io::BufReader::new(reader);
+    let mut reader = tokio::io::BufReader::new(stream);
     let mut header = [0u8; 7];
     let mut pdu = Vec::with_capacity(260);
     loop {
@@ -273,7 +299,7 @@ async fn serve_tcp_connection(
         frame.extend_from_slice(&((answer.len() + 1) as u16).to_be_bytes());
         frame.push(unit);
         frame.extend_from_slice(&answer);
-        stream.write_all(&frame).await?;
+        reader.get_mut().write_all(&frame).await?;
     }
 }
 
