@@ -5,6 +5,7 @@
 //! poll_interval_ms = 0          # reuse a drive readback younger than this (0: always read)
 //! [real.links.drives]           # a named line or link
 //! tcp = "127.0.0.1:5020"        # Modbus TCP, or:
+//! busy_poll_us = 0              # TCP: spin up to this long for each answer (0: park at once)
 //! # serial = "/dev/ttyUSB0"; baud = 115200; parity = "even"; stop_bits = 1
 //! [real.plates.x_minus]
 //! link = "drives"
@@ -102,7 +103,15 @@ pub struct LinkConfig {
     /// Stop bits (RTU; default 1).
     #[serde(default)]
     pub stop_bits: Option<u8>,
+    /// TCP: spin on the socket for up to this long (µs, 0–10000) for each answer before
+    /// parking; burns a CPU core for up to that long per request. Default 0 (off). See
+    /// [`BusConfig::busy_poll_us`]. Signed here so a negative value is reported by its key.
+    #[serde(default)]
+    pub busy_poll_us: Option<i64>,
 }
+
+/// The longest busy-poll budget a link may have (µs).
+pub const MAX_BUSY_POLL_US: i64 = 10_000;
 
 /// One drive: where it is and how it is laid out.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -209,8 +218,24 @@ impl RealConfig {
         let mut problems = Vec::new();
         let mut bad = |key: String, message: String| problems.push(Problem { key, message });
         let mut links = BTreeMap::new();
+        let mut busy_poll_us = BTreeMap::new();
         for (name, l) in &self.links {
             let key = format!("real.links.{name}");
+            if let Some(us) = l.busy_poll_us {
+                if l.serial.is_some() {
+                    bad(
+                        format!("{key}.busy_poll_us"),
+                        "is for tcp links only".into(),
+                    );
+                } else if !(0..=MAX_BUSY_POLL_US).contains(&us) {
+                    bad(
+                        format!("{key}.busy_poll_us"),
+                        format!("= {us} must be 0–{MAX_BUSY_POLL_US} µs"),
+                    );
+                } else {
+                    busy_poll_us.insert(name.clone(), us as u64);
+                }
+            }
             let link = match (&l.tcp, &l.serial) {
                 (Some(addr), None) => {
                     if l.baud.is_some() || l.parity.is_some() || l.stop_bits.is_some() {
@@ -434,6 +459,7 @@ impl RealConfig {
                     .unwrap_or_else(|| timeout_ms.get(&name).copied().unwrap_or(100));
                 let mut config = BusConfig::new(link, t);
                 config.read_retries = self.read_retries;
+                config.busy_poll_us = busy_poll_us.get(&name).copied().unwrap_or(0);
                 (name, config)
             })
             .collect();
@@ -480,6 +506,65 @@ mod tests {
         assert!(matches!(&real.load_cells[0], super::ResolvedCell::Modbus(c) if c.unit == 11));
         // The slowest map on the link sets its timeout: both are 50 ms.
         assert_eq!(real.links["sim"].timeout_ms, 50);
+    }
+
+    #[test]
+    fn busy_poll_us_reaches_the_bus_config_and_bad_values_name_the_key() {
+        let rig = |text: &str| {
+            ValidRig::from_toml(text, "test.toml")
+                .unwrap_or_else(|e| panic!("{e}"))
+                .description
+                .real
+                .unwrap()
+                .resolve()
+                .unwrap()
+        };
+        // Off unless asked for.
+        assert_eq!(rig(EXAMPLE).links["sim"].busy_poll_us, 0);
+        let with = |v: &str| {
+            EXAMPLE.replace(
+                "tcp = \"127.0.0.1:5020\"",
+                &format!("tcp = \"127.0.0.1:5020\"\nbusy_poll_us = {v}"),
+            )
+        };
+        assert_eq!(rig(&with("200")).links["sim"].busy_poll_us, 200);
+        assert_eq!(rig(&with("0")).links["sim"].busy_poll_us, 0);
+        assert_eq!(rig(&with("10000")).links["sim"].busy_poll_us, 10_000);
+        let e = problems(&with("10001"));
+        assert!(
+            e.contains("real.links.sim.busy_poll_us = 10001 must be 0–10000 µs"),
+            "{e}"
+        );
+        let e = problems(&with("-5"));
+        assert!(
+            e.contains("real.links.sim.busy_poll_us = -5 must be 0–10000 µs"),
+            "{e}"
+        );
+        // Not a number: the parser's own message, with the key's line.
+        let e = problems(&with("\"fast\""));
+        let line = 2 + EXAMPLE
+            .lines()
+            .position(|l| l.starts_with("tcp = "))
+            .unwrap();
+        assert!(
+            e.contains(&format!("(line {line}) invalid type: string \"fast\"")),
+            "{e}"
+        );
+        // Serial lines are not busy-polled.
+        let e = problems(&EXAMPLE.replace(
+            "tcp = \"127.0.0.1:5020\"",
+            "serial = \"/dev/ttyUSB0\"\nbaud = 115200\nbusy_poll_us = 100",
+        ));
+        assert!(
+            e.contains("real.links.sim.busy_poll_us is for tcp links only"),
+            "{e}"
+        );
+        // A misspelt key is still refused.
+        let e = problems(&EXAMPLE.replace(
+            "tcp = \"127.0.0.1:5020\"",
+            "tcp = \"127.0.0.1:5020\"\nbusy_poll = 100",
+        ));
+        assert!(e.contains("unknown field `busy_poll`"), "{e}");
     }
 
     #[test]
