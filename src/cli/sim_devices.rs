@@ -13,7 +13,7 @@ use biax_hardware::modbus::bus::{Parity, SerialSettings, open_serial};
 use biax_hardware::modbus::map::DriveMap;
 use biax_hardware::modbus::sim_device::SimDevices;
 use biax_hardware::modbus::sim_server::{
-    FaultHandle, WireFaults, serve_rtu, serve_tcp_with_faults,
+    FaultHandle, TcpServerOptions, WireFaults, serve_rtu, serve_tcp_with_options,
 };
 use biax_hardware::{Clock, LoadCellId, PlateId, ValidRig};
 use clap::{Args, ValueEnum};
@@ -64,6 +64,12 @@ pub struct SimDevicesArgs {
     /// built-in one if omitted.
     #[arg(long)]
     pub rig_file: Option<PathBuf>,
+    /// TCP: keep each connection "always awake", as a device's firmware loop is: between
+    /// requests, spin on the socket for up to this long (µs) before parking, so a request that
+    /// comes within it costs no thread wake-up. Burns a CPU core for up to this long after every
+    /// answer. 0: off.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=10_000))]
+    pub busy_poll_us: u64,
     /// Fault: answer every request this much later (ms).
     #[arg(long, default_value_t = 0)]
     pub delay_ms: u64,
@@ -192,6 +198,12 @@ pub fn run(args: SimDevicesArgs) -> anyhow::Result<()> {
     if tcp.is_empty() && args.rtu.is_none() {
         tcp.push("127.0.0.1:5020".parse()?);
     }
+    if tcp.is_empty() && args.busy_poll_us > 0 {
+        anyhow::bail!("--busy-poll-us is for the TCP servers, and there are none (add --tcp)");
+    }
+    let options = TcpServerOptions {
+        busy_poll_us: args.busy_poll_us,
+    };
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
         let mut servers = tokio::task::JoinSet::new();
@@ -204,13 +216,19 @@ pub fn run(args: SimDevicesArgs) -> anyhow::Result<()> {
                 .await
                 .with_context(|| format!("cannot listen on {addr}"))?;
             eprintln!(
-                "biax sim-devices: {what} on modbus tcp://{}",
-                listener.local_addr()?
+                "biax sim-devices: {what} on modbus tcp://{}{}",
+                listener.local_addr()?,
+                if options.busy_poll_us > 0 {
+                    format!(" (busy-polling up to {} µs)", options.busy_poll_us)
+                } else {
+                    String::new()
+                }
             );
-            servers.spawn(serve_tcp_with_faults(
+            servers.spawn(serve_tcp_with_options(
                 listener,
                 devices.clone(),
                 faults.clone(),
+                options,
             ));
         }
         if let Some(path) = &args.rtu {

@@ -277,3 +277,46 @@ fn biax_serve_runs_the_real_backend_against_biax_sim_devices() {
     let body = body.expect("biax serve --rig real never answered");
     assert!(body.contains("\"backend\":\"real\""), "{body}");
 }
+
+#[test]
+fn mbpoll_reads_a_busy_polling_sim_devices_and_the_flag_is_checked() {
+    let port = free_port();
+    let mut child = Proc(
+        Command::new(env!("CARGO_BIN_EXE_biax"))
+            .args(["sim-devices", "--tcp", &format!("127.0.0.1:{port}")])
+            .args(["--busy-poll-us", "500"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let banner = BufReader::new(child.0.stderr.take().unwrap())
+        .lines()
+        .next()
+        .unwrap()
+        .unwrap();
+    assert!(banner.contains("busy-polling up to 500 µs"), "{banner}");
+    // Each mbpoll run is one request on a new connection; after answering, the connection
+    // spins its 500 µs, then parks until mbpoll closes it.
+    let out = mbpoll(port, &["-r", "3", "-c", "2", "-t", "3:int", "-B"]);
+    assert_eq!(value(&out, 3), 650_000, "x_plus at home, 65 mm:\n{out}");
+    write(port, "3", "4:int", &["600000"]);
+    let out = mbpoll(port, &["-r", "3", "-c", "2", "-t", "4:int", "-B"]);
+    assert_eq!(value(&out, 3), 600_000, "the target written:\n{out}");
+
+    let refused = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_biax"))
+            .arg("sim-devices")
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?} was accepted");
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    let e = refused(&["--tcp", "127.0.0.1:0", "--busy-poll-us", "20000"]);
+    assert!(e.contains("--busy-poll-us"), "{e}");
+    let e = refused(&["--rtu", "/nonexistent-pty", "--busy-poll-us", "100"]);
+    assert!(
+        e.contains("--busy-poll-us is for the TCP servers, and there are none"),
+        "{e}"
+    );
+}
