@@ -9,7 +9,9 @@ use biax_hardware::description::BRAUNSCHWEIG_TOML;
 use biax_hardware::modbus::amplifier::AmplifierMap;
 use biax_hardware::modbus::map::{DriveMap, Table, encode};
 use biax_hardware::modbus::sim_device::SimDevices;
-use biax_hardware::modbus::sim_server::{FaultHandle, serve_tcp_with_faults};
+use biax_hardware::modbus::sim_server::{
+    FaultHandle, TcpServerOptions, serve_tcp_with_faults, serve_tcp_with_options,
+};
 use biax_hardware::{Clock, ValidRig};
 
 pub fn drive_map(name: &str) -> DriveMap {
@@ -47,6 +49,23 @@ pub async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultHandle) 
         listener,
         devices.clone(),
         faults.clone(),
+    ));
+    (addr, faults)
+}
+
+/// Serve devices on a fresh TCP port with server options; the faults are this server's own.
+pub async fn serve_with(
+    devices: &SimDevices,
+    options: TcpServerOptions,
+) -> (std::net::SocketAddr, FaultHandle) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let faults = FaultHandle::default();
+    tokio::spawn(serve_tcp_with_options(
+        listener,
+        devices.clone(),
+        faults.clone(),
+        options,
     ));
     (addr, faults)
 }
