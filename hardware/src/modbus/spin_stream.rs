@@ -17,6 +17,9 @@
 //! cleared it returns `WouldBlock` without asking the kernel, so the socket is read through
 //! [`socket2::SockRef`], a borrowed view of the same descriptor.
 //!
+//! A read the spin takes uses the task's cooperative budget like any tokio read, so a peer that
+//! always sends within the spin does not starve the other tasks on the thread.
+//!
 //! Correctness does not depend on the spin: the waker was registered before it started, so data
 //! that arrives after the last try wakes the task as usual, and data taken by a try only leaves
 //! the reactor a stale readiness event (one spurious, harmless wake-up of the task). A budget of
@@ -81,6 +84,11 @@ impl AsyncRead for SpinStream {
             ready_or_not_spinning => return ready_or_not_spinning,
         }
         // The inner poll has registered the waker: returning `Pending` after the spin is safe.
+        // A read taken by the spin counts against the task's cooperative budget as tokio's own
+        // reads do; once the budget is spent the task yields (tokio has arranged its wake-up)
+        // instead of spinning, so a connection that always has its next request within the
+        // spin cannot keep the other tasks of its runtime thread from running.
+        let coop = std::task::ready!(tokio::task::coop::poll_proceed(cx));
         let deadline = Instant::now() + this.budget;
         let socket = socket2::SockRef::from(&this.inner);
         loop {
@@ -89,6 +97,7 @@ impl AsyncRead for SpinStream {
                 Ok(n) => {
                     // n == 0 is the end of the stream, as from the inner read.
                     buf.advance(n);
+                    coop.made_progress();
                     return Poll::Ready(Ok(()));
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
@@ -174,6 +183,49 @@ mod tests {
             let mut rest = Vec::new();
             assert_eq!(spin.read_to_end(&mut rest).await.unwrap(), 0);
         }
+    }
+
+    /// A peer that always sends within the spin (a writer on another thread, a little slower
+    /// than the reader) does not keep the reader's thread to itself: a task spawned on the same
+    /// single-threaded runtime runs while the reader is still reading.
+    #[tokio::test(flavor = "current_thread")]
+    async fn a_peer_that_always_sends_within_the_spin_does_not_starve_the_thread() {
+        use std::io::Write;
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicBool, Ordering};
+        const N: u32 = 20_000;
+        let (mut spin, peer) = pair(Duration::from_millis(500)).await;
+        let mut peer = peer.into_std().unwrap();
+        peer.set_nonblocking(false).unwrap();
+        let writer = std::thread::spawn(move || {
+            for i in 0..N {
+                peer.write_all(&i.to_be_bytes()).unwrap();
+                // A few µs apart, far within the spin: the reader keeps catching up and spins.
+                let t = std::time::Instant::now();
+                while t.elapsed() < Duration::from_micros(3) {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+        let ran = Arc::new(AtomicBool::new(false));
+        let mut ran_in_time = false;
+        for i in 0..N {
+            if i == N / 2 {
+                let ran = ran.clone();
+                tokio::spawn(async move { ran.store(true, Ordering::SeqCst) });
+            }
+            let mut word = [0u8; 4];
+            spin.read_exact(&mut word).await.unwrap();
+            assert_eq!(u32::from_be_bytes(word), i);
+            if i == N - 1 {
+                ran_in_time = ran.load(Ordering::SeqCst);
+            }
+        }
+        writer.join().unwrap();
+        assert!(
+            ran_in_time,
+            "the other task never ran while the reader spun on a busy peer"
+        );
     }
 
     /// Writes go through, and a read with nothing to read still parks and times out (the spin is
