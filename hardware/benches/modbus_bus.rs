@@ -4,13 +4,25 @@
 //! One request at a time, reading the generic drive's readback block (5 input registers at 2:
 //! position, velocity, fault code), for a few seconds each:
 //! - TCP on 127.0.0.1: our bus against our simulated devices and against a pymodbus server,
-//!   beside the pymodbus client doing the same polling against both;
+//!   beside the pymodbus client doing the same polling against both; then again with busy
+//!   polling on (our bus spinning up to `BUS_BUSY_POLL_US` for each answer, our simulated
+//!   devices "always awake" like a firmware loop, spinning up to `SERVER_BUSY_POLL_US` for the
+//!   next request), the pymodbus client against the same busy-polling devices so both clients
+//!   are compared against the same server, and our busy-polling bus against the (parking)
+//!   pymodbus server beside the pymodbus client against it;
 //! - RTU at 115200 baud, 8E1 on the wire (11 bits a byte), through a line emulator between two
 //!   socat pty pairs (a pty has no baud rate: the emulator holds every byte for its wire time
 //!   and keeps 3.5 characters of silence between frames), the same four pairings.
 //!
-//! Prints round trips per second and latency p50/p99. Goals: our bus ≥ 5× the pymodbus
-//! client's rate on TCP; on RTU within 10 % of the line's theoretical limit for the frame size.
+//! Prints round trips per second and latency p50/p99, and for each TCP mode whether it meets
+//! the goal. Goals: our bus ≥ 5× the pymodbus client's rate on TCP; on RTU within 10 % of the
+//! line's theoretical limit for the frame size.
+//!
+//! Why two TCP modes: on an idle machine (above all a virtual one, whose idle vCPUs halt) a
+//! round trip on loopback is dominated by waking the parked threads at both ends, not by the
+//! work of either client, so the ratio of two clients says little about the clients. Busy
+//! polling removes the wake-ups a process can remove for itself, at the price of a core spinning
+//! at each end while it waits; the pymodbus client (blocking sockets) keeps its own.
 
 #[path = "../tests/modbus_common/mod.rs"]
 mod modbus_common;
@@ -22,7 +34,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use biax_hardware::modbus::bus::{Bus, BusConfig, Link, Parity, SerialSettings, open_serial};
-use biax_hardware::modbus::sim_server::{FaultHandle, serve_rtu, serve_tcp};
+use biax_hardware::modbus::sim_server::{
+    FaultHandle, TcpServerOptions, serve_rtu, serve_tcp, serve_tcp_with_options,
+};
 use hdrhistogram::Histogram;
 use modbus_common::*;
 
@@ -39,6 +53,11 @@ const ADDRESS: u16 = 2;
 const COUNT: u16 = 5;
 const BAUD: u32 = 115_200;
 const BITS_PER_BYTE: u32 = 11;
+/// Busy mode: how long our bus spins for each answer (µs).
+const BUS_BUSY_POLL_US: u64 = 1000;
+/// Busy mode: how long our simulated devices spin for the next request after an answer (µs).
+const SERVER_BUSY_POLL_US: u64 = 1000;
+const GOAL: f64 = 5.0;
 
 struct Figures {
     rate_per_s: f64,
@@ -61,11 +80,12 @@ fn print(what: &str, f: &Figures) {
     );
 }
 
-/// Our bus polling one device for `seconds()`.
-fn ours(rt: &tokio::runtime::Runtime, link: Link) -> Figures {
+/// Our bus polling one device for `seconds()`, busy-polling up to `busy_poll_us` (TCP).
+fn ours(rt: &tokio::runtime::Runtime, link: Link, busy_poll_us: u64) -> Figures {
     rt.block_on(async move {
         let mut config = BusConfig::new(link, 2000);
         config.read_retries = 0;
+        config.busy_poll_us = busy_poll_us;
         let device = Bus::spawn(config).device(2);
         // Connect and warm up.
         for _ in 0..100 {
@@ -98,6 +118,35 @@ fn ours(rt: &tokio::runtime::Runtime, link: Link) -> Figures {
         tokio::time::sleep(Duration::from_millis(100)).await;
         f
     })
+}
+
+/// The ratio of our bus to the pymodbus client for each pair of rows (each pair against the
+/// same server), whether each meets the goal, and a line saying where the mode meets it.
+fn verdict(mode: &str, pairs: &[(&str, &Figures, &Figures)]) {
+    let mut met = Vec::new();
+    let mut not_met = Vec::new();
+    for (what, ours, theirs) in pairs {
+        let ratio = ours.rate_per_s / theirs.rate_per_s.max(f64::MIN_POSITIVE);
+        let ok = ratio >= GOAL && ours.errors == 0;
+        println!(
+            "   biax bus / pymodbus client {what}: {ratio:.1}× ({})",
+            if ok {
+                "meets the goal"
+            } else {
+                "below the goal"
+            }
+        );
+        if ok { &mut met } else { &mut not_met }.push(*what);
+    }
+    let list = |v: &[&str]| v.join("; ");
+    println!(
+        "   => {mode} mode, goal biax bus ≥ {GOAL}× the pymodbus client on TCP: {}",
+        match (met.is_empty(), not_met.is_empty()) {
+            (false, true) => "MET".to_string(),
+            (true, _) => "NOT MET".to_string(),
+            (false, false) => format!("met {}; NOT met {}", list(&met), list(&not_met)),
+        }
+    );
 }
 
 /// The pymodbus client polling the same block for `seconds()`.
@@ -227,18 +276,55 @@ fn main() {
     let _pymodbus = Pymodbus::start(&map, &["--tcp".into(), port.to_string()]);
     let pm_addr = format!("127.0.0.1:{port}").parse().unwrap();
 
-    let a = ours(&client_rt, Link::Tcp(sim_addr));
+    // A second server, the same devices kept "always awake".
+    let busy_listener = server_rt
+        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+        .unwrap();
+    let busy_addr = busy_listener.local_addr().unwrap();
+    server_rt.spawn(serve_tcp_with_options(
+        busy_listener,
+        devices.clone(),
+        FaultHandle::default(),
+        TcpServerOptions {
+            busy_poll_us: SERVER_BUSY_POLL_US,
+        },
+    ));
+
+    println!("-- default: every end parks while it waits (no busy polling)");
+    let a = ours(&client_rt, Link::Tcp(sim_addr), 0);
     print("biax bus      → biax sim-devices", &a);
     let b = theirs(&["--tcp".into(), sim_addr.port().to_string()]);
     print("pymodbus client → biax sim-devices", &b);
-    let c = ours(&client_rt, Link::Tcp(pm_addr));
+    let c = ours(&client_rt, Link::Tcp(pm_addr), 0);
     print("biax bus      → pymodbus server", &c);
     let d = theirs(&["--tcp".into(), port.to_string()]);
     print("pymodbus client → pymodbus server", &d);
+    verdict(
+        "default",
+        &[
+            ("against biax sim-devices", &a, &b),
+            ("against the pymodbus server", &c, &d),
+        ],
+    );
+
     println!(
-        "   biax bus / pymodbus client: {:.1}× against biax sim-devices, {:.1}× against the pymodbus server (goal ≥ 5×)",
-        a.rate_per_s / b.rate_per_s,
-        c.rate_per_s / d.rate_per_s
+        "-- busy polling: our bus spins up to {BUS_BUSY_POLL_US} µs for each answer; biax sim-devices \
+         (--busy-poll-us {SERVER_BUSY_POLL_US}) spins up to {SERVER_BUSY_POLL_US} µs for the next request; \
+         the pymodbus client and server cannot (blocking sockets / asyncio) and park as before"
+    );
+    let e = ours(&client_rt, Link::Tcp(busy_addr), BUS_BUSY_POLL_US);
+    print("biax bus (busy) → biax sim-devices (busy)", &e);
+    let f = theirs(&["--tcp".into(), busy_addr.port().to_string()]);
+    print("pymodbus client → biax sim-devices (busy)", &f);
+    let g = ours(&client_rt, Link::Tcp(pm_addr), BUS_BUSY_POLL_US);
+    print("biax bus (busy) → pymodbus server", &g);
+    println!("   (pymodbus client → pymodbus server: the default row above, same server)");
+    verdict(
+        "busy polling",
+        &[
+            ("against biax sim-devices (busy), both clients", &e, &f),
+            ("against the pymodbus server, both clients", &g, &d),
+        ],
     );
 
     // RTU: request 8 bytes, response 3 + 2·COUNT + 2, and 3.5 characters of silence after each.
@@ -264,7 +350,7 @@ fn main() {
         open_serial(&serial(&s1.b)).unwrap()
     };
     server_rt.spawn(serve_rtu(port, devices.clone(), FaultHandle::default()));
-    let e = ours(&client_rt, Link::Rtu(serial(&c1.a)));
+    let e = ours(&client_rt, Link::Rtu(serial(&c1.a)), 0);
     print("biax bus      → biax sim-devices (RTU)", &e);
     let f = theirs(&["--serial".into(), c1.a.display().to_string()]);
     print("pymodbus client → biax sim-devices (RTU)", &f);
@@ -272,7 +358,7 @@ fn main() {
     let (c2, s2) = (PtyPair::new("bench-c2"), PtyPair::new("bench-s2"));
     LineEmulator::start(&c2.b, &s2.a);
     let _pm_rtu = Pymodbus::start(&map, &["--serial".into(), s2.b.display().to_string()]);
-    let g = ours(&client_rt, Link::Rtu(serial(&c2.a)));
+    let g = ours(&client_rt, Link::Rtu(serial(&c2.a)), 0);
     print("biax bus      → pymodbus server (RTU)", &g);
     let h = theirs(&["--serial".into(), c2.a.display().to_string()]);
     print("pymodbus client → pymodbus server (RTU)", &h);
