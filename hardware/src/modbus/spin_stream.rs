@@ -10,22 +10,18 @@
 //! own side by not going to sleep while an answer is imminent.
 //!
 //! [`SpinStream`] wraps a tokio [`TcpStream`]. When a read would wait (the inner `poll_read`
-//! is `Pending`, which has registered the task's waker with the reactor), it keeps asking the
-//! kernel itself whether the socket is readable, spinning with [`std::hint::spin_loop`]
-//! between tries, and reads it as soon as it is, until data arrives or the budget is spent;
-//! only then does it return `Pending` and let the task park. tokio's own `try_read` cannot be
-//! used for this: once the reactor's readiness flag is cleared it returns `WouldBlock` without
-//! asking the kernel, so the socket is read through [`socket2::SockRef`], a borrowed view of
-//! the same descriptor. The question is asked with `poll(2)` (on unix), not by trying `recv`:
-//! `recv` takes the socket's lock, which the kernel also needs to hand the socket the segment
-//! being waited for (spinning on `recv` showed in a profile as kernel spinlock contention
-//! with that delivery).
+//! is `Pending`, which has registered the task's waker with the reactor), it keeps reading the
+//! non-blocking socket itself, spinning with [`std::hint::spin_loop`] between tries, until
+//! data arrives or the budget is spent; only then does it return `Pending` and let the task
+//! park. tokio's own `try_read` cannot be used for this: once the reactor's readiness flag is
+//! cleared it returns `WouldBlock` without asking the kernel, so the socket is read through
+//! [`socket2::SockRef`], a borrowed view of the same descriptor.
 //!
 //! A read the spin takes uses the task's cooperative budget like any tokio read, so a peer that
 //! always sends within the spin does not starve the other tasks on the thread.
 //!
 //! Correctness does not depend on the spin: the waker was registered before it started, so data
-//! that arrives after the last look wakes the task as usual, and data taken by a try only leaves
+//! that arrives after the last try wakes the task as usual, and data taken by a try only leaves
 //! the reactor a stale readiness event (one spurious, harmless wake-up of the task). A budget of
 //! zero is the inner stream, unchanged.
 //!
@@ -96,13 +92,6 @@ impl AsyncRead for SpinStream {
         let deadline = Instant::now() + this.budget;
         let socket = socket2::SockRef::from(&this.inner);
         loop {
-            if !may_have_data(&this.inner) {
-                if Instant::now() >= deadline {
-                    return Poll::Pending;
-                }
-                std::hint::spin_loop();
-                continue;
-            }
             // `initialize_unfilled` zeroes the spare room once; later tries reuse it.
             match (&*socket).read(buf.initialize_unfilled()) {
                 Ok(n) => {
@@ -121,28 +110,6 @@ impl AsyncRead for SpinStream {
             std::hint::spin_loop();
         }
     }
-}
-
-/// Whether a read of the socket might not block, asked without taking the socket's lock.
-///
-/// A `recv` on a TCP socket takes the socket lock, and so does the kernel handing it an
-/// arriving segment: spinning on `recv` itself contends with the delivery it waits for (on a
-/// virtual machine a contended kernel spinlock can even halt the vCPU until kicked). `poll(2)`
-/// reads the socket's state without the lock; only when it says "readable" (or hung up, or an
-/// error) is the socket read.
-#[cfg(unix)]
-fn may_have_data(stream: &TcpStream) -> bool {
-    use nix::poll::{PollFd, PollFlags, PollTimeout, poll};
-    use std::os::fd::AsFd;
-    let mut fds = [PollFd::new(stream.as_fd(), PollFlags::POLLIN)];
-    // An error of poll itself: let the read find out.
-    poll(&mut fds, PollTimeout::ZERO).map_or(true, |n| n > 0)
-}
-
-/// Elsewhere: try the read every time.
-#[cfg(not(unix))]
-fn may_have_data(_: &TcpStream) -> bool {
-    true
 }
 
 impl AsyncWrite for SpinStream {
