@@ -29,8 +29,10 @@
 //! read that would wait: a CPU core busy for up to `busy_poll_us` per request when the peer is
 //! slow or silent, and other tasks of the same runtime thread held up as long. It pays only
 //! where the peer runs on another core (another thread or process) and answers within the
-//! budget; against a peer on the same single-threaded runtime it only delays that peer.
-//! Writes are passed through untouched.
+//! budget; against a peer on the same single-threaded runtime it only delays that peer. Nor
+//! does it pay on a machine without a free core for each spinner: the spinning threads take the
+//! CPU the peer and other work need (on the 2-core benchmark VM, busy with other work, both ends
+//! spinning did fewer round trips than both ends parking). Writes are passed through untouched.
 
 use std::io::Read;
 use std::pin::Pin;
