@@ -40,6 +40,29 @@ pub(crate) struct ContactBuild<'a> {
     pub single: bool,
 }
 
+/// The starting impulses `(P', P_t, M_r)` of a persisting contact: the stored ones, shifted by
+/// this step's cohesion and clipped to this step's Coulomb and rolling bounds.
+fn warm_start(
+    p: &StoredImpulse,
+    shift: f64,
+    mu: f64,
+    roll: f64,
+    roll_normal_only: bool,
+) -> (f64, f64, f64) {
+    let pn = (p.normal + shift).max(0.0);
+    let bt = mu * pn;
+    let load = if roll_normal_only {
+        (pn - shift).max(0.0)
+    } else {
+        pn
+    };
+    (
+        pn,
+        p.tangential.clamp(-bt, bt),
+        p.rolling.clamp(-roll * load, roll * load),
+    )
+}
+
 impl ContactBuild<'_> {
     /// The stored impulse of disc pair `lo < hi`: a scan of `lo`'s few entries (a binary
     /// search over all contacts cost a cache miss per probe).
@@ -143,15 +166,7 @@ impl ContactBuild<'_> {
                 gap,
             };
             if let Some(p) = self.lookup_pair(ia, key) {
-                c.pn = (p.normal + shift).max(0.0);
-                let bt = c.mu * c.pn;
-                let load = if c.roll_normal_only {
-                    (c.pn - shift).max(0.0)
-                } else {
-                    c.pn
-                };
-                c.pt = p.tangential.clamp(-bt, bt);
-                c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
+                (c.pn, c.pt, c.mr) = warm_start(p, shift, c.mu, c.roll, c.roll_normal_only);
             }
             let inside = |s: usize| (b0..b1).contains(&s);
             if inside(sa) && inside(sb) {
@@ -229,15 +244,7 @@ impl ContactBuild<'_> {
                 point,
             };
             if let Some(p) = self.lookup_wall(key) {
-                c.pn = (p.normal + shift).max(0.0);
-                let bt = c.mu * c.pn;
-                let load = if c.roll_normal_only {
-                    (c.pn - shift).max(0.0)
-                } else {
-                    c.pn
-                };
-                c.pt = p.tangential.clamp(-bt, bt);
-                c.mr = p.rolling.clamp(-c.roll * load, c.roll * load);
+                (c.pn, c.pt, c.mr) = warm_start(p, shift, c.mu, c.roll, c.roll_normal_only);
             }
             list.push(c);
         }

@@ -161,6 +161,11 @@ fn pty_pair(tag: &str) -> (Proc, std::path::PathBuf, std::path::PathBuf) {
 }
 
 fn sim_devices(args: &[&str]) -> Proc {
+    sim_devices_with_banner(args).0
+}
+
+/// `biax sim-devices ARGS` started, and the first line it wrote (its banner).
+fn sim_devices_with_banner(args: &[&str]) -> (Proc, String) {
     let mut child = Proc(
         Command::new(env!("CARGO_BIN_EXE_biax"))
             .arg("sim-devices")
@@ -175,7 +180,7 @@ fn sim_devices(args: &[&str]) -> Proc {
         .unwrap()
         .unwrap();
     assert!(banner.contains("biax sim-devices:"), "{banner}");
-    child
+    (child, banner)
 }
 
 fn mbpoll_rtu(port: &std::path::Path, args: &[&str]) -> String {
@@ -281,19 +286,8 @@ fn biax_serve_runs_the_real_backend_against_biax_sim_devices() {
 #[test]
 fn mbpoll_reads_a_busy_polling_sim_devices_and_the_flag_is_checked() {
     let port = free_port();
-    let mut child = Proc(
-        Command::new(env!("CARGO_BIN_EXE_biax"))
-            .args(["sim-devices", "--tcp", &format!("127.0.0.1:{port}")])
-            .args(["--busy-poll-us", "500"])
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
-    );
-    let banner = BufReader::new(child.0.stderr.take().unwrap())
-        .lines()
-        .next()
-        .unwrap()
-        .unwrap();
+    let address = format!("127.0.0.1:{port}");
+    let (_devices, banner) = sim_devices_with_banner(&["--tcp", &address, "--busy-poll-us", "500"]);
     assert!(banner.contains("busy-polling up to 500 µs"), "{banner}");
     // Each mbpoll run is one request on a new connection; after answering, the connection
     // spins its 500 µs, then parks until mbpoll closes it.
