@@ -83,40 +83,44 @@ fn print(what: &str, f: &Figures) {
 /// Our bus polling one device for `seconds()`, busy-polling up to `busy_poll_us` (TCP).
 fn ours(rt: &tokio::runtime::Runtime, link: Link, busy_poll_us: u64) -> Figures {
     rt.block_on(async move {
-        let mut config = BusConfig::new(link, 2000);
-        config.read_retries = 0;
-        config.busy_poll_us = busy_poll_us;
-        let device = Bus::spawn(config).device(2);
-        // Connect and warm up.
-        for _ in 0..100 {
-            if device.read_input(ADDRESS, COUNT).await.is_ok() {
-                break;
+        tokio::spawn(async move {
+            let mut config = BusConfig::new(link, 2000);
+            config.read_retries = 0;
+            config.busy_poll_us = busy_poll_us;
+            let device = Bus::spawn(config).device(2);
+            // Connect and warm up.
+            for _ in 0..100 {
+                if device.read_input(ADDRESS, COUNT).await.is_ok() {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
             }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        let mut h = Histogram::<u64>::new(3).unwrap();
-        let mut errors = 0;
-        let t0 = Instant::now();
-        let mut n = 0u64;
-        while t0.elapsed().as_secs_f64() < seconds() {
-            let t = Instant::now();
-            if device.read_input(ADDRESS, COUNT).await.is_err() {
-                errors += 1;
+            let mut h = Histogram::<u64>::new(3).unwrap();
+            let mut errors = 0;
+            let t0 = Instant::now();
+            let mut n = 0u64;
+            while t0.elapsed().as_secs_f64() < seconds() {
+                let t = Instant::now();
+                if device.read_input(ADDRESS, COUNT).await.is_err() {
+                    errors += 1;
+                }
+                let _ = h.record(t.elapsed().as_nanos() as u64);
+                n += 1;
             }
-            let _ = h.record(t.elapsed().as_nanos() as u64);
-            n += 1;
-        }
-        let f = Figures {
-            rate_per_s: n as f64 / t0.elapsed().as_secs_f64(),
-            p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
-            p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
-            errors,
-        };
-        // Let the bus task see its last handle go and close the port (serial ports are
-        // opened exclusively: the pymodbus client comes next).
-        drop(device);
-        tokio::time::sleep(Duration::from_millis(100)).await;
-        f
+            let f = Figures {
+                rate_per_s: n as f64 / t0.elapsed().as_secs_f64(),
+                p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
+                p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
+                errors,
+            };
+            // Let the bus task see its last handle go and close the port (serial ports are
+            // opened exclusively: the pymodbus client comes next).
+            drop(device);
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            f
+        })
+        .await
+        .unwrap()
     })
 }
 
