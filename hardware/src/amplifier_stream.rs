@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncBufReadExt, AsyncRead, AsyncWrite, AsyncWriteExt};
 
 use crate::calibration::{Calibration, TareRecord};
+use crate::checked_file::{CheckedFile, FileError};
 use crate::clock::Clock;
 use crate::description::{Problem, Provenance};
 use crate::error::{Error, ErrorKind};
@@ -68,45 +69,15 @@ pub struct StreamFormat {
     pub stream: StreamFraming,
 }
 
-/// A format that cannot be used, with every problem.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("amplifier stream format {source_name} is invalid:{}", .problems.iter().map(|p| format!("\n  - {p}")).collect::<String>())]
-pub struct StreamFormatError {
-    /// Where it was read from.
-    pub source_name: String,
-    /// Every problem.
-    pub problems: Vec<Problem>,
-}
+/// A stream format that cannot be used, with every problem.
+pub type StreamFormatError = FileError;
 
-/// Why a line was not taken.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum LineError {
-    /// It does not start with the prefix.
-    #[error("the line does not start with {0:?}")]
-    Prefix(String),
-    /// No checksum, or one that does not match.
-    #[error("checksum: {0}")]
-    Checksum(String),
-    /// Not five numbers.
-    #[error("{0}")]
-    Values(String),
-}
+impl CheckedFile for StreamFormat {
+    const WHAT: &'static str = "amplifier stream format";
 
-impl StreamFormat {
-    /// Parse and validate TOML text.
-    pub fn from_toml(text: &str, source_name: &str) -> Result<Self, StreamFormatError> {
-        let fail = |problems| StreamFormatError {
-            source_name: source_name.to_string(),
-            problems,
-        };
-        let f: StreamFormat = toml::from_str(text).map_err(|e| {
-            fail(vec![Problem {
-                key: "(file)".into(),
-                message: e.message().to_string(),
-            }])
-        })?;
+    fn problems(&self) -> Vec<Problem> {
         let mut problems = Vec::new();
-        let s = &f.stream;
+        let s = &self.stream;
         if s.separator.is_empty() {
             problems.push(Problem {
                 key: "stream.separator".into(),
@@ -131,21 +102,33 @@ impl StreamFormat {
                 message: format!("= {} must be 1–10000 ms", s.max_age_ms),
             });
         }
-        if problems.is_empty() {
-            Ok(f)
-        } else {
-            Err(fail(problems))
-        }
+        problems
+    }
+}
+
+/// Why a line was not taken.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LineError {
+    /// It does not start with the prefix.
+    #[error("the line does not start with {0:?}")]
+    Prefix(String),
+    /// No checksum, or one that does not match.
+    #[error("checksum: {0}")]
+    Checksum(String),
+    /// Not five numbers.
+    #[error("{0}")]
+    Values(String),
+}
+
+impl StreamFormat {
+    /// Parse and validate TOML text.
+    pub fn from_toml(text: &str, source_name: &str) -> Result<Self, StreamFormatError> {
+        Self::parse_checked(text, source_name)
     }
 
     /// Read, parse and validate a file.
     pub fn from_file(path: &Path) -> Result<Self, StreamFormatError> {
-        let (name, text) =
-            crate::description::read_text(path).map_err(|(source_name, p)| StreamFormatError {
-                source_name,
-                problems: vec![p],
-            })?;
-        Self::from_toml(&text, &name)
+        Self::read_checked(path)
     }
 
     /// The five channel values (amplifier units) of one line, without its line end.

@@ -13,6 +13,7 @@
 
 pub mod amplifier_stream;
 pub mod calibration;
+pub mod checked_file;
 pub mod clock;
 pub mod composed;
 pub mod description;

@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::calibration::{Calibration, TareRecord};
+use crate::checked_file::{CheckedFile, FileError};
 use crate::clock::Clock;
 use crate::description::{Problem, Provenance};
 use crate::error::{Error, ErrorKind};
@@ -54,45 +55,26 @@ pub struct AmplifierMap {
     pub status: Option<AmplifierStatus>,
 }
 
-/// A map that cannot be used, with every problem.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("amplifier map {source_name} is invalid:{}", .problems.iter().map(|p| format!("\n  - {p}")).collect::<String>())]
-pub struct AmplifierMapError {
-    /// Where it was read from.
-    pub source_name: String,
-    /// Every problem.
-    pub problems: Vec<Problem>,
+/// An amplifier map that cannot be used, with every problem.
+pub type AmplifierMapError = FileError;
+
+impl CheckedFile for AmplifierMap {
+    const WHAT: &'static str = "amplifier map";
+
+    fn problems(&self) -> Vec<Problem> {
+        AmplifierMap::problems(self)
+    }
 }
 
 impl AmplifierMap {
     /// Parse and validate TOML text.
     pub fn from_toml(text: &str, source_name: &str) -> Result<Self, AmplifierMapError> {
-        let fail = |problems| AmplifierMapError {
-            source_name: source_name.to_string(),
-            problems,
-        };
-        let map: AmplifierMap = toml::from_str(text).map_err(|e| {
-            fail(vec![Problem {
-                key: "(file)".into(),
-                message: e.message().to_string(),
-            }])
-        })?;
-        let problems = map.problems();
-        if problems.is_empty() {
-            Ok(map)
-        } else {
-            Err(fail(problems))
-        }
+        Self::parse_checked(text, source_name)
     }
 
     /// Read, parse and validate a file.
     pub fn from_file(path: &Path) -> Result<Self, AmplifierMapError> {
-        let (name, text) =
-            crate::description::read_text(path).map_err(|(source_name, p)| AmplifierMapError {
-                source_name,
-                problems: vec![p],
-            })?;
-        Self::from_toml(&text, &name)
+        Self::read_checked(path)
     }
 
     fn problems(&self) -> Vec<Problem> {

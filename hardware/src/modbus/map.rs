@@ -9,6 +9,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::checked_file::{CheckedFile, FileError};
 use crate::description::{Problem, Provenance};
 
 /// The two register tables a drive value can live in.
@@ -129,45 +130,26 @@ const CONTROL_BITS: [&str; 5] = [
 ];
 const STATUS_BITS: [&str; 4] = ["ready", "moving", "target_reached", "fault"];
 
-/// A map that cannot be used, with every problem.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("drive map {source_name} is invalid:{}", .problems.iter().map(|p| format!("\n  - {p}")).collect::<String>())]
-pub struct MapError {
-    /// Where it was read from.
-    pub source_name: String,
-    /// Every problem.
-    pub problems: Vec<Problem>,
+/// A drive map that cannot be used, with every problem.
+pub type MapError = FileError;
+
+impl CheckedFile for DriveMap {
+    const WHAT: &'static str = "drive map";
+
+    fn problems(&self) -> Vec<Problem> {
+        DriveMap::problems(self)
+    }
 }
 
 impl DriveMap {
     /// Parse and validate TOML text.
     pub fn from_toml(text: &str, source_name: &str) -> Result<Self, MapError> {
-        let map: DriveMap = toml::from_str(text).map_err(|e| MapError {
-            source_name: source_name.to_string(),
-            problems: vec![Problem {
-                key: "(file)".into(),
-                message: e.message().to_string(),
-            }],
-        })?;
-        let problems = map.problems();
-        if problems.is_empty() {
-            Ok(map)
-        } else {
-            Err(MapError {
-                source_name: source_name.to_string(),
-                problems,
-            })
-        }
+        Self::parse_checked(text, source_name)
     }
 
     /// Read, parse and validate a file.
     pub fn from_file(path: &Path) -> Result<Self, MapError> {
-        let (name, text) =
-            crate::description::read_text(path).map_err(|(source_name, p)| MapError {
-                source_name,
-                problems: vec![p],
-            })?;
-        Self::from_toml(&text, &name)
+        Self::read_checked(path)
     }
 
     fn problems(&self) -> Vec<Problem> {
