@@ -1,6 +1,9 @@
 //! Integration tests of the whole daemon and CLI: one test binary, one module per area.
 
 mod common;
+/// The socat pty pair of the hardware crate's Modbus tests.
+#[path = "../../hardware/tests/modbus_common/pty.rs"]
+mod pty;
 
 mod analysis;
 mod api;

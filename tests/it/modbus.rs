@@ -5,6 +5,8 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+use crate::pty::PtyPair;
+
 struct Proc(std::process::Child);
 
 impl Drop for Proc {
@@ -138,28 +140,6 @@ fn mbpoll_reads_and_moves_a_simulated_drive() {
     );
 }
 
-/// A socat pty pair for RTU; killed and reaped on drop.
-fn pty_pair(tag: &str) -> (Proc, std::path::PathBuf, std::path::PathBuf) {
-    let dir = std::env::temp_dir();
-    let a = dir.join(format!("biax-cli-pty-{}-{tag}-a", std::process::id()));
-    let b = dir.join(format!("biax-cli-pty-{}-{tag}-b", std::process::id()));
-    let p = Proc(
-        Command::new("socat")
-            .arg(format!("pty,raw,echo=0,link={}", a.display()))
-            .arg(format!("pty,raw,echo=0,link={}", b.display()))
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("socat is installed by scripts/test-all (apt-get install socat)"),
-    );
-    for _ in 0..500 {
-        if a.exists() && b.exists() {
-            return (p, a, b);
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("socat made no pty pair");
-}
-
 fn sim_devices(args: &[&str]) -> Proc {
     sim_devices_with_banner(args).0
 }
@@ -201,15 +181,17 @@ fn mbpoll_rtu(port: &std::path::Path, args: &[&str]) -> String {
 
 #[test]
 fn mbpoll_reads_the_simulated_drives_over_rtu_and_sees_an_injected_exception() {
-    let (_socat, a, b) = pty_pair("rtu");
+    let pty = PtyPair::new("rtu");
+    let (a, b) = (&pty.a, &pty.b);
     let _sim = sim_devices(&["--rtu", b.to_str().unwrap(), "--baud", "115200"]);
-    let out = mbpoll_rtu(&a, &["-r", "3", "-c", "2", "-t", "3:int", "-B"]);
+    let out = mbpoll_rtu(a, &["-r", "3", "-c", "2", "-t", "3:int", "-B"]);
     assert_eq!(value(&out, 3), 650_000, "x_plus at home, 65 mm:\n{out}");
     // The amplifier of lc2 (unit 12) answers too: 5 channels of 2 registers.
-    let out = mbpoll_rtu(&a, &["-a", "12", "-r", "1", "-c", "10", "-t", "3"]);
+    let out = mbpoll_rtu(a, &["-a", "12", "-r", "1", "-c", "10", "-t", "3"]);
     assert!(out.contains("[10]:"), "{out}");
 
-    let (_socat2, a2, b2) = pty_pair("rtu-exception");
+    let pty2 = PtyPair::new("rtu-exception");
+    let (a2, b2) = (&pty2.a, &pty2.b);
     let _sim2 = sim_devices(&[
         "--rtu",
         b2.to_str().unwrap(),
@@ -218,7 +200,7 @@ fn mbpoll_reads_the_simulated_drives_over_rtu_and_sees_an_injected_exception() {
         "--fault-unit",
         "2",
     ]);
-    let out = mbpoll_rtu(&a2, &["-r", "1", "-t", "3"]);
+    let out = mbpoll_rtu(a2, &["-r", "1", "-t", "3"]);
     assert!(
         out.to_lowercase()
             .contains("slave device or server failure"),

@@ -3,8 +3,7 @@
 //! RTU on a socat pty pair; a link lost mid-run stops the other plates, faults the run with the
 //! reason and keeps every stored sample.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
 
 use biax_hardware::description::{BRAUNSCHWEIG_TOML, Backend};
 use biax_hardware::modbus::amplifier::AmplifierMap;
@@ -17,6 +16,7 @@ use biax_hardware::modbus::sim_server::{
 use biax_hardware::{Clock, PlateId, ValidRig};
 
 use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
+use crate::pty::PtyPair;
 
 fn devices() -> SimDevices {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("hardware");
@@ -133,45 +133,6 @@ async fn a_compaction_protocol_runs_to_done_on_the_real_backend_over_tcp() {
         "sim",
     );
     compaction_runs_to_done("real-tcp", rig, &devices).await;
-}
-
-/// A socat pty pair; killed and reaped on drop.
-struct PtyPair {
-    child: Child,
-    a: PathBuf,
-    b: PathBuf,
-}
-
-impl PtyPair {
-    fn new(tag: &str) -> PtyPair {
-        let dir = std::env::temp_dir();
-        let a = dir.join(format!("biax-it-pty-{}-{tag}-a", std::process::id()));
-        let b = dir.join(format!("biax-it-pty-{}-{tag}-b", std::process::id()));
-        let pair = PtyPair {
-            child: Command::new("socat")
-                .arg(format!("pty,raw,echo=0,link={}", a.display()))
-                .arg(format!("pty,raw,echo=0,link={}", b.display()))
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("socat is installed by scripts/test-all (apt-get install socat)"),
-            a,
-            b,
-        };
-        for _ in 0..500 {
-            if pair.a.exists() && pair.b.exists() {
-                return pair;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(10));
-        }
-        panic!("socat made no pty pair at {}", pair.a.display());
-    }
-}
-
-impl Drop for PtyPair {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

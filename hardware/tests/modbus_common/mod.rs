@@ -14,6 +14,11 @@ use biax_hardware::modbus::sim_server::{
 };
 use biax_hardware::{Clock, ValidRig};
 
+#[path = "pty.rs"]
+mod pty;
+#[allow(unused_imports)]
+pub use pty::PtyPair;
+
 pub fn drive_map(name: &str) -> DriveMap {
     DriveMap::from_file(
         &Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -113,62 +118,6 @@ pub fn real_rig_toml(
 
 pub fn valid_rig(toml: &str) -> ValidRig {
     ValidRig::from_toml(toml, "test").unwrap_or_else(|e| panic!("{e}"))
-}
-
-/// A socat pty pair; killed on drop.
-#[derive(Debug)]
-pub struct PtyPair {
-    child: Child,
-    pub a: PathBuf,
-    pub b: PathBuf,
-}
-
-impl PtyPair {
-    pub fn new(tag: &str) -> PtyPair {
-        let dir = std::env::temp_dir();
-        let n = format!(
-            "{}-{}-{tag}",
-            std::process::id(),
-            std::thread::current()
-                .name()
-                .unwrap_or("t")
-                .replace("::", "-")
-        );
-        let a = dir.join(format!("biax-pty-{n}-a"));
-        let b = dir.join(format!("biax-pty-{n}-b"));
-        let _ = std::fs::remove_file(&a);
-        let _ = std::fs::remove_file(&b);
-        // Dropping the pair (also on the panic below) kills and reaps socat.
-        let pair = PtyPair {
-            child: Command::new("socat")
-                .arg(format!("pty,raw,echo=0,link={}", a.display()))
-                .arg(format!("pty,raw,echo=0,link={}", b.display()))
-                .stderr(Stdio::null())
-                .spawn()
-                .expect("socat is installed by scripts/test-all (apt-get install socat)"),
-            a,
-            b,
-        };
-        // socat makes the links once both ptys are open; wait for them (bounded).
-        for _ in 0..500 {
-            if pair.a.exists() && pair.b.exists() {
-                return pair;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(10));
-        }
-        panic!(
-            "socat made no pty pair at {} and {}",
-            pair.a.display(),
-            pair.b.display()
-        );
-    }
-}
-
-impl Drop for PtyPair {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
 }
 
 pub const POSITION_M: f64 = 0.0123;
