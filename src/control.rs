@@ -117,6 +117,17 @@ pub struct RunStatus {
     pub samples_recorded: u64,
 }
 
+/// Log that a run ended and tell the stream's clients.
+fn announce_end(run: RunId, stop: &RunStop, publish: &mut impl FnMut(StreamBody)) {
+    info!(message = "Run ended.", run = run.0, state = ?stop.state, reason = %stop.reason);
+    publish(StreamBody::Event(
+        "run",
+        Arc::new(
+            json!({ "run_id": run.0, "state": stop.state, "reason": stop.reason, "fault": stop.fault }),
+        ),
+    ));
+}
+
 /// What the control task publishes after every tick.
 #[derive(Debug, Clone, Serialize)]
 pub struct Snapshot {
@@ -368,13 +379,7 @@ pub fn spawn<R: Rig + 'static>(
                             reason: reason.clone(),
                             fault: Some(reason),
                         };
-                        info!(message = "Run ended.", run = run.id.0, state = ?stop.state, reason = %stop.reason);
-                        publish(StreamBody::Event(
-                            "run",
-                            Arc::new(
-                                json!({ "run_id": run.id.0, "state": stop.state, "reason": stop.reason, "fault": stop.fault }),
-                            ),
-                        ));
+                        announce_end(run.id, &stop, &mut publish);
                         rig.set_specimen(None);
                         finish(run, stop, &mut finishing);
                     }
@@ -480,13 +485,7 @@ pub fn spawn<R: Rig + 'static>(
                         fault: (state == ExecState::Faulted)
                             .then(|| run.exec.fault_reason().unwrap_or("fault").to_string()),
                     };
-                    info!(message = "Run ended.", run = run.id.0, state = ?stop.state, reason = %stop.reason);
-                    publish(StreamBody::Event(
-                        "run",
-                        Arc::new(
-                            json!({ "run_id": run.id.0, "state": stop.state, "reason": stop.reason, "fault": stop.fault }),
-                        ),
-                    ));
+                    announce_end(run.id, &stop, &mut publish);
                     rig.set_specimen(None);
                     finish(run, stop, &mut finishing);
                 }

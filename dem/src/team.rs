@@ -312,6 +312,9 @@ impl Ctx<'_> {
             };
         }
 
+        // The massless walls, as the interior sweeps see them: they never move (a contact
+        // subtracts a zero share from their velocity), so one private copy serves every sweep.
+        let mut fixed_walls = self.walls.to_vec();
         let mut iteration = 0u32;
         loop {
             let shuffle = if iteration == 0 {
@@ -323,7 +326,7 @@ impl Ctx<'_> {
             for phase in self.phases() {
                 for o in strips.iter_mut() {
                     if phase == INTERIOR {
-                        let norms = self.sweep_interior(o, shuffle);
+                        let norms = self.sweep_interior(o, &mut fixed_walls, shuffle);
                         *lock(&self.slots[parity + o.k]) = norms;
                     } else if phase == self.boundary_phase(o.k) {
                         let mut norms = Norms::default();
@@ -369,7 +372,12 @@ impl Ctx<'_> {
         }
     }
 
-    fn sweep_interior(&self, o: &mut Owned<'_>, shuffle: bool) -> Norms {
+    fn sweep_interior(
+        &self,
+        o: &mut Owned<'_>,
+        fixed_walls: &mut [SolverWall],
+        shuffle: bool,
+    ) -> Norms {
         let b = self.build;
         let mut norms = Norms::default();
         let lists = &mut *o.lists;
@@ -384,10 +392,8 @@ impl Ctx<'_> {
             self.velocity_norms,
             &mut norms,
         );
-        // These walls have no mass, so their solver state never changes: a private copy.
-        let mut fixed = self.walls.to_vec();
         for c in lists.walls.iter_mut() {
-            contact_disc_wall(c, b.bodies, &mut fixed, b.dt, &mut norms);
+            contact_disc_wall(c, b.bodies, fixed_walls, b.dt, &mut norms);
         }
         norms
     }

@@ -951,6 +951,8 @@ impl World {
             wf.normal_force = -(wf.force[0] * nrm[0] + wf.force[1] * nrm[1]);
             wf.tangential_force = -wf.force[0] * nrm[1] + wf.force[1] * nrm[0];
         }
+        // The impulse index was only needed by the contact update: its buffer counts the sort
+        // (the next step indexes the sorted impulses afresh).
         sort_by_key_buckets(&mut stored, &mut sc.sort_buffer, &mut sc.impulse_start, n);
         self.impulses = stored;
 
