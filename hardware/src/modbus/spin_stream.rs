@@ -57,21 +57,6 @@ impl SpinStream {
             budget: busy_poll,
         }
     }
-
-    /// The spin budget of one read.
-    pub fn busy_poll(&self) -> Duration {
-        self.budget
-    }
-
-    /// The wrapped stream.
-    pub fn get_ref(&self) -> &TcpStream {
-        &self.inner
-    }
-
-    /// The wrapped stream, back.
-    pub fn into_inner(self) -> TcpStream {
-        self.inner
-    }
 }
 
 impl AsyncRead for SpinStream {
