@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use biax_hardware::description::{BRAUNSCHWEIG_TOML, Backend};
+use biax_hardware::description::Backend;
 use biax_hardware::modbus::amplifier::AmplifierMap;
 use biax_hardware::modbus::bus::{Parity, SerialSettings, open_serial};
 use biax_hardware::modbus::map::DriveMap;
@@ -17,6 +17,7 @@ use biax_hardware::{Clock, PlateId, ValidRig};
 
 use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 use crate::pty::PtyPair;
+use crate::rig_toml::real_rig_toml;
 
 fn devices() -> SimDevices {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("hardware");
@@ -44,20 +45,7 @@ async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultHandle) {
 /// plates on `plate_links` (PlateId::ALL order), the amplifiers on `cell_link`.
 fn real_rig(links: &str, plate_links: [&str; 4], cell_link: &str) -> ValidRig {
     // Generous timeouts: the test machines are loaded, and a timeout here would fault a run.
-    let mut s = format!("{BRAUNSCHWEIG_TOML}\n[real]\ntimeout_ms = 2000\n{links}\n");
-    for (i, plate) in PlateId::ALL.iter().enumerate() {
-        s += &format!(
-            "[real.plates.{plate}]\nlink = \"{}\"\nunit = {}\ndrive_map = \"generic_positioning\"\n",
-            plate_links[i],
-            i + 1
-        );
-    }
-    for (i, cell) in ["lc1", "lc2", "lc3"].iter().enumerate() {
-        s += &format!(
-            "[real.load_cells.{cell}]\nlink = \"{cell_link}\"\nunit = {}\namplifier_map = \"generic_5ch\"\n",
-            11 + i
-        );
-    }
+    let s = real_rig_toml(links, plate_links, cell_link, "generic_positioning", 2000);
     ValidRig::from_toml(&s, "test").unwrap_or_else(|e| panic!("{e}"))
 }
 

@@ -359,13 +359,7 @@ impl Axis for ModbusAxis {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn shipped(name: &str) -> DriveMap {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("drives")
-            .join(name);
-        DriveMap::from_file(&path).unwrap_or_else(|e| panic!("{e}"))
-    }
+    use crate::modbus::map::shipped;
 
     #[test]
     fn readbacks_are_read_in_contiguous_runs() {

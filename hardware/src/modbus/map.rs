@@ -333,16 +333,18 @@ pub fn decode(reg: &Register, order: WordOrder, words: &[u16]) -> Option<f64> {
     Some(counts as f64 * reg.scale.unwrap_or(1.0))
 }
 
+/// A shipped drive map (`hardware/drives/NAME`), for tests.
+#[cfg(test)]
+pub(crate) fn shipped(name: &str) -> DriveMap {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("drives")
+        .join(name);
+    DriveMap::from_file(&path).unwrap_or_else(|e| panic!("{e}"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn shipped(name: &str) -> DriveMap {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("drives")
-            .join(name);
-        DriveMap::from_file(&path).unwrap_or_else(|e| panic!("{e}"))
-    }
 
     #[test]
     fn both_shipped_maps_are_valid_and_differ() {

@@ -5,7 +5,6 @@
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
-use biax_hardware::description::BRAUNSCHWEIG_TOML;
 use biax_hardware::modbus::amplifier::AmplifierMap;
 use biax_hardware::modbus::map::{DriveMap, Table, encode};
 use biax_hardware::modbus::sim_device::SimDevices;
@@ -16,8 +15,12 @@ use biax_hardware::{Clock, ValidRig};
 
 #[path = "pty.rs"]
 mod pty;
+#[path = "rig_toml.rs"]
+mod rig_toml;
 #[allow(unused_imports)]
 pub use pty::PtyPair;
+#[allow(unused_imports)]
+pub use rig_toml::real_rig_toml;
 
 pub fn drive_map(name: &str) -> DriveMap {
     DriveMap::from_file(
@@ -85,35 +88,6 @@ pub fn serial_link(name: &str, path: &Path) -> String {
         "[real.links.{name}]\nserial = \"{}\"\nbaud = 115200\nparity = \"even\"\nstop_bits = 1\n",
         path.display()
     )
-}
-
-/// The built-in description plus a `[real]` section: `plate_links` in PlateId::ALL order,
-/// the amplifiers on `cell_link`.
-pub fn real_rig_toml(
-    links: &str,
-    plate_links: [&str; 4],
-    cell_link: &str,
-    drive_map: &str,
-    timeout_ms: u64,
-) -> String {
-    let mut s = format!("{BRAUNSCHWEIG_TOML}\n[real]\ntimeout_ms = {timeout_ms}\n{links}\n");
-    for (i, plate) in ["x_minus", "x_plus", "y_minus", "y_plus"]
-        .iter()
-        .enumerate()
-    {
-        s += &format!(
-            "[real.plates.{plate}]\nlink = \"{}\"\nunit = {}\ndrive_map = \"{drive_map}\"\n",
-            plate_links[i],
-            i + 1
-        );
-    }
-    for (i, cell) in ["lc1", "lc2", "lc3"].iter().enumerate() {
-        s += &format!(
-            "[real.load_cells.{cell}]\nlink = \"{cell_link}\"\nunit = {}\namplifier_map = \"generic_5ch\"\n",
-            11 + i
-        );
-    }
-    s
 }
 
 pub fn valid_rig(toml: &str) -> ValidRig {
