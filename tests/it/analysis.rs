@@ -51,13 +51,7 @@ async fn two_compaction_runs_are_analysed_through_the_api() {
     let d = common::start("analysis").await;
     let base = format!("http://{}", d.local_addr);
     tokio::task::spawn_blocking(move || {
-        let (s, b) = call(
-            "POST",
-            &format!("{base}/api/v1/rig/control"),
-            Some(OPERATOR),
-            None,
-        );
-        assert_eq!(s, 200, "{b}");
+        common::take_control(&base);
         let loose = run_protocol(&base, &protocol(None, true));
         let empty = run_protocol(&base, &protocol(None, false));
         let dense = run_protocol(&base, &protocol(Some(5000.0), true));
