@@ -2,17 +2,20 @@
 //! pymodbus 3.16.1 and pyserial, and socat, as scripts/test-all installs).
 //!
 //! One request at a time, reading the generic drive's readback block (5 input registers at 2:
-//! position, velocity, fault code), for a few seconds each:
+//! position, velocity, fault code):
 //! - TCP on 127.0.0.1: our bus against our simulated devices and against a pymodbus server,
 //!   beside the pymodbus client doing the same polling against both; then again with busy
 //!   polling on (our bus spinning up to `BUS_BUSY_POLL_US` for each answer, our simulated
 //!   devices "always awake" like a firmware loop, spinning up to `SERVER_BUSY_POLL_US` for the
 //!   next request), the pymodbus client against the same busy-polling devices so both clients
 //!   are compared against the same server, and our busy-polling bus against the (parking)
-//!   pymodbus server beside the pymodbus client against it;
+//!   pymodbus server beside the pymodbus client against it; and a bare client (no Modbus
+//!   stack, no runtime) against the busy devices and the pymodbus server, for what any client
+//!   could reach against each. Every TCP pairing runs 1 s in turn, for 5 rounds; the figures
+//!   are medians over the rounds, and each ratio comes with its lowest and highest round;
 //! - RTU at 115200 baud, 8E1 on the wire (11 bits a byte), through a line emulator between two
 //!   socat pty pairs (a pty has no baud rate: the emulator holds every byte for its wire time
-//!   and keeps 3.5 characters of silence between frames), the same four pairings.
+//!   and keeps 3.5 characters of silence between frames), the same four pairings, 3 s each.
 //!
 //! Prints round trips per second and latency p50/p99, and for each TCP mode whether it meets
 //! the goal. Goals: our bus ≥ 5× the pymodbus client's rate on TCP; on RTU within 10 % of the
@@ -40,14 +43,24 @@ use biax_hardware::modbus::sim_server::{
 use hdrhistogram::Histogram;
 use modbus_common::*;
 
-/// Seconds per measurement: 3 under `cargo bench`, a short smoke run under `cargo test`
-/// (which runs bench targets without `--bench`).
+fn full_run() -> bool {
+    std::env::args().any(|a| a == "--bench")
+}
+
+/// Seconds per measurement: 3 (RTU) or 1 (each TCP round) under `cargo bench`, a short smoke
+/// run under `cargo test` (which runs bench targets without `--bench`).
 fn seconds() -> f64 {
-    if std::env::args().any(|a| a == "--bench") {
-        3.0
-    } else {
-        0.3
-    }
+    if full_run() { 3.0 } else { 0.3 }
+}
+
+/// TCP rounds: every TCP pairing is measured once a round, in turn, so that a slow patch of
+/// the (shared, virtual) machine falls on all of them alike instead of on whichever ran then.
+fn tcp_rounds() -> usize {
+    if full_run() { 5 } else { 1 }
+}
+
+fn tcp_seconds() -> f64 {
+    if full_run() { 1.0 } else { 0.3 }
 }
 const ADDRESS: u16 = 2;
 const COUNT: u16 = 5;
@@ -59,11 +72,32 @@ const BUS_BUSY_POLL_US: u64 = 1000;
 const SERVER_BUSY_POLL_US: u64 = 1000;
 const GOAL: f64 = 5.0;
 
+#[derive(Debug, Clone)]
 struct Figures {
     rate_per_s: f64,
     p50_us: f64,
     p99_us: f64,
     errors: u64,
+}
+
+/// The median of each figure over rounds; errors are summed.
+fn median(rounds: &[Figures]) -> Figures {
+    let mid = |f: fn(&Figures) -> f64| {
+        let mut v: Vec<f64> = rounds.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        }
+    };
+    Figures {
+        rate_per_s: mid(|f| f.rate_per_s),
+        p50_us: mid(|f| f.p50_us),
+        p99_us: mid(|f| f.p99_us),
+        errors: rounds.iter().map(|f| f.errors).sum(),
+    }
 }
 
 fn print(what: &str, f: &Figures) {
@@ -80,8 +114,8 @@ fn print(what: &str, f: &Figures) {
     );
 }
 
-/// Our bus polling one device for `seconds()`, busy-polling up to `busy_poll_us` (TCP).
-fn ours(rt: &tokio::runtime::Runtime, link: Link, busy_poll_us: u64) -> Figures {
+/// Our bus polling one device for `seconds`, busy-polling up to `busy_poll_us` (TCP).
+fn ours(rt: &tokio::runtime::Runtime, link: Link, busy_poll_us: u64, seconds: f64) -> Figures {
     rt.block_on(async move {
         tokio::spawn(async move {
             let mut config = BusConfig::new(link, 2000);
@@ -99,7 +133,7 @@ fn ours(rt: &tokio::runtime::Runtime, link: Link, busy_poll_us: u64) -> Figures 
             let mut errors = 0;
             let t0 = Instant::now();
             let mut n = 0u64;
-            while t0.elapsed().as_secs_f64() < seconds() {
+            while t0.elapsed().as_secs_f64() < seconds {
                 let t = Instant::now();
                 if device.read_input(ADDRESS, COUNT).await.is_err() {
                     errors += 1;
@@ -124,16 +158,75 @@ fn ours(rt: &tokio::runtime::Runtime, link: Link, busy_poll_us: u64) -> Figures 
     })
 }
 
+/// A bare client, for reference: no Modbus stack and no runtime, one fixed request frame (only
+/// the transaction id changes) written on a non-blocking socket, then `recv` in a spin until the
+/// whole answer is in. What a real client does beyond it is that client's own cost; what is
+/// left is the kernel's loopback path and the server, so `bare / pymodbus client` is about the
+/// most any client can reach against that server.
+fn bare(addr: std::net::SocketAddr, seconds: f64) -> Figures {
+    let mut s = std::net::TcpStream::connect(addr).expect("connect");
+    s.set_nodelay(true).unwrap();
+    s.set_nonblocking(true).unwrap();
+    // MBAP (transaction id, protocol 0, length 6, unit 2) + function 4, address, count.
+    let mut request = [0, 0, 0, 0, 0, 6, 2, 4, 0, 0, 0, 0];
+    request[8..10].copy_from_slice(&ADDRESS.to_be_bytes());
+    request[10..12].copy_from_slice(&COUNT.to_be_bytes());
+    let answer_len = 9 + 2 * usize::from(COUNT);
+    let mut answer = [0u8; 260];
+    let mut once = |tid: u16| -> bool {
+        request[..2].copy_from_slice(&tid.to_be_bytes());
+        if s.write_all(&request).is_err() {
+            return false;
+        }
+        let (mut got, deadline) = (0, Instant::now() + Duration::from_secs(2));
+        while got < answer_len {
+            match s.read(&mut answer[got..]) {
+                Ok(0) => return false,
+                Ok(n) => got += n,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    if Instant::now() > deadline {
+                        return false;
+                    }
+                    std::hint::spin_loop();
+                }
+                Err(_) => return false,
+            }
+        }
+        answer[..2] == tid.to_be_bytes() && answer[7] == 4
+    };
+    for tid in 0..100 {
+        once(tid);
+    }
+    let mut h = Histogram::<u64>::new(3).unwrap();
+    let (mut n, mut errors) = (0u64, 0u64);
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < seconds {
+        let t = Instant::now();
+        if !once(n as u16) {
+            errors += 1;
+        }
+        let _ = h.record(t.elapsed().as_nanos() as u64);
+        n += 1;
+    }
+    Figures {
+        rate_per_s: n as f64 / t0.elapsed().as_secs_f64(),
+        p50_us: h.value_at_quantile(0.5) as f64 / 1e3,
+        p99_us: h.value_at_quantile(0.99) as f64 / 1e3,
+        errors,
+    }
+}
+
 /// The ratio of our bus to the pymodbus client for each pair of rows (each pair against the
-/// same server), whether each meets the goal, and a line saying where the mode meets it.
-fn verdict(mode: &str, pairs: &[(&str, &Figures, &Figures)]) {
+/// same server; medians, and the lowest and highest ratio of one round), whether each meets
+/// the goal, and a line saying where the mode meets it.
+fn verdict(mode: &str, pairs: &[(&str, &Figures, &Figures, (f64, f64))]) {
     let mut met = Vec::new();
     let mut not_met = Vec::new();
-    for (what, ours, theirs) in pairs {
+    for (what, ours, theirs, (low, high)) in pairs {
         let ratio = ours.rate_per_s / theirs.rate_per_s.max(f64::MIN_POSITIVE);
         let ok = ratio >= GOAL && ours.errors == 0;
         println!(
-            "   biax bus / pymodbus client {what}: {ratio:.1}× ({})",
+            "   biax bus / pymodbus client {what}: {ratio:.2}× (rounds {low:.2}–{high:.2}×; {})",
             if ok {
                 "meets the goal"
             } else {
@@ -153,8 +246,8 @@ fn verdict(mode: &str, pairs: &[(&str, &Figures, &Figures)]) {
     );
 }
 
-/// The pymodbus client polling the same block for `seconds()`.
-fn theirs(args: &[String]) -> Figures {
+/// The pymodbus client polling the same block for `seconds`.
+fn theirs(args: &[String], seconds: f64) -> Figures {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/pymodbus/client_bench.py");
     let out = Command::new("python3")
         .arg(script)
@@ -165,7 +258,7 @@ fn theirs(args: &[String]) -> Figures {
             "--count",
             &COUNT.to_string(),
         ])
-        .args(["--seconds", &seconds().to_string()])
+        .args(["--seconds", &seconds.to_string()])
         .output()
         .expect("python3");
     let text = String::from_utf8_lossy(&out.stdout);
@@ -267,8 +360,10 @@ fn main() {
         .unwrap();
 
     println!(
-        "== Modbus TCP on 127.0.0.1: read {COUNT} input registers, one request at a time, {} s each",
-        seconds()
+        "== Modbus TCP on 127.0.0.1: read {COUNT} input registers, one request at a time; every pairing \
+         {} s in turn, {} rounds; medians over the rounds",
+        tcp_seconds(),
+        tcp_rounds()
     );
     let devices = devices("generic_positioning.toml");
     let listener = server_rt
@@ -294,41 +389,116 @@ fn main() {
         },
     ));
 
+    // Every TCP pairing, measured in turn once a round.
+    let sim_port = sim_addr.port().to_string();
+    let busy_port = busy_addr.port().to_string();
+    let pm_port = port.to_string();
+    type Run<'a> = Box<dyn Fn(f64) -> Figures + 'a>;
+    let rt = &client_rt;
+    let pairings: Vec<(&str, Run)> = vec![
+        (
+            "biax bus      → biax sim-devices",
+            Box::new(|t| ours(rt, Link::Tcp(sim_addr), 0, t)),
+        ),
+        (
+            "pymodbus client → biax sim-devices",
+            Box::new(|t| theirs(&["--tcp".into(), sim_port.clone()], t)),
+        ),
+        (
+            "biax bus      → pymodbus server",
+            Box::new(|t| ours(rt, Link::Tcp(pm_addr), 0, t)),
+        ),
+        (
+            "pymodbus client → pymodbus server",
+            Box::new(|t| theirs(&["--tcp".into(), pm_port.clone()], t)),
+        ),
+        (
+            "biax bus (busy) → biax sim-devices (busy)",
+            Box::new(|t| ours(rt, Link::Tcp(busy_addr), BUS_BUSY_POLL_US, t)),
+        ),
+        (
+            "pymodbus client → biax sim-devices (busy)",
+            Box::new(|t| theirs(&["--tcp".into(), busy_port.clone()], t)),
+        ),
+        (
+            "biax bus (busy) → pymodbus server",
+            Box::new(|t| ours(rt, Link::Tcp(pm_addr), BUS_BUSY_POLL_US, t)),
+        ),
+        (
+            "bare client → biax sim-devices (busy)",
+            Box::new(|t| bare(busy_addr, t)),
+        ),
+        (
+            "bare client → pymodbus server",
+            Box::new(|t| bare(pm_addr, t)),
+        ),
+    ];
+    let mut rounds: Vec<Vec<Figures>> = vec![Vec::new(); pairings.len()];
+    for _ in 0..tcp_rounds() {
+        for (k, (_, run)) in pairings.iter().enumerate() {
+            rounds[k].push(run(tcp_seconds()));
+        }
+    }
+    let m: Vec<Figures> = rounds.iter().map(|r| median(r)).collect();
+    let row = |k: usize| print(pairings[k].0, &m[k]);
+    // The spread of one pairing's ratio to another over the rounds, each round with itself.
+    let spread = |a: usize, b: usize| {
+        let mut r: Vec<f64> = rounds[a]
+            .iter()
+            .zip(&rounds[b])
+            .map(|(x, y)| x.rate_per_s / y.rate_per_s.max(f64::MIN_POSITIVE))
+            .collect();
+        r.sort_by(f64::total_cmp);
+        (r[0], r[r.len() - 1])
+    };
+
     println!("-- default: every end parks while it waits (no busy polling)");
-    let a = ours(&client_rt, Link::Tcp(sim_addr), 0);
-    print("biax bus      → biax sim-devices", &a);
-    let b = theirs(&["--tcp".into(), sim_addr.port().to_string()]);
-    print("pymodbus client → biax sim-devices", &b);
-    let c = ours(&client_rt, Link::Tcp(pm_addr), 0);
-    print("biax bus      → pymodbus server", &c);
-    let d = theirs(&["--tcp".into(), port.to_string()]);
-    print("pymodbus client → pymodbus server", &d);
+    (0..4).for_each(row);
     verdict(
         "default",
         &[
-            ("against biax sim-devices", &a, &b),
-            ("against the pymodbus server", &c, &d),
+            ("against biax sim-devices", &m[0], &m[1], spread(0, 1)),
+            ("against the pymodbus server", &m[2], &m[3], spread(2, 3)),
         ],
     );
-
     println!(
         "-- busy polling: our bus spins up to {BUS_BUSY_POLL_US} µs for each answer; biax sim-devices \
          (--busy-poll-us {SERVER_BUSY_POLL_US}) spins up to {SERVER_BUSY_POLL_US} µs for the next request; \
          the pymodbus client and server cannot (blocking sockets / asyncio) and park as before"
     );
-    let e = ours(&client_rt, Link::Tcp(busy_addr), BUS_BUSY_POLL_US);
-    print("biax bus (busy) → biax sim-devices (busy)", &e);
-    let f = theirs(&["--tcp".into(), busy_addr.port().to_string()]);
-    print("pymodbus client → biax sim-devices (busy)", &f);
-    let g = ours(&client_rt, Link::Tcp(pm_addr), BUS_BUSY_POLL_US);
-    print("biax bus (busy) → pymodbus server", &g);
+    (4..7).for_each(row);
     println!("   (pymodbus client → pymodbus server: the default row above, same server)");
     verdict(
         "busy polling",
         &[
-            ("against biax sim-devices (busy), both clients", &e, &f),
-            ("against the pymodbus server, both clients", &g, &d),
+            (
+                "against biax sim-devices (busy), both clients",
+                &m[4],
+                &m[5],
+                spread(4, 5),
+            ),
+            (
+                "against the pymodbus server, both clients",
+                &m[6],
+                &m[3],
+                spread(6, 3),
+            ),
         ],
+    );
+    println!(
+        "-- for reference, a bare client: no Modbus stack, no runtime, a fixed request on a non-blocking socket and recv in a spin"
+    );
+    (7..9).for_each(row);
+    println!(
+        "   biax bus (busy) at {:.0} % of the bare client against biax sim-devices (busy), {:.0} % against the pymodbus server",
+        100.0 * m[4].rate_per_s / m[7].rate_per_s,
+        100.0 * m[6].rate_per_s / m[8].rate_per_s
+    );
+    println!(
+        "   bare client / pymodbus client: {:.1}× against biax sim-devices (busy), {:.1}× against the pymodbus server \
+         (what a client without any cost of its own would reach)",
+        m[7].rate_per_s / m[5].rate_per_s,
+        m[8].rate_per_s / m[3].rate_per_s
     );
 
     // RTU: request 8 bytes, response 3 + 2·COUNT + 2, and 3.5 characters of silence after each.
@@ -354,17 +524,17 @@ fn main() {
         open_serial(&serial(&s1.b)).unwrap()
     };
     server_rt.spawn(serve_rtu(port, devices.clone(), FaultHandle::default()));
-    let e = ours(&client_rt, Link::Rtu(serial(&c1.a)), 0);
+    let e = ours(&client_rt, Link::Rtu(serial(&c1.a)), 0, seconds());
     print("biax bus      → biax sim-devices (RTU)", &e);
-    let f = theirs(&["--serial".into(), c1.a.display().to_string()]);
+    let f = theirs(&["--serial".into(), c1.a.display().to_string()], seconds());
     print("pymodbus client → biax sim-devices (RTU)", &f);
     // pymodbus on another.
     let (c2, s2) = (PtyPair::new("bench-c2"), PtyPair::new("bench-s2"));
     LineEmulator::start(&c2.b, &s2.a);
     let _pm_rtu = Pymodbus::start(&map, &["--serial".into(), s2.b.display().to_string()]);
-    let g = ours(&client_rt, Link::Rtu(serial(&c2.a)), 0);
+    let g = ours(&client_rt, Link::Rtu(serial(&c2.a)), 0, seconds());
     print("biax bus      → pymodbus server (RTU)", &g);
-    let h = theirs(&["--serial".into(), c2.a.display().to_string()]);
+    let h = theirs(&["--serial".into(), c2.a.display().to_string()], seconds());
     print("pymodbus client → pymodbus server (RTU)", &h);
     println!(
         "   biax bus at {:.1} % (biax sim-devices) and {:.1} % (pymodbus server) of the line's limit (goal ≥ 90 %)",

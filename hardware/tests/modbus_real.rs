@@ -321,6 +321,51 @@ async fn a_write_whose_reply_is_lost_is_read_back_not_sent_again() {
     panic!("x_plus never reached {target}");
 }
 
+/// A caller that gives up while its request still waits for the bus (here behind a slow read)
+/// never has it sent: a write it no longer waits for must not move a plate after it thinks it
+/// did not.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_request_whose_caller_gave_up_before_its_turn_is_never_sent() {
+    let devices = devices("generic_positioning.toml");
+    let (addr, faults) = serve(&devices).await;
+    let bus = tcp_bus(addr, 2000, 0);
+    let control = drive_map("generic_positioning.toml")
+        .register("control_word")
+        .unwrap()
+        .address;
+    // The first request to unit 1 is answered 300 ms late.
+    faults.set(WireFaults {
+        unit: Some(1),
+        remaining: Some(1),
+        delay_ms: 300,
+        ..WireFaults::default()
+    });
+    let slow = {
+        let d = bus.device(1);
+        tokio::spawn(async move { d.read_holding(control, 1).await })
+    };
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let x = bus.device(2);
+    let gave_up = tokio::time::timeout(Duration::from_millis(20), x.write(control, &[1])).await;
+    assert!(
+        gave_up.is_err(),
+        "the write behind a slow read finished: {gave_up:?}"
+    );
+    slow.await.unwrap().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        x.read_holding(control, 1).await.unwrap(),
+        vec![0],
+        "the control word was written after its caller gave up"
+    );
+    // The slow read and the read back: the write never went out.
+    assert_eq!(
+        bus.stats()
+            .answered
+            .load(std::sync::atomic::Ordering::Relaxed),
+        2
+    );
+}
+
 fn rtu_bus(path: &std::path::Path, timeout_ms: u64, retries: u32) -> Bus {
     let mut c = BusConfig::new(
         Link::Rtu(SerialSettings {

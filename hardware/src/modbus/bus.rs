@@ -206,7 +206,7 @@ pub struct BusStats {
 /// A handle on a bus task; clones share the task. The task ends when every handle is gone.
 #[derive(Debug, Clone)]
 pub struct Bus {
-    tx: mpsc::Sender<Job>,
+    tx: mpsc::UnboundedSender<Job>,
     link: Arc<str>,
     stats: Arc<BusStats>,
 }
@@ -222,7 +222,10 @@ impl Bus {
     /// Start the task that owns the link, on the current tokio runtime. Nothing is opened until
     /// the first request, so a rig can be assembled before its devices are powered.
     pub fn spawn(config: BusConfig) -> Bus {
-        let (tx, rx) = mpsc::channel(64);
+        // Unbounded costs no semaphore per request. It holds at most one job per waiting caller:
+        // a caller waits for its answer before it sends again, and the jobs of callers that
+        // gave up are dropped unsent (see `run`).
+        let (tx, rx) = mpsc::unbounded_channel();
         let stats = Arc::new(BusStats::default());
         let link: Arc<str> = config.link.to_string().into();
         tokio::spawn(run(config, rx, stats.clone()));
@@ -275,7 +278,6 @@ impl Device {
                 op,
                 reply,
             })
-            .await
             .map_err(|_| gone())?;
         rx.await.map_err(|_| gone())?
     }
@@ -324,7 +326,7 @@ struct Connection {
     stats: Arc<BusStats>,
 }
 
-async fn run(config: BusConfig, mut rx: mpsc::Receiver<Job>, stats: Arc<BusStats>) {
+async fn run(config: BusConfig, mut rx: mpsc::UnboundedReceiver<Job>, stats: Arc<BusStats>) {
     let link = config.link.to_string();
     let mut conn = Connection {
         backoff_ms: config.reconnect_min_ms,
@@ -337,6 +339,11 @@ async fn run(config: BusConfig, mut rx: mpsc::Receiver<Job>, stats: Arc<BusStats
         stats,
     };
     while let Some(job) = rx.recv().await {
+        // The caller gave up (its future was dropped): nobody would see the answer, and a
+        // write it no longer waits for must not move a plate later than it thinks.
+        if job.reply.is_closed() {
+            continue;
+        }
         let result = conn.execute(job.unit, &job.op).await.map_err(|f| {
             let what = format!("{link}, unit {}: {}", job.unit, job.op.describe());
             match f {
@@ -362,6 +369,23 @@ async fn run(config: BusConfig, mut rx: mpsc::Receiver<Job>, stats: Arc<BusStats
     }
     if let Some(mut ctx) = conn.ctx.take() {
         let _ = ctx.disconnect().await;
+    }
+}
+
+/// `fut` under a timeout, with the timer armed only if `fut` does not finish on its first
+/// poll. A busy-polling link usually has its answer by then, and a tokio timer costs a lock
+/// of the time driver when it is dropped even if it never fired; the deadline still counts
+/// from the start.
+async fn within<F: std::future::Future>(
+    timeout: Duration,
+    fut: F,
+) -> Result<F::Output, tokio::time::error::Elapsed> {
+    let start = Instant::now();
+    let mut fut = std::pin::pin!(fut);
+    let first = std::future::poll_fn(|cx| std::task::Poll::Ready(fut.as_mut().poll(cx))).await;
+    match first {
+        std::task::Poll::Ready(out) => Ok(out),
+        std::task::Poll::Pending => tokio::time::timeout_at(start + timeout, fut).await,
     }
 }
 
@@ -395,7 +419,7 @@ impl Connection {
             wait_until(t + Duration::from_micros(self.config.inter_frame_gap_us)).await;
         }
         let received_before = self.received.load(Ordering::Relaxed);
-        let answer = tokio::time::timeout(timeout, async {
+        let answer = within(timeout, async {
             match op {
                 Op::ReadHolding { address, quantity } => {
                     ctx.read_holding_registers(*address, *quantity).await
@@ -506,7 +530,8 @@ impl Connection {
         self.stats.reconnects.fetch_add(1, Ordering::Relaxed);
         self.next_attempt = None;
         self.backoff_ms = self.config.reconnect_min_ms;
-        let stream = SpinStream::new(stream, Duration::from_micros(self.config.busy_poll_us));
+        let stream = SpinStream::new(stream, Duration::from_micros(self.config.busy_poll_us))
+            .map_err(|e| Failure::Disconnected(format!("cannot set up busy polling: {e}")))?;
         self.ctx = Some(tokio_modbus::client::tcp::attach_slave(stream, Slave(0)));
         Ok(())
     }

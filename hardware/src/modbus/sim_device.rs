@@ -30,7 +30,7 @@ use crate::description::ValidRig;
 use crate::geometry::BoxGeometry;
 use crate::limits::{Limits, PlateLimits};
 use crate::modbus::amplifier::AmplifierMap;
-use crate::modbus::map::{DriveMap, Table, decode, encode};
+use crate::modbus::map::{DriveMap, Register, Table, decode, encode};
 use crate::motion::{self, Trajectory};
 use crate::sim::specimen::{AnalyticSpecimen, BoxState, SpecimenModel};
 use crate::types::{LoadCellId, LoadCellLocation, PlateId};
@@ -108,51 +108,45 @@ impl SimDrive {
         decode(reg, self.map.drive.word_order, &words).unwrap_or(0.0)
     }
 
-    /// The value of one register address in a table now, or `None` if unmapped.
-    fn word(&self, table: Table, address: u16) -> Option<u16> {
-        let now = self.clock.now_s();
-        let (p_true, v) = self.traj.state_at(now);
+    /// The words of one register, given the drive's state at one instant: `(time, true
+    /// position, velocity)`; `None` for a value the register cannot hold.
+    fn register_words(
+        &self,
+        role: &str,
+        reg: &Register,
+        (now, p_true, v): (f64, f64, f64),
+    ) -> Option<Vec<u16>> {
         let p = self.frozen_position_m.unwrap_or(p_true);
-        for (role, reg) in &self.map.registers {
-            if reg.table != table
-                || address < reg.address
-                || address >= reg.address + reg.value_type.width()
-            {
-                continue;
-            }
-            let k = (address - reg.address) as usize;
-            let live = |value: f64| {
-                encode(reg, self.map.drive.word_order, value)
-                    .ok()
-                    .map(|w| w[k])
-            };
-            return match role.as_str() {
-                "actual_position" => live(p),
-                "actual_velocity" => live(v),
-                "fault_code" => Some(self.fault_code.unwrap_or(0)),
-                "status_word" => {
-                    let mut s = 0;
-                    let enabled = self.last_control & self.bit("control", "enable") != 0;
-                    if enabled && self.fault_code.is_none() {
-                        s |= self.bit("status", "ready");
-                    }
-                    if self.traj.is_moving_at(now) {
-                        s |= self.bit("status", "moving");
-                    } else if (p_true - self.setpoint("target_position")).abs() < 1e-6 {
-                        s |= self.bit("status", "target_reached");
-                    }
-                    if self.fault_code.is_some() {
-                        s |= self.bit("status", "fault");
-                    }
-                    Some(s)
+        let live = |value: f64| encode(reg, self.map.drive.word_order, value).ok();
+        Some(match role {
+            "actual_position" => live(p)?,
+            "actual_velocity" => live(v)?,
+            "fault_code" => vec![self.fault_code.unwrap_or(0)],
+            "status_word" => {
+                let mut s = 0;
+                let enabled = self.last_control & self.bit("control", "enable") != 0;
+                if enabled && self.fault_code.is_none() {
+                    s |= self.bit("status", "ready");
                 }
-                _ => Some(self.holding.get(&address).copied().unwrap_or(0)),
-            };
-        }
-        None
+                if self.traj.is_moving_at(now) {
+                    s |= self.bit("status", "moving");
+                } else if (p_true - self.setpoint("target_position")).abs() < 1e-6 {
+                    s |= self.bit("status", "target_reached");
+                }
+                if self.fault_code.is_some() {
+                    s |= self.bit("status", "fault");
+                }
+                vec![s]
+            }
+            _ => (0..reg.value_type.width())
+                .map(|k| self.holding.get(&(reg.address + k)).copied().unwrap_or(0))
+                .collect(),
+        })
     }
 
-    /// Read `quantity` registers from `address`.
+    /// Read `quantity` registers from `address`. Every register is read at the same instant
+    /// (the halves of a 32-bit position agree), and computed once however many of its words
+    /// are asked for.
     pub fn read(
         &self,
         table: Table,
@@ -162,14 +156,29 @@ impl SimDrive {
         if quantity == 0 || quantity > 125 {
             return Err(ExceptionCode::IllegalDataValue);
         }
-        (0..quantity)
-            .map(|k| {
-                address
-                    .checked_add(k)
-                    .and_then(|a| self.word(table, a))
-                    .ok_or(ExceptionCode::IllegalDataAddress)
-            })
-            .collect()
+        let now = self.clock.now_s();
+        let (p_true, v) = self.traj.state_at(now);
+        let mut out = Vec::with_capacity(usize::from(quantity));
+        while out.len() < usize::from(quantity) {
+            let a = address
+                .checked_add(out.len() as u16)
+                .ok_or(ExceptionCode::IllegalDataAddress)?;
+            let (role, reg) = self
+                .map
+                .registers
+                .iter()
+                .find(|(_, r)| {
+                    r.table == table && a >= r.address && a < r.address + r.value_type.width()
+                })
+                .ok_or(ExceptionCode::IllegalDataAddress)?;
+            // As the register's address would be, were the value out of its range.
+            let words = self
+                .register_words(role, reg, (now, p_true, v))
+                .ok_or(ExceptionCode::IllegalDataAddress)?;
+            let left = usize::from(quantity) - out.len();
+            out.extend(words.iter().skip(usize::from(a - reg.address)).take(left));
+        }
+        Ok(out)
     }
 
     /// Write holding registers from `address`.

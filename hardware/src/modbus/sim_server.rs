@@ -7,6 +7,7 @@
 //! awake" like a device's firmware loop, busy-polling the socket between requests
 //! ([`TcpServerOptions::busy_poll_us`]).
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -62,12 +63,22 @@ impl WireFaults {
 
 /// Shared, settable faults of one server.
 #[derive(Debug, Clone, Default)]
-pub struct FaultHandle(Arc<Mutex<WireFaults>>);
+pub struct FaultHandle(Arc<Faults>);
+
+#[derive(Debug, Default)]
+struct Faults {
+    now: Mutex<WireFaults>,
+    /// True while any fault is set: a request to a server without faults (every request of a
+    /// benchmark) does not take the lock.
+    armed: AtomicBool,
+}
 
 impl FaultHandle {
     /// Replace the faults.
     pub fn set(&self, faults: WireFaults) {
-        *self.0.lock().unwrap_or_else(|e| e.into_inner()) = faults;
+        let mut now = self.lock();
+        self.0.armed.store(!faults.is_clear(), Ordering::Release);
+        *now = faults;
     }
 
     /// Clear every fault.
@@ -77,12 +88,19 @@ impl FaultHandle {
 
     /// The faults now.
     pub fn get(&self) -> WireFaults {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).clone()
+        self.lock().clone()
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, WireFaults> {
+        self.0.now.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// The faults that apply to one request to `unit`, counting it against `remaining`.
     fn take_for(&self, unit: u8) -> WireFaults {
-        let mut f = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        if !self.0.armed.load(Ordering::Acquire) {
+            return WireFaults::default();
+        }
+        let mut f = self.lock();
         if f.is_clear() || f.unit.is_some_and(|u| u != unit) {
             return WireFaults::default();
         }
@@ -91,28 +109,40 @@ impl FaultHandle {
             *n = n.saturating_sub(1);
             if *n == 0 {
                 *f = WireFaults::default();
+                self.0.armed.store(false, Ordering::Release);
             }
         }
         applied
     }
 
     fn link_down(&self) -> bool {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).link_down
+        self.0.armed.load(Ordering::Acquire) && self.lock().link_down
     }
 }
 
 /// Answer one request PDU (function code first) for a unit: the response PDU, or `None` when
 /// the unit does not exist (an RTU device that is not there does not answer).
 pub fn answer_pdu(devices: &SimDevices, unit: u8, pdu: &[u8]) -> Option<Vec<u8>> {
+    let mut out = Vec::new();
+    answer_pdu_into(devices, unit, pdu, &mut out).then_some(out)
+}
+
+/// [`answer_pdu`], appending the response PDU to `out` (the servers build each frame in one
+/// buffer they keep): false, with nothing appended, when the unit does not exist.
+pub fn answer_pdu_into(devices: &SimDevices, unit: u8, pdu: &[u8], out: &mut Vec<u8>) -> bool {
     if !devices.has_unit(unit) {
-        return None;
+        return false;
     }
     let Some(&function) = pdu.first() else {
-        return Some(vec![0x80, exception::ILLEGAL_FUNCTION]);
+        out.extend_from_slice(&[0x80, exception::ILLEGAL_FUNCTION]);
+        return true;
     };
     let be =
         |k: usize| -> Option<u16> { Some(u16::from_be_bytes([*pdu.get(k)?, *pdu.get(k + 1)?])) };
-    let refuse = |code: u8| Some(vec![function | 0x80, code]);
+    let mut refuse = |code: u8| {
+        out.extend_from_slice(&[function | 0x80, code]);
+        true
+    };
     match function {
         3 | 4 => {
             let (Some(address), Some(quantity)) = (be(1), be(3)) else {
@@ -125,11 +155,11 @@ pub fn answer_pdu(devices: &SimDevices, unit: u8, pdu: &[u8]) -> Option<Vec<u8>>
             };
             match devices.read(unit, table, address, quantity) {
                 Ok(words) => {
-                    let mut out = vec![function, (words.len() * 2) as u8];
+                    out.extend_from_slice(&[function, (words.len() * 2) as u8]);
                     for w in words {
                         out.extend_from_slice(&w.to_be_bytes());
                     }
-                    Some(out)
+                    true
                 }
                 Err(code) => refuse(code),
             }
@@ -139,7 +169,10 @@ pub fn answer_pdu(devices: &SimDevices, unit: u8, pdu: &[u8]) -> Option<Vec<u8>>
                 return refuse(exception::ILLEGAL_DATA_VALUE);
             };
             match devices.write(unit, address, &[word]) {
-                Ok(()) => Some(pdu[..5].to_vec()),
+                Ok(()) => {
+                    out.extend_from_slice(&pdu[..5]);
+                    true
+                }
                 Err(code) => refuse(code),
             }
         }
@@ -159,7 +192,10 @@ pub fn answer_pdu(devices: &SimDevices, unit: u8, pdu: &[u8]) -> Option<Vec<u8>>
                 .map(|c| u16::from_be_bytes([c[0], c[1]]))
                 .collect();
             match devices.write(unit, address, &words) {
-                Ok(()) => Some(pdu[..5].to_vec()),
+                Ok(()) => {
+                    out.extend_from_slice(&pdu[..5]);
+                    true
+                }
                 Err(code) => refuse(code),
             }
         }
@@ -183,30 +219,35 @@ pub fn crc16(bytes: &[u8]) -> u16 {
     crc
 }
 
-/// The request or response PDU that follows, with faults applied: `None` for no answer.
+/// The answer to a request PDU with faults applied, appended to `out`: whether there is an
+/// answer (nothing is appended when not), and the faults that applied.
 async fn faulted_answer(
     devices: &SimDevices,
     faults: &FaultHandle,
     unit: u8,
     pdu: &[u8],
-) -> (Option<Vec<u8>>, WireFaults) {
+    out: &mut Vec<u8>,
+) -> (bool, WireFaults) {
     let f = faults.take_for(unit);
     if f.delay_ms > 0 {
         tokio::time::sleep(Duration::from_millis(f.delay_ms)).await;
     }
     if f.link_down {
-        return (None, f);
+        return (false, f);
     }
     if let Some(code) = f.exception {
         let function = pdu.first().copied().unwrap_or(0);
-        return (Some(vec![function | 0x80, code]), f);
+        out.extend_from_slice(&[function | 0x80, code]);
+        return (true, f);
     }
     // A dropped reply is lost on its way back: the device has acted on the request.
-    let answer = answer_pdu(devices, unit, pdu);
+    let start = out.len();
+    let answered = answer_pdu_into(devices, unit, pdu, out);
     if f.drop_replies {
-        return (None, f);
+        out.truncate(start);
+        return (false, f);
     }
-    (answer, f)
+    (answered, f)
 }
 
 /// How a TCP server behaves, besides its faults. The default is a plain server.
@@ -253,8 +294,10 @@ pub async fn serve_tcp_with_options(
         let devices = devices.clone();
         let faults = faults.clone();
         tokio::spawn(async move {
-            let stream = SpinStream::new(stream, busy_poll);
-            let _ = serve_tcp_connection(stream, &devices, &faults).await;
+            // A connection that cannot be set up is closed, as a device that is full would.
+            if let Ok(stream) = SpinStream::new(stream, busy_poll) {
+                let _ = serve_tcp_connection(stream, &devices, &faults).await;
+            }
         });
     }
 }
@@ -268,6 +311,7 @@ async fn serve_tcp_connection(
     let mut reader = tokio::io::BufReader::new(stream);
     let mut header = [0u8; 7];
     let mut pdu = Vec::with_capacity(260);
+    let mut frame = Vec::with_capacity(260);
     loop {
         reader.read_exact(&mut header).await?;
         let length = usize::from(u16::from_be_bytes([header[4], header[5]]));
@@ -281,24 +325,26 @@ async fn serve_tcp_connection(
             return Ok(());
         }
         let unit = header[6];
-        let (answer, applied) = faulted_answer(devices, faults, unit, &pdu).await;
+        // Transaction and protocol ids as asked, the length when it is known, the unit.
+        frame.clear();
+        frame.extend_from_slice(&header[..4]);
+        frame.extend_from_slice(&[0, 0, unit]);
+        let (answered, applied) = faulted_answer(devices, faults, unit, &pdu, &mut frame).await;
         if applied.link_down {
             return Ok(());
         }
-        // Over TCP a missing unit is the gateway's exception, not silence.
-        let answer = match answer {
-            Some(a) => a,
-            None if applied.drop_replies => continue,
-            None => vec![
+        if !answered {
+            if applied.drop_replies {
+                continue;
+            }
+            // Over TCP a missing unit is the gateway's exception, not silence.
+            frame.extend_from_slice(&[
                 pdu.first().copied().unwrap_or(0) | 0x80,
                 exception::GATEWAY_TARGET_FAILED,
-            ],
-        };
-        let mut frame = Vec::with_capacity(7 + answer.len());
-        frame.extend_from_slice(&header[..4]);
-        frame.extend_from_slice(&((answer.len() + 1) as u16).to_be_bytes());
-        frame.push(unit);
-        frame.extend_from_slice(&answer);
+            ]);
+        }
+        let length = (frame.len() - 6) as u16;
+        frame[4..6].copy_from_slice(&length.to_be_bytes());
         reader.get_mut().write_all(&frame).await?;
     }
 }
@@ -329,6 +375,7 @@ where
 {
     let mut buf: Vec<u8> = Vec::with_capacity(512);
     let mut chunk = [0u8; 256];
+    let mut out: Vec<u8> = Vec::with_capacity(260);
     loop {
         // Take every complete frame in the buffer.
         loop {
@@ -358,11 +405,13 @@ where
                 let _ = answer_pdu(&devices, unit, &body[1..]);
                 continue;
             }
-            let (answer, applied) = faulted_answer(&devices, &faults, unit, &body[1..]).await;
-            let Some(answer) = answer else { continue };
-            let mut out = Vec::with_capacity(answer.len() + 3);
+            out.clear();
             out.push(unit);
-            out.extend_from_slice(&answer);
+            let (answered, applied) =
+                faulted_answer(&devices, &faults, unit, &body[1..], &mut out).await;
+            if !answered {
+                continue;
+            }
             let mut crc = crc16(&out).to_le_bytes();
             if applied.corrupt_crc {
                 crc[1] ^= 0xFF;
