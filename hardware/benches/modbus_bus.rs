@@ -1,5 +1,5 @@
 //! Modbus round trips (`cargo bench -p biax-hardware --bench modbus_bus`; needs python3 with
-//! pymodbus 3.16.1 and pyserial, and socat, as scripts/test-all installs).
+//! pymodbus 3.16.1 and pyserial, as scripts/test-all installs).
 //!
 //! One request at a time, reading the generic drive's readback block (5 input registers at 2:
 //! position, velocity, fault code):
@@ -13,9 +13,12 @@
 //!   stack, no runtime) against the busy devices and the pymodbus server, for what any client
 //!   could reach against each. Every TCP pairing runs 1 s in turn, for 5 rounds; the figures
 //!   are medians over the rounds, and each ratio comes with its lowest and highest round;
-//! - RTU at 115200 baud, 8E1 on the wire (11 bits a byte), through a line emulator between two
-//!   socat pty pairs (a pty has no baud rate: the emulator holds every byte for its wire time
-//!   and keeps 3.5 characters of silence between frames), the same four pairings, 3 s each.
+//! - RTU at 115200 baud, 8E1 on the wire (11 bits a byte), through a line emulator that holds
+//!   the master sides of two ptys, one for each end (a pty has no baud rate: the emulator holds
+//!   every byte for its wire time and keeps 3.5 characters of silence between frames), the
+//!   same four pairings, 3 s each. (It once relayed through two socat pty pairs: the two socat
+//!   hops each way added about 90 µs to every round trip on this VM, p50 3030 → 2940 µs, and
+//!   cost our bus 3–4 points of the line's limit.)
 //!
 //! Prints round trips per second and latency p50/p99, and for each TCP mode whether it meets
 //! the goal. Goals: our bus ≥ 5× the pymodbus client's rate on TCP; on RTU within 10 % of the
@@ -30,8 +33,10 @@
 #[path = "../tests/modbus_common/mod.rs"]
 mod modbus_common;
 
+use std::fs::File;
 use std::io::{Read, Write};
-use std::path::Path;
+use std::os::fd::{AsRawFd, OwnedFd};
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -42,6 +47,8 @@ use biax_hardware::modbus::sim_server::{
 };
 use hdrhistogram::Histogram;
 use modbus_common::*;
+use nix::pty::openpty;
+use nix::sys::termios::{SetArg, cfmakeraw, tcgetattr, tcsetattr};
 
 fn full_run() -> bool {
     std::env::args().any(|a| a == "--bench")
@@ -276,25 +283,41 @@ fn theirs(args: &[String], seconds: f64) -> Figures {
     }
 }
 
-/// A half-duplex RTU line between two pty ends: bytes pass after their wire time, and a new
-/// frame (a change of direction, or a sender starting again after the line fell silent) goes
-/// on the wire only after 3.5 characters of silence.
-struct LineEmulator;
+/// A half-duplex RTU line between two ends, each a pty whose master side the emulator holds:
+/// bytes pass after their wire time, and a new frame (a change of direction, or a sender
+/// starting again after the line fell silent) goes on the wire only after 3.5 characters of
+/// silence. The emulator owns the ptys (no relay such as socat in between), so what a round
+/// trip costs beyond the wire is the ends' own latency and the kernel's pty path.
+struct LineEmulator {
+    /// The device paths of the two ends (`/dev/pts/N`), for the master and for the slave.
+    master_end: PathBuf,
+    slave_end: PathBuf,
+    /// The emulator keeps each end's slave side open too, so that one end closing (the bus
+    /// giving way to the pymodbus client) does not hang the line up.
+    _held: [OwnedFd; 2],
+}
+
+/// A pty in raw mode (no echo, no line editing): its master and its slave's path.
+fn raw_pty() -> (File, OwnedFd, PathBuf) {
+    let pty = openpty(None, None).expect("openpty");
+    let mut t = tcgetattr(&pty.slave).expect("tcgetattr on the pty");
+    cfmakeraw(&mut t);
+    tcsetattr(&pty.slave, SetArg::TCSANOW, &t).expect("tcsetattr on the pty");
+    let path = std::fs::read_link(format!("/proc/self/fd/{}", pty.slave.as_raw_fd()))
+        .expect("the pty's device path");
+    (File::from(pty.master), pty.slave, path)
+}
 
 impl LineEmulator {
-    fn start(a: &Path, b: &Path) {
+    fn start() -> LineEmulator {
         let byte = Duration::from_secs_f64(f64::from(BITS_PER_BYTE) / f64::from(BAUD));
         let gap = byte.mul_f64(3.5);
+        let (a, a_slave, a_path) = raw_pty();
+        let (b, b_slave, b_path) = raw_pty();
         // (when the wire is next free, which end sent last)
         let wire = Arc::new(Mutex::new((Instant::now(), 0u8)));
-        let open = |p: &Path| {
-            std::fs::OpenOptions::new()
-                .read(true)
-                .write(true)
-                .open(p)
-                .unwrap()
-        };
-        for (dir, from, to) in [(1u8, open(a), open(b)), (2u8, open(b), open(a))] {
+        let (a2, b2) = (a.try_clone().unwrap(), b.try_clone().unwrap());
+        for (dir, from, to) in [(1u8, a, b), (2u8, b2, a2)] {
             let wire = wire.clone();
             std::thread::spawn(move || {
                 let (mut from, mut to) = (from, to);
@@ -332,18 +355,22 @@ impl LineEmulator {
                 }
             });
         }
+        LineEmulator {
+            master_end: a_path,
+            slave_end: b_path,
+            _held: [a_slave, b_slave],
+        }
     }
 }
 
 fn main() {
-    if Command::new("socat").arg("-V").output().is_err()
-        || !Command::new("python3")
-            .args(["-c", "import pymodbus, serial"])
-            .status()
-            .is_ok_and(|s| s.success())
+    if !Command::new("python3")
+        .args(["-c", "import pymodbus, serial"])
+        .status()
+        .is_ok_and(|s| s.success())
     {
         eprintln!(
-            "modbus_bus: needs socat, python3 with pymodbus 3.16.1 and pyserial (scripts/test-all installs them); skipping"
+            "modbus_bus: needs python3 with pymodbus 3.16.1 and pyserial (scripts/test-all installs them); skipping"
         );
         return;
     }
@@ -516,25 +543,42 @@ fn main() {
         stop_bits: 1,
     };
     // Our devices on one line.
-    let (c1, s1) = (PtyPair::new("bench-c1"), PtyPair::new("bench-s1"));
-    LineEmulator::start(&c1.b, &s1.a);
+    let line1 = LineEmulator::start();
     let port = {
         // The port registers with the reactor of the runtime that serves it.
         let _g = server_rt.enter();
-        open_serial(&serial(&s1.b)).unwrap()
+        open_serial(&serial(&line1.slave_end)).unwrap()
     };
     server_rt.spawn(serve_rtu(port, devices.clone(), FaultHandle::default()));
-    let e = ours(&client_rt, Link::Rtu(serial(&c1.a)), 0, seconds());
+    let e = ours(
+        &client_rt,
+        Link::Rtu(serial(&line1.master_end)),
+        0,
+        seconds(),
+    );
     print("biax bus      → biax sim-devices (RTU)", &e);
-    let f = theirs(&["--serial".into(), c1.a.display().to_string()], seconds());
+    let f = theirs(
+        &["--serial".into(), line1.master_end.display().to_string()],
+        seconds(),
+    );
     print("pymodbus client → biax sim-devices (RTU)", &f);
     // pymodbus on another.
-    let (c2, s2) = (PtyPair::new("bench-c2"), PtyPair::new("bench-s2"));
-    LineEmulator::start(&c2.b, &s2.a);
-    let _pm_rtu = Pymodbus::start(&map, &["--serial".into(), s2.b.display().to_string()]);
-    let g = ours(&client_rt, Link::Rtu(serial(&c2.a)), 0, seconds());
+    let line2 = LineEmulator::start();
+    let _pm_rtu = Pymodbus::start(
+        &map,
+        &["--serial".into(), line2.slave_end.display().to_string()],
+    );
+    let g = ours(
+        &client_rt,
+        Link::Rtu(serial(&line2.master_end)),
+        0,
+        seconds(),
+    );
     print("biax bus      → pymodbus server (RTU)", &g);
-    let h = theirs(&["--serial".into(), c2.a.display().to_string()], seconds());
+    let h = theirs(
+        &["--serial".into(), line2.master_end.display().to_string()],
+        seconds(),
+    );
     print("pymodbus client → pymodbus server (RTU)", &h);
     println!(
         "   biax bus at {:.1} % (biax sim-devices) and {:.1} % (pymodbus server) of the line's limit (goal ≥ 90 %)",
