@@ -121,6 +121,8 @@ pub async fn start(
             Some(prepare),
         )
     };
+    // The real backend's Modbus links, for their health in the API and the metrics.
+    let mut links = biax_hardware::modbus::real::RealBuses::default();
     let (handle, control_task) = match backend {
         Backend::Kinematic => {
             let (sim, sim_handle) = biax_hardware::sim::kinematic_rig(rig.clone(), Clock::real())
@@ -149,9 +151,10 @@ pub async fn start(
         Backend::Real => {
             // The bus tasks run on this (the daemon's) runtime; the control thread talks to
             // them over channels.
-            let (real, _buses) = biax_hardware::modbus::real::real_rig(rig.clone(), Clock::real())
+            let (real, buses) = biax_hardware::modbus::real::real_rig(rig.clone(), Clock::real())
                 .await
                 .context("starting the real backend")?;
+            links = buses;
             control::spawn(
                 SupervisedRig::new(real, supervisor_cfg),
                 rate,
@@ -173,6 +176,7 @@ pub async fn start(
         tokens: Arc::new(Tokens::new(&config.tokens)),
         lease: Arc::new(crate::auth::ControlLease::default()),
         metrics: metrics.clone(),
+        links: Arc::new(links),
         config: Arc::new(config.clone()),
         started: Instant::now(),
     };

@@ -147,3 +147,89 @@ impl Metrics {
         out
     }
 }
+
+/// The real backend's Modbus links in Prometheus text (nothing for the simulators): tries by
+/// outcome, reconnects, flushed bytes, whether each link is up, and the sum of its round trips.
+pub fn render_links(links: &biax_hardware::modbus::real::RealBuses) -> String {
+    if links.0.is_empty() {
+        return String::new();
+    }
+    let health: Vec<_> = links
+        .0
+        .iter()
+        .map(|(name, bus)| (name, bus.stats().health(bus.link())))
+        .collect();
+    // Label values: link names are TOML keys, addresses are host:port or paths; escape
+    // what the exposition format needs escaped anyway.
+    let label = |v: &str| {
+        v.replace('\\', "\\\\")
+            .replace('"', "\\\"")
+            .replace('\n', "\\n")
+    };
+    let mut out = String::new();
+    let mut family = |name: &str, help: &str, kind: &str, rows: Vec<(String, f64)>| {
+        out += &format!("# HELP {name} {help}\n# TYPE {name} {kind}\n");
+        for (labels, v) in rows {
+            out += &format!("{name}{{{labels}}} {v}\n");
+        }
+    };
+    let l = |name: &str, h: &biax_hardware::modbus::bus::LinkHealth| {
+        format!("link=\"{}\",address=\"{}\"", label(name), label(&h.link))
+    };
+    family(
+        "biax_modbus_requests_total",
+        "Modbus tries by outcome (answered includes exceptions; each retry counts; refused: not tried, the link was waiting to reconnect).",
+        "counter",
+        health
+            .iter()
+            .flat_map(|(name, h)| {
+                [
+                    ("answered", h.answered),
+                    ("exception", h.exceptions),
+                    ("timeout", h.timeouts),
+                    ("garbled", h.garbled),
+                    ("disconnected", h.disconnects),
+                    ("refused", h.refused),
+                ]
+                .map(|(outcome, n)| (format!("{},outcome=\"{outcome}\"", l(name, h)), n as f64))
+            })
+            .collect(),
+    );
+    family(
+        "biax_modbus_reconnects_total",
+        "Times a Modbus line was reopened or a link reconnected.",
+        "counter",
+        health
+            .iter()
+            .map(|(name, h)| (l(name, h), h.reconnects as f64))
+            .collect(),
+    );
+    family(
+        "biax_modbus_flushed_bytes_total",
+        "Bytes thrown away while flushing an RTU line (late or damaged replies).",
+        "counter",
+        health
+            .iter()
+            .map(|(name, h)| (l(name, h), h.flushed_bytes as f64))
+            .collect(),
+    );
+    family(
+        "biax_modbus_connected",
+        "Whether the Modbus line is open or the link connected (1) or not (0).",
+        "gauge",
+        health
+            .iter()
+            .map(|(name, h)| (l(name, h), if h.connected { 1.0 } else { 0.0 }))
+            .collect(),
+    );
+    family(
+        "biax_modbus_round_trip_seconds_total",
+        "Sum of the answered Modbus requests' round trips (with the answered count: the mean over any window).",
+        "counter",
+        health
+            .iter()
+            .map(|(name, h)| (l(name, h), h.round_trip_us_total as f64 * 1e-6))
+            .collect(),
+    );
+    out
+}

@@ -307,10 +307,49 @@ async function poll() {
     $('#activerun').textContent = run ? `run ${run.id} — ${run.state}, step ${run.step ?? '—'} ${run.step_label ?? ''}, ${run.samples_recorded} samples` : 'none';
     $('#step').textContent = run && run.step_label ? run.step_label : '—';
     S.lastRun = run;
+    renderLinks(rig.links || []);
   } catch (e) {
     $('#supervisor').textContent = `daemon: ${e.message}`;
     $('#supervisor').className = 'pill bad';
   }
+}
+
+// The real backend's Modbus links: one row each, so an operator sees which line went quiet.
+function renderLinks(links) {
+  $('#links').hidden = links.length === 0;
+  const body = $('#linkrows');
+  body.replaceChildren(...links.map((l) => {
+    const tr = document.createElement('tr');
+    tr.dataset.link = l.name;
+    const f = l.last_failure;
+    const cells = [
+      l.name,
+      l.link,
+      l.connected ? 'up' : 'down',
+      f ? `${f.at.slice(11, 23)} ${f.kind}: ${f.message}` : '—',
+      l.answered,
+      l.exceptions,
+      l.timeouts,
+      l.garbled,
+      l.refused ? `${l.disconnects} (+${l.refused} refused)` : l.disconnects,
+      l.reconnects,
+      l.recent_round_trip_us == null ? '—' : `${(l.recent_round_trip_us / 1000).toFixed(2)} ms recent, ${(l.last_round_trip_us / 1000).toFixed(2)} ms last`,
+      l.devices.map((d) => `${d.unit}: ${d.device}`).join(', '),
+    ];
+    cells.forEach((c, i) => {
+      const td = document.createElement('td');
+      if (i === 2) {
+        const pill = document.createElement('span');
+        pill.className = l.connected ? 'pill ok' : 'pill bad';
+        pill.textContent = c;
+        td.append(pill);
+      } else {
+        td.textContent = String(c);
+      }
+      tr.append(td);
+    });
+    return tr;
+  }));
 }
 
 // ---------- Protocol form from the JSON Schema ----------

@@ -29,6 +29,23 @@ pub enum ErrorKind {
     Other,
 }
 
+impl ErrorKind {
+    /// The kind as a snake_case key, for JSON and metrics labels.
+    pub fn key(self) -> &'static str {
+        match self {
+            ErrorKind::Timeout => "timeout",
+            ErrorKind::Disconnected => "disconnected",
+            ErrorKind::DeviceException => "device_exception",
+            ErrorKind::Garbled => "garbled",
+            ErrorKind::Fault => "fault",
+            ErrorKind::LimitViolated => "limit_violated",
+            ErrorKind::InvalidCommand => "invalid_command",
+            ErrorKind::EmergencyStopped => "emergency_stopped",
+            ErrorKind::Other => "other",
+        }
+    }
+}
+
 /// A hardware error: a kind, a message for people, optionally the plate concerned.
 #[derive(Debug, thiserror::Error)]
 #[error("{message}")]

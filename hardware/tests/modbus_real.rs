@@ -193,6 +193,17 @@ async fn each_fault_over_tcp_ends_in_its_error_kind() {
     assert_eq!(e.kind(), ErrorKind::DeviceException, "{e}");
     assert_eq!(e.plate(), Some(PlateId::XPlus));
     assert!(e.message().contains("ServerDeviceFailure"), "{e}");
+    // The link's health, as operators see it, says the same.
+    let h = bus.stats().health(bus.link());
+    assert!(h.connected && h.answered >= 2, "{h:?}");
+    assert_eq!((h.exceptions, h.timeouts), (1, 0), "{h:?}");
+    let f = h
+        .last_failure
+        .clone()
+        .expect("the exception is the last failure");
+    assert_eq!((f.kind, f.unit), ("device_exception", 2));
+    assert!(f.message.contains("ServerDeviceFailure"), "{f:?}");
+    assert!(h.recent_round_trip_us.is_some_and(|us| us > 0.0), "{h:?}");
 
     faults.set(only(WireFaults {
         delay_ms: 1500,
@@ -201,6 +212,9 @@ async fn each_fault_over_tcp_ends_in_its_error_kind() {
     }));
     let e = x.status().await.unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Timeout, "{e}");
+    let h = bus.stats().health(bus.link());
+    assert_eq!(h.timeouts, 1, "{h:?}");
+    assert_eq!(h.last_failure.map(|f| f.kind), Some("timeout"));
 
     faults.set(only(WireFaults {
         drop_replies: true,
@@ -215,6 +229,9 @@ async fn each_fault_over_tcp_ends_in_its_error_kind() {
     });
     let e = x.status().await.unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
+    let h = bus.stats().health(bus.link());
+    assert!(!h.connected && h.disconnects >= 1, "{h:?}");
+    assert_eq!(h.last_failure.map(|f| f.kind), Some("disconnected"));
 
     // Cleared: the bus reconnects (after its backoff) and the drive answers again.
     faults.clear();
@@ -227,6 +244,7 @@ async fn each_fault_over_tcp_ends_in_its_error_kind() {
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     assert!(ok, "the bus never reconnected");
+    assert!(bus.stats().health(bus.link()).connected);
     assert!(
         bus.stats()
             .reconnects
@@ -285,6 +303,35 @@ async fn each_fault_over_tcp_ends_in_its_error_kind() {
     cell.read().await.unwrap();
     devices.set_overload(LoadCellId::Lc2, true);
     assert_eq!(cell.read().await.unwrap_err().kind(), ErrorKind::Fault);
+}
+
+/// A link nobody answers on: the first try finds it dead, the requests that come while the
+/// bus waits to reconnect are refused without a try, and both the caller's error and the
+/// link's last failure keep the cause, not "not connected".
+#[tokio::test]
+async fn a_dead_link_keeps_its_cause_while_requests_are_refused() {
+    // A port that was free a moment ago: nothing listens on it.
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let bus = tcp_bus(addr, 300, 2);
+    let e = bus.device(1).read_input(0, 1).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
+    assert!(e.message().contains("cannot connect"), "{e}");
+    // At once again: inside the backoff, so no try.
+    let e = bus.device(2).read_input(0, 1).await.unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::Disconnected, "{e}");
+    let h = bus.stats().health(bus.link());
+    assert!(!h.connected, "{h:?}");
+    assert_eq!(h.disconnects, 1, "one connection attempt: {h:?}");
+    // The first request's two retries and all three tries of the second.
+    assert_eq!(h.refused, 5, "{h:?}");
+    let f = h.last_failure.clone().expect("a failure");
+    assert_eq!((f.kind, f.unit), ("disconnected", 1), "{f:?}");
+    assert!(f.message.contains("cannot connect"), "{f:?}");
+    assert_eq!(h.answered, 0);
+    assert_eq!(h.recent_round_trip_us, None);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -489,13 +536,11 @@ async fn an_rtu_read_with_retries_rides_over_one_damaged_answer() {
         ..WireFaults::default()
     });
     assert_eq!(x.read_holding(2, 2).await.unwrap(), vec![0x0001, 0x1111]);
-    assert_eq!(
-        x.bus()
-            .stats()
-            .timeouts
-            .load(std::sync::atomic::Ordering::Relaxed),
-        1
-    );
+    // The damaged answer counts as damaged, not as silence (tokio-modbus itself only timed out).
+    let h = x.bus().stats().health(x.bus().link());
+    assert_eq!((h.garbled, h.timeouts), (1, 0), "{h:?}");
+    assert!(h.connected, "{h:?}");
+    assert!(h.flushed_bytes > 0 || h.reconnects >= 1, "{h:?}");
 }
 
 fn stream_format() -> biax_hardware::amplifier_stream::StreamFormat {

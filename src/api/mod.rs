@@ -49,6 +49,8 @@ pub struct AppState {
     pub lease: Arc<ControlLease>,
     /// Counters.
     pub metrics: Arc<Metrics>,
+    /// The real backend's Modbus links (empty for the simulators).
+    pub links: Arc<biax_hardware::modbus::real::RealBuses>,
     /// The configuration.
     pub config: Arc<DaemonConfig>,
     /// When the daemon started.

@@ -97,9 +97,41 @@ pub async fn get_rig(
         "calibrations": calibrations,
         "provenance": provenance,
         "warnings": state.rig.warnings.iter().map(ToString::to_string).collect::<Vec<_>>(),
+        "links": links(&state),
         "sample": sample,
     }))
     .into_response())
+}
+
+/// The real backend's Modbus links and their health (empty for the simulators): per link its
+/// address, whether it is up, answers, exceptions, timeouts, damaged answers, lost-link tries,
+/// reconnects, round trip, the last failure, and the devices on it.
+fn links(state: &AppState) -> Vec<serde_json::Value> {
+    let real = state.rig.description.real.as_ref();
+    state
+        .links
+        .0
+        .iter()
+        .map(|(name, bus)| {
+            let mut devices: Vec<serde_json::Value> = Vec::new();
+            if let Some(real) = real {
+                for (plate, d) in real.plates.iter().filter(|(_, d)| &d.link == name) {
+                    devices.push(json!({ "unit": d.unit, "device": format!("{plate} drive") }));
+                }
+                for (cell, c) in &real.load_cells {
+                    if c.link.as_deref() == Some(name.as_str()) {
+                        devices
+                            .push(json!({ "unit": c.unit, "device": format!("{cell} amplifier") }));
+                    }
+                }
+            }
+            let mut v =
+                serde_json::to_value(bus.stats().health(bus.link())).unwrap_or_else(|_| json!({}));
+            v["name"] = json!(name);
+            v["devices"] = json!(devices);
+            v
+        })
+        .collect()
 }
 
 /// `POST /rig/estop`: anyone may press it; no token needed. Bypasses every queue.

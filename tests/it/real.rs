@@ -15,7 +15,7 @@ use biax_hardware::modbus::sim_server::{
 };
 use biax_hardware::{Clock, PlateId, ValidRig};
 
-use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
+use crate::common::{self, ADMIN, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 use crate::pty::PtyPair;
 use crate::rig_toml::real_rig_toml;
 
@@ -101,6 +101,33 @@ async fn compaction_runs_to_done(tag: &str, rig: ValidRig, devices: &SimDevices)
     let (run, rows) = run;
     assert_eq!(run["state"], "done", "{run}");
     assert_eq!(run["start"]["backend"], "real", "{run}");
+    // The link's health, for operators: up, answering, every device listed, nothing failed.
+    let b = base.clone();
+    let (rig, metrics) = tokio::task::spawn_blocking(move || (rig_json(&b), metrics_text(&b)))
+        .await
+        .unwrap();
+    let links = rig["links"].as_array().expect("links");
+    assert_eq!(links.len(), 1, "{rig}");
+    let l = &links[0];
+    assert_eq!(l["connected"], true, "{l}");
+    assert!(l["answered"].as_u64().unwrap() > 20 * 7, "{l}");
+    assert_eq!(l["devices"].as_array().unwrap().len(), 7, "{l}");
+    assert!(l["recent_round_trip_us"].as_f64().unwrap() > 0.0, "{l}");
+    for failed in [
+        "exceptions",
+        "timeouts",
+        "garbled",
+        "disconnects",
+        "refused",
+    ] {
+        assert_eq!(l[failed], 0, "{failed}: {l}");
+    }
+    assert!(l["last_failure"].is_null(), "{l}");
+    let name = l["name"].as_str().unwrap();
+    assert!(
+        metrics.contains(&format!("biax_modbus_connected{{link=\"{name}\",")),
+        "{metrics}"
+    );
     let n = run["sample_count"].as_u64().unwrap();
     assert!(n > 20, "{run}");
     assert_eq!(rows as u64, n);
@@ -214,5 +241,53 @@ async fn a_link_lost_mid_run_stops_the_other_plates_faults_the_run_and_keeps_its
         }
     }
     assert!(at_rest, "the x plates kept moving after the fault");
+    // The API says which link went: b down with its failure, a still up.
+    let b = base.clone();
+    let (rig, metrics) = tokio::task::spawn_blocking(move || (rig_json(&b), metrics_text(&b)))
+        .await
+        .unwrap();
+    let link = |name: &str| {
+        rig["links"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|l| l["name"] == name)
+            .unwrap_or_else(|| panic!("link {name} in {rig}"))
+            .clone()
+    };
+    let (a, lost) = (link("a"), link("b"));
+    assert_eq!(a["connected"], true, "{a}");
+    assert_eq!(lost["connected"], false, "{lost}");
+    assert_eq!(lost["last_failure"]["kind"], "disconnected", "{lost}");
+    assert!(
+        lost["last_failure"]["message"]
+            .as_str()
+            .unwrap()
+            .contains(&addr_b.to_string()),
+        "{lost}"
+    );
+    assert!(lost["disconnects"].as_u64().unwrap() >= 1, "{lost}");
+    assert!(
+        metrics.contains("biax_modbus_connected{link=\"b\","),
+        "{metrics}"
+    );
+    assert!(
+        metrics
+            .lines()
+            .any(|l| l.starts_with("biax_modbus_connected{link=\"b\",") && l.ends_with(" 0")),
+        "{metrics}"
+    );
     d.shutdown().await.unwrap();
+}
+
+fn rig_json(base: &str) -> serde_json::Value {
+    let (s, b) = call("GET", &format!("{base}/api/v1/rig"), Some(VIEWER), None);
+    assert_eq!(s, 200, "{b}");
+    json(&b)
+}
+
+fn metrics_text(base: &str) -> String {
+    let (s, b) = call("GET", &format!("{base}/metrics"), Some(ADMIN), None);
+    assert_eq!(s, 200, "{b}");
+    b
 }

@@ -54,34 +54,40 @@ async function waitRunEnd(id) {
   }, 60000, `run ${id} to end`);
 }
 
-async function openPage(token) {
+async function openPage(token, at = base) {
   const page = await browser.newPage({ viewport: { width: 1366, height: 900 } });
   const errors = [];
   page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
   page.on('pageerror', (e) => errors.push(String(e)));
-  await page.goto(`${base}/?token=${token}`);
+  await page.goto(`${at}/?token=${token}`);
   await page.waitForFunction(() => window.biax && window.biax.state.last !== null, null, { timeout: 15000 });
   return { page, errors };
 }
 
-before(async () => {
-  mkdirSync(SHOTS, { recursive: true });
+// A daemon with the test's tokens; resolves to its process and base URL once it listens.
+async function startDaemon(extraArgs = []) {
   const dir = mkdtempSync(join(tmpdir(), 'biax-dash-'));
   const cfg = join(dir, 'biax.toml');
   writeFileSync(cfg, `listen = "127.0.0.1:0"\ndata_dir = "${join(dir, 'data')}"\n` +
     `[[tokens]]\nname = "olga"\ntoken = "${OPERATOR}"\nrole = "operator"\n` +
     `[[tokens]]\nname = "vera"\ntoken = "${VIEWER}"\nrole = "viewer"\n`);
-  daemon = spawn(BIN, ['serve', '--config', cfg], { stdio: ['ignore', 'ignore', 'pipe'], env: { ...process.env, RUST_LOG: 'warn' } });
-  base = await new Promise((res, rej) => {
+  const proc = spawn(BIN, ['serve', '--config', cfg, ...extraArgs], { stdio: ['ignore', 'ignore', 'pipe'], env: { ...process.env, RUST_LOG: 'warn' } });
+  const url = await new Promise((res, rej) => {
     let buf = '';
-    daemon.stderr.on('data', (d) => {
+    proc.stderr.on('data', (d) => {
       buf += d;
       const m = buf.match(/on http:\/\/([0-9.:]+)\//);
       if (m) res(`http://${m[1]}`);
     });
-    daemon.on('exit', (c) => rej(new Error(`daemon exited ${c}: ${buf}`)));
+    proc.on('exit', (c) => rej(new Error(`daemon exited ${c}: ${buf}`)));
     setTimeout(() => rej(new Error(`daemon did not start: ${buf}`)), 30000);
   });
+  return { proc, url, dir };
+}
+
+before(async () => {
+  mkdirSync(SHOTS, { recursive: true });
+  ({ proc: daemon, url: base } = await startDaemon());
   browser = await chromium.launch({
     executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
     args: ['--no-sandbox', '--disable-gpu', '--disable-background-networking', '--disable-component-update', '--no-first-run', '--disable-sync', '--disable-quic'],
@@ -99,6 +105,9 @@ test('the live view loads with no console errors and its numbers change', async 
   await page.waitForFunction((s) => document.querySelector('#seq').textContent !== s, seq1, { timeout: 5000 });
   assert.match(await page.textContent('#lx'), /^1[23]\d\.\d\d$/);
   assert.equal(await page.isVisible('#estop'), true);
+  // The simulator has no Modbus links to show.
+  await page.waitForTimeout(1200);
+  assert.equal(await page.isVisible('#links'), false);
   await page.screenshot({ path: join(SHOTS, 'live.png'), fullPage: true });
   assert.deepEqual(errors, []);
   await page.close();
@@ -266,4 +275,55 @@ test('the charts zoom with the wheel and pan with shift-drag', async () => {
   assert.ok(Math.abs(a3 - a2) < 1e-9 && Math.abs(b3 - b2) < 1e-9, 'live updates reset the zoom');
   assert.deepEqual(errors, []);
   await page.close();
+});
+
+test('on the real backend the live view shows each Modbus link, and which one went down', async () => {
+  // Simulated devices behind a real Modbus TCP server, on a port of their choosing.
+  const sim = spawn(BIN, ['sim-devices', '--tcp', '127.0.0.1:0'], { stdio: ['ignore', 'ignore', 'pipe'] });
+  let real;
+  try {
+    const address = await new Promise((res, rej) => {
+      let buf = '';
+      sim.stderr.on('data', (d) => {
+        buf += d;
+        const m = buf.match(/modbus tcp:\/\/(127\.0\.0\.1:\d+)/);
+        if (m) res(m[1]);
+      });
+      sim.on('exit', (c) => rej(new Error(`sim-devices exited ${c}: ${buf}`)));
+      setTimeout(() => rej(new Error(`sim-devices did not start: ${buf}`)), 30000);
+    });
+    const { readFileSync } = await import('node:fs');
+    const example = readFileSync(join(ROOT, 'hardware', 'examples', 'real-sim-devices.toml'), 'utf8');
+    assert.ok(example.includes('tcp = "127.0.0.1:5020"'));
+    const rigFile = join(mkdtempSync(join(tmpdir(), 'biax-dash-rig-')), 'rig.toml');
+    writeFileSync(rigFile, example.replace('tcp = "127.0.0.1:5020"', `tcp = "${address}"`));
+    real = await startDaemon(['--rig-file', rigFile]);
+    const { page, errors } = await openPage(VIEWER, real.url);
+    await page.waitForSelector('#links tr[data-link="sim"]', { timeout: 10000 });
+    const cells = async () => page.$$eval('#links tr[data-link="sim"] td', (tds) => tds.map((td) => td.textContent));
+    let row = await cells();
+    assert.equal(row[1], `modbus tcp://${address}`);
+    assert.equal(row[2], 'up');
+    assert.match(row[11], /1: x_minus drive.*13: lc3 amplifier/);
+    assert.ok(Number(row[4]) > 0, `answered: ${row}`);
+    assert.equal(row[3], '—');
+    await page.screenshot({ path: join(SHOTS, 'links-up.png'), fullPage: true });
+    // The devices go away: the link shows down, with the failure that took it down.
+    sim.kill('SIGKILL');
+    await page.waitForFunction(() => {
+      const td = document.querySelectorAll('#links tr[data-link="sim"] td');
+      return td.length && td[2].textContent === 'down';
+    }, null, { timeout: 10000 });
+    row = await cells();
+    assert.match(row[3], new RegExp(`disconnected: modbus tcp://${address.replace(/\./g, '\\.')}, unit \\d+`));
+    assert.ok(!row[3].includes('next in'), `the cause, not the backoff: ${row[3]}`);
+    await page.screenshot({ path: join(SHOTS, 'links-down.png'), fullPage: true });
+    // The rig tripped, and the page says why (that is not a console error of the page's own).
+    assert.match(await page.textContent('#supervisor'), /TRIPPED/);
+    assert.deepEqual(errors.filter((e) => !e.includes('503')), []);
+    await page.close();
+  } finally {
+    sim.kill('SIGKILL');
+    if (real) real.proc.kill('SIGTERM');
+  }
 });

@@ -19,8 +19,8 @@
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use tokio::io::AsyncReadExt;
@@ -190,17 +190,149 @@ struct Job {
     reply: oneshot::Sender<Result<Vec<u16>, Error>>,
 }
 
-/// Counters of one bus, readable while it runs.
+/// Counters of one bus, readable while it runs (the daemon shows them to operators as the
+/// link's health: `GET /api/v1/rig` `links`, and `/metrics`).
 #[derive(Debug, Default)]
 pub struct BusStats {
     /// Requests answered (normally or with an exception).
     pub answered: AtomicU64,
+    /// Of those, answered with a device exception.
+    pub exceptions: AtomicU64,
     /// Requests that timed out (each try counts).
     pub timeouts: AtomicU64,
+    /// Answers that were damaged (bad CRC, framing, wrong length; each try counts).
+    pub garbled: AtomicU64,
+    /// Tries that found the link down or lost it (cannot connect, cannot open, reset).
+    pub disconnects: AtomicU64,
+    /// Requests failed without a try because the link was down and waiting to reconnect.
+    pub refused: AtomicU64,
     /// Times the line was reopened or the link reconnected.
     pub reconnects: AtomicU64,
     /// Bytes thrown away while flushing an RTU line (late or damaged replies).
     pub flushed_bytes: AtomicU64,
+    /// The sum of the answered requests' round trips (µs): with `answered`, the mean over
+    /// any window (`rate` of both in Prometheus).
+    pub round_trip_us_total: AtomicU64,
+    /// A running mean of recent round trips (µs, exponentially weighted over about the last
+    /// 32 answers), as `f64` bits; only the bus task writes it.
+    recent_round_trip_us: AtomicU64,
+    /// The last answered request's round trip (µs).
+    pub last_round_trip_us: AtomicU64,
+    /// Whether the line is open or the link connected now.
+    pub connected: AtomicBool,
+    /// The last failed request that was tried (refusals while the link waits to reconnect
+    /// would hide the cause): what, and when.
+    last_failure: Mutex<Option<LinkFailure>>,
+}
+
+/// A failed try on a link, for operators.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LinkFailure {
+    /// The error kind ([`ErrorKind::key`]): `timeout`, `garbled`, `disconnected`,
+    /// `device_exception`.
+    pub kind: &'static str,
+    /// The unit asked.
+    pub unit: u8,
+    /// What happened.
+    pub message: String,
+    /// When (RFC 3339, UTC).
+    pub at: String,
+}
+
+/// One link's health at one moment: [`BusStats`] read out, with the link's address.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LinkHealth {
+    /// The link, as `modbus tcp://host:port` or `modbus rtu://path@baud`.
+    pub link: String,
+    pub connected: bool,
+    pub answered: u64,
+    pub exceptions: u64,
+    pub timeouts: u64,
+    pub garbled: u64,
+    pub disconnects: u64,
+    pub refused: u64,
+    pub reconnects: u64,
+    pub flushed_bytes: u64,
+    /// Sum of the answered requests' round trips (µs).
+    pub round_trip_us_total: u64,
+    /// Mean of the recent round trips (µs, about the last 32 answers); `None` before the
+    /// first answer.
+    pub recent_round_trip_us: Option<f64>,
+    pub last_round_trip_us: Option<u64>,
+    pub last_failure: Option<LinkFailure>,
+}
+
+impl BusStats {
+    fn record_answer(&self, round_trip: Duration, exception: bool) {
+        let us = u64::try_from(round_trip.as_micros()).unwrap_or(u64::MAX);
+        let answered_before = self.answered.fetch_add(1, Ordering::Relaxed);
+        if exception {
+            self.exceptions.fetch_add(1, Ordering::Relaxed);
+        }
+        self.round_trip_us_total.fetch_add(us, Ordering::Relaxed);
+        self.last_round_trip_us.store(us, Ordering::Relaxed);
+        let before = f64::from_bits(self.recent_round_trip_us.load(Ordering::Relaxed));
+        let recent = if answered_before == 0 {
+            us as f64
+        } else {
+            before + (us as f64 - before) / 32.0
+        };
+        self.recent_round_trip_us
+            .store(recent.to_bits(), Ordering::Relaxed);
+    }
+
+    /// Count a failed try by its kind (an exception is counted with the answers).
+    fn count_failure(&self, failure: &Failure) {
+        let counter = match failure {
+            Failure::Exception(_) => return,
+            Failure::Timeout => &self.timeouts,
+            Failure::Garbled(_) => &self.garbled,
+            Failure::Disconnected(_) => &self.disconnects,
+            Failure::NotConnected(_) => &self.refused,
+        };
+        counter.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Keep a failed request's error (after its retries), as its caller got it.
+    fn record_failure(&self, unit: u8, error: &Error, tried: bool) {
+        if !tried {
+            return;
+        }
+        let at = chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Millis, true);
+        *self.last_failure.lock().unwrap_or_else(|p| p.into_inner()) = Some(LinkFailure {
+            kind: error.kind().key(),
+            unit,
+            message: error.to_string(),
+            at,
+        });
+    }
+
+    /// The counters now, with the link's address.
+    pub fn health(&self, link: &str) -> LinkHealth {
+        let answered = self.answered.load(Ordering::Relaxed);
+        LinkHealth {
+            link: link.to_string(),
+            connected: self.connected.load(Ordering::Relaxed),
+            answered,
+            exceptions: self.exceptions.load(Ordering::Relaxed),
+            timeouts: self.timeouts.load(Ordering::Relaxed),
+            garbled: self.garbled.load(Ordering::Relaxed),
+            disconnects: self.disconnects.load(Ordering::Relaxed),
+            refused: self.refused.load(Ordering::Relaxed),
+            reconnects: self.reconnects.load(Ordering::Relaxed),
+            flushed_bytes: self.flushed_bytes.load(Ordering::Relaxed),
+            round_trip_us_total: self.round_trip_us_total.load(Ordering::Relaxed),
+            recent_round_trip_us: (answered > 0)
+                .then(|| f64::from_bits(self.recent_round_trip_us.load(Ordering::Relaxed))),
+            last_round_trip_us: (answered > 0)
+                .then(|| self.last_round_trip_us.load(Ordering::Relaxed)),
+            last_failure: self
+                .last_failure
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .clone(),
+        }
+    }
 }
 
 /// A handle on a bus task; clones share the task. The task ends when every handle is gone.
@@ -308,6 +440,8 @@ enum Failure {
     Exception(ExceptionCode),
     Timeout,
     Disconnected(String),
+    /// Not tried: the link is down and the next connection attempt is not due yet.
+    NotConnected(String),
     Garbled(String),
 }
 
@@ -344,7 +478,9 @@ async fn run(config: BusConfig, mut rx: mpsc::UnboundedReceiver<Job>, stats: Arc
         if job.reply.is_closed() {
             continue;
         }
-        let result = conn.execute(job.unit, &job.op).await.map_err(|f| {
+        let outcome = conn.execute(job.unit, &job.op).await;
+        let tried = !matches!(outcome, Err(Failure::NotConnected(_)));
+        let result = outcome.map_err(|f| {
             let what = format!("{link}, unit {}: {}", job.unit, job.op.describe());
             match f {
                 Failure::Exception(code) => Error::new(
@@ -355,7 +491,7 @@ async fn run(config: BusConfig, mut rx: mpsc::UnboundedReceiver<Job>, stats: Arc
                     ErrorKind::Timeout,
                     format!("{what}: no answer within {} ms", conn.config.timeout_ms),
                 ),
-                Failure::Disconnected(why) => {
+                Failure::Disconnected(why) | Failure::NotConnected(why) => {
                     Error::new(ErrorKind::Disconnected, format!("{what}: {why}"))
                 }
                 Failure::Garbled(why) => Error::new(
@@ -364,6 +500,9 @@ async fn run(config: BusConfig, mut rx: mpsc::UnboundedReceiver<Job>, stats: Arc
                 ),
             }
         });
+        if let Err(e) = &result {
+            conn.stats.record_failure(job.unit, e, tried);
+        }
         // The requester may have given up; nothing to do then.
         let _ = job.reply.send(result);
     }
@@ -375,12 +514,12 @@ async fn run(config: BusConfig, mut rx: mpsc::UnboundedReceiver<Job>, stats: Arc
 /// `fut` under a timeout, with the timer armed only if `fut` does not finish on its first
 /// poll. A busy-polling link usually has its answer by then, and a tokio timer costs a lock
 /// of the time driver when it is dropped even if it never fired; the deadline still counts
-/// from the start.
+/// from `start`.
 async fn within<F: std::future::Future>(
+    start: Instant,
     timeout: Duration,
     fut: F,
 ) -> Result<F::Output, tokio::time::error::Elapsed> {
-    let start = Instant::now();
     let mut fut = std::pin::pin!(fut);
     let first = std::future::poll_fn(|cx| std::task::Poll::Ready(fut.as_mut().poll(cx))).await;
     match first {
@@ -396,19 +535,31 @@ impl Connection {
         } else {
             1
         };
-        let mut last = Failure::Timeout;
+        let mut last: Option<Failure> = None;
         for _ in 0..tries {
             match self.try_once(unit, op).await {
                 Ok(words) => return Ok(words),
                 // The device answered: asking again gets the same answer.
                 Err(f @ Failure::Exception(_)) => return Err(f),
-                Err(f) => last = f,
+                // A retry refused while the link waits to reconnect says less than the
+                // failure that took the link down: keep that one.
+                Err(Failure::NotConnected(_)) if last.is_some() => {}
+                Err(f) => last = Some(f),
             }
         }
-        Err(last)
+        Err(last.unwrap_or(Failure::Timeout))
     }
 
     async fn try_once(&mut self, unit: u8, op: &Op) -> Result<Vec<u16>, Failure> {
+        let result = self.try_once_counted(unit, op).await;
+        if let Err(f) = &result {
+            self.stats.count_failure(f);
+        }
+        result
+    }
+
+    /// One try; counts answers and round trips (failures are counted by `try_once`).
+    async fn try_once_counted(&mut self, unit: u8, op: &Op) -> Result<Vec<u16>, Failure> {
         self.ensure_open().await?;
         let timeout = Duration::from_millis(self.config.timeout_ms);
         let Some(ctx) = self.ctx.as_mut() else {
@@ -419,7 +570,8 @@ impl Connection {
             wait_until(t + Duration::from_micros(self.config.inter_frame_gap_us)).await;
         }
         let received_before = self.received.load(Ordering::Relaxed);
-        let answer = within(timeout, async {
+        let sent = Instant::now();
+        let answer = within(sent, timeout, async {
             match op {
                 Op::ReadHolding { address, quantity } => {
                     ctx.read_holding_registers(*address, *quantity).await
@@ -439,7 +591,7 @@ impl Connection {
         }
         let failure = match answer {
             Ok(Ok(Ok(words))) => {
-                self.stats.answered.fetch_add(1, Ordering::Relaxed);
+                self.stats.record_answer(sent.elapsed(), false);
                 let expected = match op {
                     Op::ReadHolding { quantity, .. } | Op::ReadInput { quantity, .. } => {
                         usize::from(*quantity)
@@ -455,7 +607,7 @@ impl Connection {
                 ))
             }
             Ok(Ok(Err(code))) => {
-                self.stats.answered.fetch_add(1, Ordering::Relaxed);
+                self.stats.record_answer(sent.elapsed(), true);
                 return Err(Failure::Exception(code));
             }
             Ok(Err(tokio_modbus::Error::Protocol(e))) => Failure::Garbled(e.to_string()),
@@ -464,7 +616,6 @@ impl Connection {
                 _ => Failure::Disconnected(format!("the link failed: {e}")),
             },
             Err(_) => {
-                self.stats.timeouts.fetch_add(1, Ordering::Relaxed);
                 // tokio-modbus's RTU decoder skips bytes that do not make a frame with a good
                 // CRC and keeps waiting, so a damaged answer surfaces as a timeout: tell it
                 // apart by whether anything arrived.
@@ -487,6 +638,7 @@ impl Connection {
 
     fn close(&mut self) {
         self.ctx = None;
+        self.stats.connected.store(false, Ordering::Relaxed);
         if matches!(self.config.link, Link::Rtu(_)) {
             self.dirty = true;
         }
@@ -506,7 +658,7 @@ impl Connection {
         if let Some(t) = self.next_attempt
             && Instant::now() < t
         {
-            return Err(Failure::Disconnected(format!(
+            return Err(Failure::NotConnected(format!(
                 "not connected (the last attempt failed; next in {} ms)",
                 (t - Instant::now()).as_millis()
             )));
@@ -533,6 +685,7 @@ impl Connection {
         let stream = SpinStream::new(stream, Duration::from_micros(self.config.busy_poll_us))
             .map_err(|e| Failure::Disconnected(format!("cannot set up busy polling: {e}")))?;
         self.ctx = Some(tokio_modbus::client::tcp::attach_slave(stream, Slave(0)));
+        self.stats.connected.store(true, Ordering::Relaxed);
         Ok(())
     }
 
@@ -561,6 +714,7 @@ impl Connection {
             received: self.received.clone(),
         };
         self.ctx = Some(tokio_modbus::client::rtu::attach_slave(port, Slave(0)));
+        self.stats.connected.store(true, Ordering::Relaxed);
         Ok(())
     }
 }

@@ -55,8 +55,8 @@ impl LoadCell for RealLoadCell {
     }
 }
 
-/// The buses of a real rig, by link name (for their counters).
-#[derive(Debug, Clone)]
+/// The buses of a real rig, by link name (for their counters). Empty for a simulated rig.
+#[derive(Debug, Clone, Default)]
 pub struct RealBuses(pub BTreeMap<String, Bus>);
 
 /// Build the real rig of a description: spawn one bus task per link (on the current tokio
