@@ -234,8 +234,10 @@ impl ModbusLoadCell {
         Ok(raw)
     }
 
+    /// The bus's error with the cell in front (its message carries the bus error's, so that
+    /// is not attached as the source as well; see `ModbusAxis::context`).
     fn context(&self, e: Error) -> Error {
-        Error::new(e.kind(), format!("load cell {}: {}", self.id, e.message())).with_source(e)
+        Error::new(e.kind(), format!("load cell {}: {}", self.id, e.message()))
     }
 }
 

@@ -99,10 +99,12 @@ impl ModbusAxis {
         Error::new(kind, format!("plate {}: {message}", self.plate)).with_plate(self.plate)
     }
 
+    /// The bus's error with the plate in front. Its message already says everything the bus
+    /// error said, so that error is not attached as the source too (a `{:#}` chain would print
+    /// it twice).
     fn context(&self, e: Error) -> Error {
         Error::new(e.kind(), format!("plate {}: {}", self.plate, e.message()))
             .with_plate(self.plate)
-            .with_source(e)
     }
 
     async fn read(&self, table: Table, address: u16, quantity: u16) -> Result<Vec<u16>, Error> {
