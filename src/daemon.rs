@@ -151,9 +151,15 @@ pub async fn start(
         Backend::Real => {
             // The bus tasks run on this (the daemon's) runtime; the control thread talks to
             // them over channels.
-            let (real, buses) = biax_hardware::modbus::real::real_rig(rig.clone(), Clock::real())
-                .await
-                .context("starting the real backend")?;
+            let (real, buses, offline) =
+                biax_hardware::modbus::real::real_rig_allowing_offline(rig.clone(), Clock::real())
+                    .await
+                    .context("starting the real backend")?;
+            // Devices may be powered after the daemon: it starts, the supervisor trips on the
+            // failing samples (GET /rig says why), and a reset once they answer enables them.
+            for e in &offline {
+                warn!(message = "A drive does not answer; starting without it (reset once it is on).", error = %e);
+            }
             links = buses;
             control::spawn(
                 SupervisedRig::new(real, supervisor_cfg),

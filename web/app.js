@@ -58,6 +58,7 @@ function say(el, text, bad = false) {
 
 // ---------- Log in ----------
 async function login(token) {
+  clearTimeout(S.loginRetry);
   S.token = token;
   try {
     const rig = await api('GET', '/api/v1/rig');
@@ -86,6 +87,14 @@ async function login(token) {
   } catch (e) {
     $('#login').hidden = false;
     $('#app').hidden = true;
+    if (e.status === 503) {
+      // The daemon is up but its rig has no sample yet (devices not powered, a link down):
+      // say why, and try again until it has.
+      say($('#loginerr'), `The rig is not ready: ${e.message}. Trying again every 2 s…`, true);
+      clearTimeout(S.loginRetry);
+      S.loginRetry = setTimeout(() => login(token), 2000);
+      return;
+    }
     say($('#loginerr'), e.status === 401 ? 'That token is not known to this daemon.' : `Cannot reach the daemon: ${e.message}`, true);
   }
 }

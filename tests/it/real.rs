@@ -291,3 +291,114 @@ fn metrics_text(base: &str) -> String {
     assert_eq!(s, 200, "{b}");
     b
 }
+
+/// The devices may be powered after the daemon: it starts anyway, says why the rig is not
+/// ready, takes the samples once the devices answer (tripped, as the first samples failed), and
+/// the operator's reset enables the drives, after which a run goes to done.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_daemon_starts_before_its_devices_and_a_reset_enables_them_once_they_answer() {
+    // A port nothing listens on yet; the devices come up on it later.
+    let addr = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let rig = real_rig(
+        &format!("[real.links.sim]\ntcp = \"{addr}\"\n"),
+        ["sim"; 4],
+        "sim",
+    );
+    let mut config = common::config("real-late-devices");
+    config.control_rate_hz = Some(50.0);
+    let d = biax::daemon::start(config, rig, Backend::Real)
+        .await
+        .unwrap_or_else(|e| panic!("the daemon must start without its devices: {e:#}"));
+    let base = format!("http://{}", d.local_addr);
+
+    // Not ready, and (once the first sample has been tried) why.
+    let b = base.clone();
+    let a = addr.to_string();
+    let why = tokio::task::spawn_blocking(move || {
+        let t0 = std::time::Instant::now();
+        loop {
+            let (s, body) = call("GET", &format!("{b}/api/v1/rig"), Some(VIEWER), None);
+            assert_eq!(s, 503, "{body}");
+            let not_ready = json(&body);
+            assert_eq!(not_ready["error"]["code"], "rig_not_ready", "{body}");
+            let why = not_ready["error"]["message"].as_str().unwrap().to_string();
+            if why.contains(&a) || t0.elapsed().as_secs() > 10 {
+                return why;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    })
+    .await
+    .unwrap();
+    assert!(
+        why.contains(&addr.to_string()) && why.contains("refused"),
+        "the reason names the link and the cause: {why}"
+    );
+
+    // The devices come up.
+    let devices = devices();
+    let listener = tokio::net::TcpListener::bind(addr).await.unwrap();
+    tokio::spawn(serve_tcp_with_faults(
+        listener,
+        devices.clone(),
+        FaultHandle::default(),
+    ));
+    let mut snap = d.control.snapshot.clone();
+    tokio::time::timeout(
+        std::time::Duration::from_secs(30),
+        snap.wait_for(|s| s.sample.is_some()),
+    )
+    .await
+    .expect("samples once the devices answer")
+    .unwrap();
+
+    let b = base.clone();
+    let run = tokio::task::spawn_blocking(move || {
+        let rig = rig_json(&b);
+        assert_eq!(
+            rig["supervisor"]["state"], "tripped",
+            "{}",
+            rig["supervisor"]
+        );
+        let states: Vec<_> = rig["sample"]["axes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a["state"]["state"].clone())
+            .collect();
+        assert!(states.iter().all(|s| s == "disabled"), "{states:?}");
+        assert_eq!(rig["links"][0]["connected"], true, "{}", rig["links"]);
+        take_control(&b);
+        let (s, r) = call(
+            "POST",
+            &format!("{b}/api/v1/rig/reset"),
+            Some(OPERATOR),
+            None,
+        );
+        assert_eq!(s, 200, "{r}");
+        // Armed, and the drives enabled by the reset.
+        let t0 = std::time::Instant::now();
+        loop {
+            let rig = rig_json(&b);
+            let idle = rig["sample"]["axes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|a| a["state"]["state"] == "idle");
+            if rig["supervisor"]["state"] == "armed" && idle {
+                break;
+            }
+            assert!(t0.elapsed().as_secs() < 10, "not armed and idle: {rig}");
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+        let id = post_run(&b, &common::short_protocol(1.0));
+        wait_for_run(&b, id, 120.0)
+    })
+    .await
+    .unwrap();
+    assert_eq!(run["state"], "done", "{run}");
+    d.shutdown().await.unwrap();
+}

@@ -277,36 +277,42 @@ test('the charts zoom with the wheel and pan with shift-drag', async () => {
   await page.close();
 });
 
-test('on the real backend the live view shows each Modbus link, and which one went down', async () => {
-  // Simulated devices behind a real Modbus TCP server, on a port of their choosing.
-  const sim = spawn(BIN, ['sim-devices', '--tcp', '127.0.0.1:0'], { stdio: ['ignore', 'ignore', 'pipe'] });
-  let real;
+test('on the real backend: devices powered after the daemon, each Modbus link shown, and which one went down', async () => {
+  // A free port for the simulated devices, which come up only after the daemon.
+  const { createServer } = await import('node:net');
+  const port = await new Promise((res) => { const srv = createServer(); srv.listen(0, '127.0.0.1', () => { const p = srv.address().port; srv.close(() => res(p)); }); });
+  const address = `127.0.0.1:${port}`;
+  const { readFileSync } = await import('node:fs');
+  const example = readFileSync(join(ROOT, 'hardware', 'examples', 'real-sim-devices.toml'), 'utf8');
+  assert.ok(example.includes('tcp = "127.0.0.1:5020"'));
+  const rigFile = join(mkdtempSync(join(tmpdir(), 'biax-dash-rig-')), 'rig.toml');
+  writeFileSync(rigFile, example.replace('tcp = "127.0.0.1:5020"', `tcp = "${address}"`));
+  let real, sim;
   try {
-    const address = await new Promise((res, rej) => {
-      let buf = '';
-      sim.stderr.on('data', (d) => {
-        buf += d;
-        const m = buf.match(/modbus tcp:\/\/(127\.0\.0\.1:\d+)/);
-        if (m) res(m[1]);
-      });
-      sim.on('exit', (c) => rej(new Error(`sim-devices exited ${c}: ${buf}`)));
-      setTimeout(() => rej(new Error(`sim-devices did not start: ${buf}`)), 30000);
-    });
-    const { readFileSync } = await import('node:fs');
-    const example = readFileSync(join(ROOT, 'hardware', 'examples', 'real-sim-devices.toml'), 'utf8');
-    assert.ok(example.includes('tcp = "127.0.0.1:5020"'));
-    const rigFile = join(mkdtempSync(join(tmpdir(), 'biax-dash-rig-')), 'rig.toml');
-    writeFileSync(rigFile, example.replace('tcp = "127.0.0.1:5020"', `tcp = "${address}"`));
     real = await startDaemon(['--rig-file', rigFile]);
-    const { page, errors } = await openPage(VIEWER, real.url);
-    await page.waitForSelector('#links tr[data-link="sim"]', { timeout: 10000 });
+    // Without its devices the page says why the rig is not ready, and keeps trying.
+    const page = await browser.newPage({ viewport: { width: 1366, height: 900 } });
+    const errors = [];
+    page.on('pageerror', (e) => errors.push(String(e)));
+    await page.goto(`${real.url}/?token=${VIEWER}`);
+    await page.waitForFunction((a) => document.querySelector('#loginerr').textContent.includes(a), address, { timeout: 15000 });
+    assert.match(await page.textContent('#loginerr'), /The rig is not ready: .*refused.*Trying again/);
+    await page.screenshot({ path: join(SHOTS, 'links-not-ready.png'), fullPage: true });
+    // The devices come up: the page gets in by itself.
+    sim = spawn(BIN, ['sim-devices', '--tcp', address], { stdio: ['ignore', 'ignore', 'pipe'] });
+    await page.waitForSelector('#links tr[data-link="sim"]', { timeout: 20000 });
     const cells = async () => page.$$eval('#links tr[data-link="sim"] td', (tds) => tds.map((td) => td.textContent));
+    await page.waitForFunction(() => {
+      const td = document.querySelectorAll('#links tr[data-link="sim"] td');
+      return td.length && td[2].textContent === 'up' && Number(td[4].textContent) > 0;
+    }, null, { timeout: 10000 });
     let row = await cells();
     assert.equal(row[1], `modbus tcp://${address}`);
-    assert.equal(row[2], 'up');
     assert.match(row[11], /1: x_minus drive.*13: lc3 amplifier/);
-    assert.ok(Number(row[4]) > 0, `answered: ${row}`);
-    assert.equal(row[3], '—');
+    // What failed before the devices came up stays on view until something else fails.
+    assert.match(row[3], /refused/);
+    // The first samples failed, so the supervisor tripped and waits for a reset.
+    assert.match(await page.textContent('#supervisor'), /TRIPPED/);
     await page.screenshot({ path: join(SHOTS, 'links-up.png'), fullPage: true });
     // The devices go away: the link shows down, with the failure that took it down.
     sim.kill('SIGKILL');
@@ -316,14 +322,12 @@ test('on the real backend the live view shows each Modbus link, and which one we
     }, null, { timeout: 10000 });
     row = await cells();
     assert.match(row[3], new RegExp(`disconnected: modbus tcp://${address.replace(/\./g, '\\.')}, unit \\d+`));
-    assert.ok(!row[3].includes('next in'), `the cause, not the backoff: ${row[3]}`);
+    assert.ok(!row[8].includes('NaN'), row[8]);
     await page.screenshot({ path: join(SHOTS, 'links-down.png'), fullPage: true });
-    // The rig tripped, and the page says why (that is not a console error of the page's own).
-    assert.match(await page.textContent('#supervisor'), /TRIPPED/);
-    assert.deepEqual(errors.filter((e) => !e.includes('503')), []);
+    assert.deepEqual(errors, []);
     await page.close();
   } finally {
-    sim.kill('SIGKILL');
+    if (sim) sim.kill('SIGKILL');
     if (real) real.proc.kill('SIGTERM');
   }
 });

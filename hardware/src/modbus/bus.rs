@@ -448,8 +448,9 @@ enum Failure {
 struct Connection {
     config: BusConfig,
     ctx: Option<Context>,
-    /// TCP: no new connection attempt before this.
-    next_attempt: Option<Instant>,
+    /// TCP: no new connection attempt before this instant, which is this many ms after the
+    /// last one, and why that one failed.
+    next_attempt: Option<(Instant, u64, String)>,
     backoff_ms: u64,
     /// RTU: the line must be flushed before the next request.
     dirty: bool,
@@ -655,12 +656,13 @@ impl Connection {
     }
 
     async fn connect_tcp(&mut self, addr: SocketAddr) -> Result<(), Failure> {
-        if let Some(t) = self.next_attempt
-            && Instant::now() < t
+        if let Some((t, wait_ms, why)) = &self.next_attempt
+            && Instant::now() < *t
         {
+            // The same words until the next attempt, so a caller that logs each new message
+            // (the control loop) logs one line per attempt, not one per request.
             return Err(Failure::NotConnected(format!(
-                "not connected (the last attempt failed; next in {} ms)",
-                (t - Instant::now()).as_millis()
+                "not connected: the last attempt failed ({why}); the next is {wait_ms} ms after it"
             )));
         }
         let timeout = Duration::from_millis(self.config.timeout_ms.max(100));
@@ -672,7 +674,12 @@ impl Connection {
                     Ok(Err(e)) => e.to_string(),
                     _ => format!("no connection within {} ms", timeout.as_millis()),
                 };
-                self.next_attempt = Some(Instant::now() + Duration::from_millis(self.backoff_ms));
+                let wait_ms = self.backoff_ms;
+                self.next_attempt = Some((
+                    Instant::now() + Duration::from_millis(wait_ms),
+                    wait_ms,
+                    why.clone(),
+                ));
                 self.backoff_ms = (self.backoff_ms * 2).min(self.config.reconnect_max_ms);
                 return Err(Failure::Disconnected(format!("cannot connect: {why}")));
             }

@@ -1,8 +1,10 @@
 //! The real backend: a [`ComposedRig`] of Modbus drives and load-cell amplifiers (on Modbus, or
 //! streaming ASCII lines on a serial port), built
 //! from a rig description's `[real]` section. One bus task per named link; the drives are
-//! enabled when the rig is built, so an unreachable drive stops the daemon at start-up with
-//! the reason instead of faulting the first run.
+//! enabled when the rig is built. [`real_rig`] fails if one cannot be; the daemon uses
+//! [`real_rig_allowing_offline`], which starts with drives that do not answer yet (powered
+//! off, cable out) and reports them, so the devices can be powered after the daemon: sampling
+//! fails and the supervisor trips until they answer, and the operator's reset enables them.
 
 use std::collections::BTreeMap;
 
@@ -62,6 +64,21 @@ pub struct RealBuses(pub BTreeMap<String, Bus>);
 /// Build the real rig of a description: spawn one bus task per link (on the current tokio
 /// runtime), make the drivers, enable the drives.
 pub async fn real_rig(rig: ValidRig, clock: Clock) -> Result<(RealRig, RealBuses), Error> {
+    let (rig, buses, offline) = real_rig_allowing_offline(rig, clock).await?;
+    match offline.into_iter().next() {
+        Some(e) => Err(e),
+        None => Ok((rig, buses)),
+    }
+}
+
+/// As [`real_rig`], but a drive that does not answer (a timeout or a lost link: powered off,
+/// unplugged) does not stop the build: its error is returned beside the rig, and the drive is
+/// enabled by the rig's reset once it answers. Any other failure (a device exception: wrong
+/// unit or map; a bad description) still fails.
+pub async fn real_rig_allowing_offline(
+    rig: ValidRig,
+    clock: Clock,
+) -> Result<(RealRig, RealBuses, Vec<Error>), Error> {
     let Some(real) = rig.description.real.as_ref() else {
         return Err(Error::new(
             ErrorKind::Other,
@@ -138,8 +155,15 @@ pub async fn real_rig(rig: ValidRig, clock: Clock) -> Result<(RealRig, RealBuses
             }
         });
     }
+    let mut offline = Vec::new();
     for a in &mut axes {
-        a.enable(true).await?;
+        match a.enable(true).await {
+            Ok(()) => {}
+            Err(e) if matches!(e.kind(), ErrorKind::Timeout | ErrorKind::Disconnected) => {
+                offline.push(e);
+            }
+            Err(e) => return Err(e),
+        }
     }
     let axes: [ModbusAxis; 4] = axes
         .try_into()
@@ -147,5 +171,9 @@ pub async fn real_rig(rig: ValidRig, clock: Clock) -> Result<(RealRig, RealBuses
     let cells: [RealLoadCell; 3] = cells
         .try_into()
         .map_err(|_| Error::new(ErrorKind::Other, "three load cells expected"))?;
-    Ok((ComposedRig::new(rig, clock, axes, cells)?, RealBuses(buses)))
+    Ok((
+        ComposedRig::new(rig, clock, axes, cells)?,
+        RealBuses(buses),
+        offline,
+    ))
 }
