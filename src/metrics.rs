@@ -151,6 +151,7 @@ impl Metrics {
 /// The real backend's Modbus links in Prometheus text (nothing for the simulators): tries by
 /// outcome, reconnects, flushed bytes, whether each link is up, and the sum of its round trips.
 pub fn render_links(links: &biax_hardware::modbus::real::RealBuses) -> String {
+    use biax_hardware::modbus::bus::LinkHealth;
     if links.0.is_empty() {
         return String::new();
     }
@@ -173,7 +174,7 @@ pub fn render_links(links: &biax_hardware::modbus::real::RealBuses) -> String {
             out += &format!("{name}{{{labels}}} {v}\n");
         }
     };
-    let l = |name: &str, h: &biax_hardware::modbus::bus::LinkHealth| {
+    let l = |name: &str, h: &LinkHealth| {
         format!("link=\"{}\",address=\"{}\"", label(name), label(&h.link))
     };
     family(
@@ -195,41 +196,36 @@ pub fn render_links(links: &biax_hardware::modbus::real::RealBuses) -> String {
             })
             .collect(),
     );
+    // One row per link of one figure.
+    let per_link = |figure: fn(&LinkHealth) -> f64| -> Vec<(String, f64)> {
+        health
+            .iter()
+            .map(|(name, h)| (l(name, h), figure(h)))
+            .collect()
+    };
     family(
         "biax_modbus_reconnects_total",
         "Times a Modbus line was reopened or a link reconnected.",
         "counter",
-        health
-            .iter()
-            .map(|(name, h)| (l(name, h), h.reconnects as f64))
-            .collect(),
+        per_link(|h| h.reconnects as f64),
     );
     family(
         "biax_modbus_flushed_bytes_total",
         "Bytes thrown away while flushing an RTU line (late or damaged replies).",
         "counter",
-        health
-            .iter()
-            .map(|(name, h)| (l(name, h), h.flushed_bytes as f64))
-            .collect(),
+        per_link(|h| h.flushed_bytes as f64),
     );
     family(
         "biax_modbus_connected",
         "Whether the Modbus line is open or the link connected (1) or not (0).",
         "gauge",
-        health
-            .iter()
-            .map(|(name, h)| (l(name, h), if h.connected { 1.0 } else { 0.0 }))
-            .collect(),
+        per_link(|h| if h.connected { 1.0 } else { 0.0 }),
     );
     family(
         "biax_modbus_round_trip_seconds_total",
         "Sum of the answered Modbus requests' round trips (with the answered count: the mean over any window).",
         "counter",
-        health
-            .iter()
-            .map(|(name, h)| (l(name, h), h.round_trip_us_total as f64 * 1e-6))
-            .collect(),
+        per_link(|h| h.round_trip_us_total as f64 * 1e-6),
     );
     out
 }

@@ -294,10 +294,7 @@ impl BusStats {
     }
 
     /// Keep a failed request's error (after its retries), as its caller got it.
-    fn record_failure(&self, unit: u8, error: &Error, tried: bool) {
-        if !tried {
-            return;
-        }
+    fn record_failure(&self, unit: u8, error: &Error) {
         let at = chrono::Utc::now().to_rfc3339_opts(chrono::SecondsFormat::Millis, true);
         *self.last_failure.lock().unwrap_or_else(|p| p.into_inner()) = Some(LinkFailure {
             kind: error.kind().key(),
@@ -501,8 +498,9 @@ async fn run(config: BusConfig, mut rx: mpsc::UnboundedReceiver<Job>, stats: Arc
                 ),
             }
         });
-        if let Err(e) = &result {
-            conn.stats.record_failure(job.unit, e, tried);
+        // A request refused without a try would hide the failure that took the link down.
+        if tried && let Err(e) = &result {
+            conn.stats.record_failure(job.unit, e);
         }
         // The requester may have given up; nothing to do then.
         let _ = job.reply.send(result);
@@ -538,7 +536,11 @@ impl Connection {
         };
         let mut last: Option<Failure> = None;
         for _ in 0..tries {
-            match self.try_once(unit, op).await {
+            let result = self.try_once(unit, op).await;
+            if let Err(f) = &result {
+                self.stats.count_failure(f);
+            }
+            match result {
                 Ok(words) => return Ok(words),
                 // The device answered: asking again gets the same answer.
                 Err(f @ Failure::Exception(_)) => return Err(f),
@@ -551,16 +553,8 @@ impl Connection {
         Err(last.unwrap_or(Failure::Timeout))
     }
 
+    /// One try; counts answers and round trips (failures are counted by `execute`).
     async fn try_once(&mut self, unit: u8, op: &Op) -> Result<Vec<u16>, Failure> {
-        let result = self.try_once_counted(unit, op).await;
-        if let Err(f) = &result {
-            self.stats.count_failure(f);
-        }
-        result
-    }
-
-    /// One try; counts answers and round trips (failures are counted by `try_once`).
-    async fn try_once_counted(&mut self, unit: u8, op: &Op) -> Result<Vec<u16>, Failure> {
         self.ensure_open().await?;
         let timeout = Duration::from_millis(self.config.timeout_ms);
         let Some(ctx) = self.ctx.as_mut() else {
