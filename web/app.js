@@ -91,7 +91,6 @@ async function login(token) {
       // The daemon is up but its rig has no sample yet (devices not powered, a link down):
       // say why, and try again until it has.
       say($('#loginerr'), `The rig is not ready: ${e.message}. Trying again every 2 s…`, true);
-      clearTimeout(S.loginRetry);
       S.loginRetry = setTimeout(() => login(token), 2000);
       return;
     }
