@@ -4,7 +4,6 @@
 //! anything needs an operator token *and* holding control (one operator at a time, with an
 //! expiry); deleting runs and reading the audit log need an admin token.
 
-use std::collections::HashMap;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -37,21 +36,29 @@ pub struct Caller {
     pub role: Role,
 }
 
-/// The token table.
+/// The token table. Secrets are kept as SHA-256 digests and compared in constant time, every
+/// entry each time: neither a hash-map probe nor an early-exit comparison tells a client by
+/// its timing how much of a guessed token was right.
 #[derive(Debug, Default)]
 pub struct Tokens {
-    by_secret: HashMap<String, Caller>,
+    entries: Vec<([u8; 32], Caller)>,
+}
+
+fn digest(secret: &str) -> [u8; 32] {
+    use sha2::Digest;
+    sha2::Sha256::digest(secret.as_bytes()).into()
 }
 
 impl Tokens {
-    /// From the configuration.
+    /// From the configuration (checked by [`crate::config::DaemonConfig::validate`]: names
+    /// and secrets are unique).
     pub fn new(tokens: &[TokenConfig]) -> Self {
         Tokens {
-            by_secret: tokens
+            entries: tokens
                 .iter()
                 .map(|t| {
                     (
-                        t.token.clone(),
+                        digest(&t.token),
                         Caller {
                             name: t.name.clone(),
                             role: t.role,
@@ -64,7 +71,15 @@ impl Tokens {
 
     /// Who holds this secret.
     pub fn lookup(&self, secret: &str) -> Option<&Caller> {
-        self.by_secret.get(secret)
+        use subtle::ConstantTimeEq;
+        let wanted = digest(secret);
+        let mut found = None;
+        for (d, caller) in &self.entries {
+            if bool::from(d.ct_eq(&wanted)) {
+                found = Some(caller);
+            }
+        }
+        found
     }
 }
 
@@ -78,19 +93,60 @@ pub fn generate_token() -> String {
         .collect()
 }
 
-/// The caller's secret from `Authorization: Bearer`, or `access_token=` in the query (for
-/// EventSource, which cannot set headers).
-fn secret(parts: &Parts) -> Option<String> {
-    if let Some(h) = parts.headers.get(axum::http::header::AUTHORIZATION) {
-        let v = h.to_str().ok()?;
-        return v.strip_prefix("Bearer ").map(|s| s.trim().to_string());
+/// The one endpoint that takes its token in the query: EventSource cannot set headers.
+pub const QUERY_TOKEN_PATH: &str = "/api/v1/stream";
+
+/// Where a request's token came from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Secret {
+    /// None given.
+    Missing,
+    /// `access_token=` on an endpoint other than [`QUERY_TOKEN_PATH`]: refused, because a
+    /// token in a URL ends up in logs, browser history and `Referer` headers.
+    QueryNotAllowed,
+    /// The secret.
+    Given(String),
+}
+
+/// The caller's secret from `Authorization: Bearer`, or `access_token=` in the query of
+/// `GET /api/v1/stream` (for EventSource).
+pub fn secret_of(
+    method: &axum::http::Method,
+    uri: &axum::http::Uri,
+    headers: &axum::http::HeaderMap,
+) -> Secret {
+    if let Some(h) = headers.get(axum::http::header::AUTHORIZATION) {
+        return match h.to_str().ok().and_then(|v| v.strip_prefix("Bearer ")) {
+            Some(s) => Secret::Given(s.trim().to_string()),
+            None => Secret::Missing,
+        };
     }
-    parts.uri.query().and_then(|q| {
+    let in_query = uri.query().and_then(|q| {
         q.split('&')
             .filter_map(|kv| kv.split_once('='))
             .find(|(k, _)| *k == "access_token")
             .map(|(_, v)| v.to_string())
-    })
+    });
+    match in_query {
+        None => Secret::Missing,
+        Some(s) if method == axum::http::Method::GET && uri.path() == QUERY_TOKEN_PATH => {
+            Secret::Given(s)
+        }
+        Some(_) => Secret::QueryNotAllowed,
+    }
+}
+
+/// The caller a request's token names, if any (for the audit log).
+pub fn caller_of(
+    tokens: &Tokens,
+    method: &axum::http::Method,
+    uri: &axum::http::Uri,
+    headers: &axum::http::HeaderMap,
+) -> Option<Caller> {
+    match secret_of(method, uri, headers) {
+        Secret::Given(s) => tokens.lookup(&s).cloned(),
+        _ => None,
+    }
 }
 
 /// Something that knows the token table (the app state).
@@ -110,12 +166,30 @@ pub struct Operator(pub Caller);
 pub struct Admin(pub Caller);
 
 fn authenticate<S: HasTokens>(parts: &Parts, state: &S, need: Role) -> Result<Caller, ApiError> {
-    let Some(secret) = secret(parts) else {
-        return Err(ApiError::new(
-            StatusCode::UNAUTHORIZED,
-            "unauthenticated",
-            "this needs a token: send `Authorization: Bearer <token>`",
-        ));
+    // Inside a nested router the URI has lost its prefix; the original one has it.
+    let uri = parts
+        .extensions
+        .get::<axum::extract::OriginalUri>()
+        .map_or(&parts.uri, |o| &o.0);
+    let secret = match secret_of(&parts.method, uri, &parts.headers) {
+        Secret::Given(s) => s,
+        Secret::Missing => {
+            return Err(ApiError::new(
+                StatusCode::UNAUTHORIZED,
+                "unauthenticated",
+                "this needs a token: send `Authorization: Bearer <token>`",
+            ));
+        }
+        Secret::QueryNotAllowed => {
+            return Err(ApiError::new(
+                StatusCode::UNAUTHORIZED,
+                "unauthenticated",
+                format!(
+                    "`access_token` in the query is accepted only by GET {QUERY_TOKEN_PATH} \
+                     (EventSource); send `Authorization: Bearer <token>`"
+                ),
+            ));
+        }
     };
     let Some(caller) = state.tokens().lookup(&secret) else {
         return Err(ApiError::new(

@@ -31,6 +31,9 @@ pub struct DaemonConfig {
     pub shutdown_deadline_s: f64,
     /// Messages the live stream buffers per client before a slow client starts missing them.
     pub stream_capacity: usize,
+    /// SCHED_FIFO priority of the control thread (1–99; 0 keeps normal scheduling). Where the
+    /// OS refuses it (no CAP_SYS_NICE, no `ulimit -r`), the daemon says so once and runs on.
+    pub control_realtime_priority: u8,
     /// Test knob: let each run's database writes grow the file by only this many pages, to
     /// simulate a full disk. Not read from files.
     #[serde(skip)]
@@ -62,6 +65,7 @@ impl Default for DaemonConfig {
             shutdown_deadline_s: 10.0,
             stream_capacity: crate::stream::STREAM_CAPACITY,
             test_store_page_limit: None,
+            control_realtime_priority: crate::realtime::DEFAULT_PRIORITY,
         }
     }
 }
@@ -100,6 +104,11 @@ impl DaemonConfig {
             "control_lease_s = {} must be > 0",
             self.control_lease_s
         );
+        anyhow::ensure!(
+            self.control_realtime_priority <= 99,
+            "control_realtime_priority = {}: SCHED_FIFO priorities are 1 to 99 (0: normal scheduling)",
+            self.control_realtime_priority
+        );
         for (i, t) in self.tokens.iter().enumerate() {
             anyhow::ensure!(!t.name.trim().is_empty(), "tokens[{i}].name is empty");
             anyhow::ensure!(
@@ -110,6 +119,22 @@ impl DaemonConfig {
             if let Some(j) = self.tokens[..i].iter().position(|o| o.token == t.token) {
                 anyhow::bail!("tokens[{i}] ({}) repeats the token of tokens[{j}]", t.name);
             }
+            // The control lease and the audit log know a caller by name: two tokens with one
+            // name would share a lease (one could jog while the other holds control).
+            if let Some(j) = self.tokens[..i].iter().position(|o| o.name == t.name) {
+                anyhow::bail!(
+                    "tokens[{i}].name = \"{}\" repeats the name of tokens[{j}]: each token needs a name of its own",
+                    t.name
+                );
+            }
+        }
+        if !self.listen.ip().is_loopback() && self.tokens.is_empty() {
+            anyhow::bail!(
+                "listen = {} is reachable from other machines, but no [[tokens]] are configured: \
+                 configure a token for each user (name, token, role) in the daemon config, or \
+                 listen on 127.0.0.1",
+                self.listen
+            );
         }
         Ok(())
     }

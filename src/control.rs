@@ -58,8 +58,8 @@ pub enum Request {
     Run(RunId, RunAction, String, Reply<()>),
     /// Move one plate at a velocity for a bounded time (no run may be active).
     Jog(PlateId, f64, f64, Reply<()>),
-    /// Stop all plates (and abort nothing).
-    Stop(Reply<()>),
+    /// Stop all plates, aborting a running run (who pressed it, for the run's reason).
+    Stop(String, Reply<()>),
     /// Reset the supervisor after a trip or an e-stop.
     Reset(Reply<()>),
     /// Tare load cells.
@@ -170,6 +170,10 @@ impl ControlHandle {
     }
 }
 
+/// A tick that starts later than this fraction of the period after its deadline is counted
+/// as late (`biax_loop_ticks_late_total`): 1 ms at 100 Hz.
+const LATE_FRACTION: f64 = 0.1;
+
 /// tokio's timer grain: the loop wakes this long before a deadline and sleeps the rest precisely.
 const TIMER_GRAIN: Duration = Duration::from_millis(2);
 
@@ -203,18 +207,42 @@ struct ActiveRun {
     exec: Executor,
     writer: RunWriter,
     recorded: u64,
+    /// Who aborted it and how ("by olga", "stop pressed by otto"), for the stop record.
+    abort_reason: Option<String>,
+}
+
+impl ActiveRun {
+    fn abort(&mut self, reason: String) {
+        self.exec.abort(reason.clone());
+        self.abort_reason.get_or_insert(reason);
+    }
+}
+
+/// How the control loop runs.
+#[derive(Debug, Clone, Copy)]
+pub struct LoopSettings {
+    /// Ticks per second.
+    pub rate_hz: f64,
+    /// Messages the stream buffers per client.
+    pub stream_capacity: usize,
+    /// SCHED_FIFO priority of the loop's thread (None: normal scheduling).
+    pub realtime_priority: Option<u8>,
 }
 
 /// Start the control task.
 pub fn spawn<R: Rig + 'static>(
     rig: SupervisedRig<R>,
-    rate_hz: f64,
-    stream_capacity: usize,
+    settings: LoopSettings,
     writer_config: WriterConfig,
     store: Store,
     metrics: Arc<Metrics>,
     prepare: Option<RunPrepare>,
 ) -> (ControlHandle, std::thread::JoinHandle<()>) {
+    let LoopSettings {
+        rate_hz,
+        stream_capacity,
+        realtime_priority,
+    } = settings;
     let initial = Snapshot {
         sample: None,
         supervisor: rig.state().clone(),
@@ -310,6 +338,9 @@ pub fn spawn<R: Rig + 'static>(
                     }
                     let starting_id = starting.as_ref().map(|s| s.0);
                     handle_request(req, &mut rig, &mut queue, &mut active, &mut publish, &store, (starting_id, &mut pending)).await;
+                    // What a request changed (a reset, a queued run) is in the snapshot before
+                    // its answer is read, not a tick later.
+                    snap_publish(&snap_tx, &last_sample, &rig, &active, &queue, ticks, &last_error);
                     continue;
                 }
                 _ = tokio::time::sleep_until(tokio::time::Instant::from_std(next_tick.checked_sub(TIMER_GRAIN).unwrap_or(next_tick))) => {
@@ -321,6 +352,12 @@ pub fn spawn<R: Rig + 'static>(
                     next_tick += period;
                     let now = Instant::now();
                     if next_tick <= now {
+                        // Deadlines that passed while this tick was late are skipped, not
+                        // caught up: counted, so a stall shows in the metrics.
+                        let missed = ((now - next_tick).as_secs_f64() / period.as_secs_f64())
+                            .floor() as u64
+                            + 1;
+                        metrics.ticks_skipped.fetch_add(missed, Ordering::Relaxed);
                         next_tick = now + period;
                     }
                     Some(scheduled)
@@ -338,6 +375,17 @@ pub fn spawn<R: Rig + 'static>(
                 if let Some(at) = requested {
                     metrics.estop_latency.record_s(at.elapsed().as_secs_f64());
                 }
+                // The snapshot says `estopped` before the e-stop's answer goes out: a client
+                // that reads the rig right after its 200 must not see the old state.
+                snap_publish(
+                    &snap_tx,
+                    &last_sample,
+                    &rig,
+                    &active,
+                    &queue,
+                    ticks,
+                    &last_error,
+                );
                 estop.done.fetch_add(1, Ordering::AcqRel);
                 estop.done_notify.notify_waiters();
                 warn!(message = "Emergency stop.", ok = r.is_ok());
@@ -352,7 +400,12 @@ pub fn spawn<R: Rig + 'static>(
                 }
             }
             let Some(scheduled) = scheduled else { continue };
-            metrics.loop_lag.record_s(scheduled.elapsed().as_secs_f64());
+            let lag_s = scheduled.elapsed().as_secs_f64();
+            metrics.loop_lag.record_s(lag_s);
+            metrics.loop_lag_recent.record_s(lag_s);
+            if lag_s > period.as_secs_f64() * LATE_FRACTION {
+                metrics.ticks_late.fetch_add(1, Ordering::Relaxed);
+            }
             metrics.ticks.fetch_add(1, Ordering::Relaxed);
             ticks += 1;
 
@@ -479,7 +532,10 @@ pub fn spawn<R: Rig + 'static>(
                         },
                         reason: match state {
                             ExecState::Done => "all steps done".to_string(),
-                            ExecState::Aborted => "aborted".to_string(),
+                            ExecState::Aborted => match &run.abort_reason {
+                                Some(why) => format!("aborted {why}"),
+                                None => "aborted".to_string(),
+                            },
                             _ => run.exec.fault_reason().unwrap_or("fault").to_string(),
                         },
                         fault: (state == ExecState::Faulted)
@@ -525,13 +581,18 @@ pub fn spawn<R: Rig + 'static>(
                                             ExecutorConfig::default(),
                                         );
                                         exec.start();
+                                        let mut pending_abort = None;
                                         if let Some((_, action, who)) =
                                             pending.take().filter(|p| p.0 == id)
                                         {
                                             match action {
                                                 RunAction::Pause => exec.pause(),
                                                 RunAction::Resume => exec.resume(),
-                                                RunAction::Abort => exec.abort(format!("by {who}")),
+                                                RunAction::Abort => {
+                                                    let why = format!("by {who}");
+                                                    exec.abort(why.clone());
+                                                    pending_abort = Some(why);
+                                                }
                                             }
                                         }
                                         info!(message = "Run started.", run = id.0);
@@ -544,6 +605,7 @@ pub fn spawn<R: Rig + 'static>(
                                             exec,
                                             writer,
                                             recorded: 0,
+                                            abort_reason: pending_abort,
                                         });
                                     }
                                     Err(e) => {
@@ -619,8 +681,10 @@ pub fn spawn<R: Rig + 'static>(
             );
         }
     };
+    let realtime = realtime_priority;
     let task = thread
         .spawn(move || {
+            crate::realtime::raise_current_thread(realtime);
             match tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()
@@ -721,7 +785,7 @@ async fn handle_request<R: Rig>(
                     match action {
                         RunAction::Pause => run.exec.pause(),
                         RunAction::Resume => run.exec.resume(),
-                        RunAction::Abort => run.exec.abort(format!("by {who}")),
+                        RunAction::Abort => run.abort(format!("by {who}")),
                     }
                     Ok(())
                 }
@@ -792,7 +856,7 @@ async fn handle_request<R: Rig>(
             };
             let _ = reply.send(r);
         }
-        Request::Stop(reply) => {
+        Request::Stop(who, reply) => {
             let stops: Vec<PlateCommand> = PlateId::ALL
                 .iter()
                 .map(|&plate| PlateCommand {
@@ -801,7 +865,7 @@ async fn handle_request<R: Rig>(
                 })
                 .collect();
             if let Some(run) = active.as_mut() {
-                run.exec.abort("stop pressed");
+                run.abort(format!("(stop pressed by {who})"));
             }
             let _ = reply.send(rig.apply(&stops).await.map_err(rig_err));
         }

@@ -22,6 +22,31 @@ use crate::control::{self, ControlHandle, Request};
 use crate::metrics::Metrics;
 use crate::store::Store;
 
+/// The most threads the daemon's runtime starts for blocking work (store reads, exports).
+pub const MAX_BLOCKING_THREADS: usize = 16;
+
+/// Catches SIGXFSZ (a file-size limit, `ulimit -f`, reached by the store): its default action
+/// kills the process at once, with the plates moving and the run open. Caught, the write
+/// fails with EFBIG instead, the store's writer fails, and the run is faulted like on a full
+/// disk. Logged once per signal. Needs a running tokio runtime.
+pub fn catch_file_size_limit() {
+    #[cfg(unix)]
+    match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::from_raw(libc::SIGXFSZ)) {
+        Ok(mut signals) => {
+            tokio::spawn(async move {
+                while signals.recv().await.is_some() {
+                    warn!(
+                        message = "File size limit reached (SIGXFSZ): the store cannot grow; a running run is faulted and its plates stopped. Raise `ulimit -f`."
+                    );
+                }
+            });
+        }
+        Err(e) => {
+            warn!(message = "Cannot catch SIGXFSZ; a file-size limit would kill the daemon.", error = %e)
+        }
+    }
+}
+
 /// A running daemon.
 #[derive(Debug)]
 pub struct Daemon {
@@ -70,7 +95,12 @@ pub async fn start(
     backend: Backend,
 ) -> anyhow::Result<Daemon> {
     config.validate()?;
-    std::fs::create_dir_all(&config.data_dir).with_context(|| {
+    // Private from the start (0700): the store keeps runs, the audit log and the admin token.
+    let mut dirs = std::fs::DirBuilder::new();
+    dirs.recursive(true);
+    #[cfg(unix)]
+    std::os::unix::fs::DirBuilderExt::mode(&mut dirs, 0o700);
+    dirs.create(&config.data_dir).with_context(|| {
         format!(
             "cannot create the data directory {}",
             config.data_dir.display()
@@ -109,12 +139,17 @@ pub async fn start(
         test_disk_limit_extra_pages: config.test_store_page_limit,
         ..crate::store::WriterConfig::default()
     };
+    let settings = control::LoopSettings {
+        rate_hz: rate,
+        stream_capacity: config.stream_capacity,
+        realtime_priority: (config.control_realtime_priority > 0)
+            .then_some(config.control_realtime_priority),
+    };
     // The simulated backends: the same rig type, each with its own way to fill the box.
     let spawn_sim = |sim: biax_hardware::sim::KinematicRig, prepare: control::RunPrepare| {
         control::spawn(
             SupervisedRig::new(sim, supervisor_cfg),
-            rate,
-            config.stream_capacity,
+            settings,
             writer_config.clone(),
             store.clone(),
             metrics.clone(),
@@ -163,8 +198,7 @@ pub async fn start(
             links = buses;
             control::spawn(
                 SupervisedRig::new(real, supervisor_cfg),
-                rate,
-                config.stream_capacity,
+                settings,
                 writer_config,
                 store.clone(),
                 metrics.clone(),
@@ -180,6 +214,10 @@ pub async fn start(
         control: handle.clone(),
         store: store.clone(),
         tokens: Arc::new(Tokens::new(&config.tokens)),
+        audit: crate::audit::AuditSink::start(store.clone())
+            .context("starting the audit log's writer thread")?,
+        refused_log: Arc::new(crate::audit::RefusedLog::default()),
+        heavy: Arc::new(crate::api::HeavyWork::new()),
         lease: Arc::new(crate::auth::ControlLease::default()),
         metrics: metrics.clone(),
         links: Arc::new(links),
@@ -193,11 +231,14 @@ pub async fn start(
     let (http_tx, http_rx) = oneshot::channel::<()>();
     let router = app(state.clone());
     let http_task = tokio::spawn(async move {
-        axum::serve(listener, router)
-            .with_graceful_shutdown(async {
-                let _ = http_rx.await;
-            })
-            .await
+        axum::serve(
+            listener,
+            router.into_make_service_with_connect_info::<SocketAddr>(),
+        )
+        .with_graceful_shutdown(async {
+            let _ = http_rx.await;
+        })
+        .await
     });
     info!(message = "Listening.", addr = %local_addr, ?backend, rate_hz = rate);
     Ok(Daemon {
@@ -239,6 +280,10 @@ impl Daemon {
         match tokio::time::timeout(Duration::from_secs(2), &mut self.http_task).await {
             Ok(r) => r??,
             Err(_) => self.http_task.abort(),
+        }
+        // The last requests' audit rows.
+        if !self.state.audit.flush(Duration::from_secs(5)).await {
+            warn!(message = "The audit log could not be flushed at shutdown.");
         }
         Ok(())
     }

@@ -4,6 +4,7 @@
 
 pub mod analysis;
 pub mod api;
+pub mod audit;
 pub mod auth;
 pub mod cli;
 pub mod config;
@@ -11,6 +12,7 @@ pub mod control;
 pub mod daemon;
 pub mod metrics;
 pub mod openapi;
+pub mod realtime;
 pub mod store;
 pub mod stream;
 pub mod twin;

@@ -74,8 +74,16 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
     for w in &rig.warnings {
         tracing::warn!(message = "Rig description warning.", warning = %w);
     }
-    let runtime = tokio::runtime::Runtime::new()?;
+    // A bounded blocking pool: store reads, exports and protocol checks queue for a thread
+    // instead of growing the process to hundreds of threads under a flood of requests.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .max_blocking_threads(biax::daemon::MAX_BLOCKING_THREADS)
+        .build()?;
     runtime.block_on(async move {
+        // Before the store writes anything: a file-size limit (SIGXFSZ) must fail the write
+        // (EFBIG), which faults the run and stops the plates, not kill the daemon silently.
+        biax::daemon::catch_file_size_limit();
         let data_dir = config.data_dir.clone();
         let daemon = biax::daemon::start(config, rig, backend).await?;
         let addr = daemon.local_addr;

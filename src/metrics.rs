@@ -58,6 +58,86 @@ impl Latency {
     }
 }
 
+/// A latency histogram over a recent window only: two histograms of [`RecentLatency::SPAN`]
+/// each, the older dropped as a new one starts, so quantiles cover the last 30 to 60 s. The
+/// cumulative [`Latency`] since start hides a stall of the last minute behind hours of good
+/// ticks; this does not.
+#[derive(Debug)]
+pub struct RecentLatency {
+    inner: Mutex<RecentInner>,
+}
+
+#[derive(Debug)]
+struct RecentInner {
+    previous: Histogram<u64>,
+    current: Histogram<u64>,
+    started: std::time::Instant,
+}
+
+impl Default for RecentLatency {
+    fn default() -> Self {
+        let new = || {
+            Latency::default()
+                .h
+                .into_inner()
+                .unwrap_or_else(|e| e.into_inner())
+        };
+        RecentLatency {
+            inner: Mutex::new(RecentInner {
+                previous: new(),
+                current: new(),
+                started: std::time::Instant::now(),
+            }),
+        }
+    }
+}
+
+impl RecentLatency {
+    /// How long each of the two histograms collects.
+    pub const SPAN: std::time::Duration = std::time::Duration::from_secs(30);
+
+    fn rotate(inner: &mut RecentInner) {
+        let age = inner.started.elapsed();
+        if age >= Self::SPAN {
+            if age >= 2 * Self::SPAN {
+                inner.previous.reset();
+            } else {
+                std::mem::swap(&mut inner.previous, &mut inner.current);
+            }
+            inner.current.reset();
+            inner.started = std::time::Instant::now();
+        }
+    }
+
+    /// Record one latency (s).
+    pub fn record_s(&self, s: f64) {
+        let us = (s * 1e6).round().clamp(1.0, 1e8) as u64;
+        let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        Self::rotate(&mut g);
+        let _ = g.current.record(us);
+    }
+
+    /// Quantiles (0–1) and the largest value (s) over the window, and the count; zeros when
+    /// empty.
+    pub fn snapshot(&self, quantiles: &[f64]) -> (Vec<f64>, f64, u64) {
+        let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        Self::rotate(&mut g);
+        let mut both = g.previous.clone();
+        let _ = both.add(&g.current);
+        if both.is_empty() {
+            return (vec![0.0; quantiles.len()], 0.0, 0);
+        }
+        (
+            quantiles
+                .iter()
+                .map(|q| both.value_at_quantile(*q) as f64 * 1e-6)
+                .collect(),
+            both.max() as f64 * 1e-6,
+            both.len(),
+        )
+    }
+}
+
 /// One latency histogram as a Prometheus summary: quantiles and a count.
 fn summary(name: &str, help: &str, latency: &Latency, quantiles: &[f64]) -> String {
     let mut out = format!("# HELP {name} {help}\n# TYPE {name} summary\n");
@@ -72,8 +152,14 @@ fn summary(name: &str, help: &str, latency: &Latency, quantiles: &[f64]) -> Stri
 pub struct Metrics {
     /// Control loop ticks.
     pub ticks: AtomicU64,
-    /// How late each tick started against its schedule.
+    /// How late each tick started against its schedule, since start.
     pub loop_lag: Latency,
+    /// The same over the last 30–60 s.
+    pub loop_lag_recent: RecentLatency,
+    /// Deadlines skipped because a tick was later than a whole period (a stall).
+    pub ticks_skipped: AtomicU64,
+    /// Ticks that started more than a tenth of a period late.
+    pub ticks_late: AtomicU64,
     /// Time from an e-stop request arriving to the stop being commanded.
     pub estop_latency: Latency,
     /// Samples accepted for storage.
@@ -86,6 +172,8 @@ pub struct Metrics {
     pub rate_hz: Mutex<f64>,
     /// Ticks in which sampling failed.
     pub sample_errors: AtomicU64,
+    /// State-changing requests refused for want of a valid token (not audited row by row).
+    pub http_unauthenticated: AtomicU64,
 }
 
 impl Metrics {
@@ -113,6 +201,31 @@ impl Metrics {
             "How late control ticks start.",
             &self.loop_lag,
             &[0.5, 0.99, 0.999],
+        );
+        let quantiles = [0.5, 0.99, 0.999];
+        let (values, max_s, count) = self.loop_lag_recent.snapshot(&quantiles);
+        out += "# HELP biax_loop_lag_recent_seconds How late control ticks start, over the last 30-60 s.\n# TYPE biax_loop_lag_recent_seconds summary\n";
+        for (q, v) in quantiles.iter().zip(values) {
+            out += &format!("biax_loop_lag_recent_seconds{{quantile=\"{q}\"}} {v}\n");
+        }
+        out += &format!("biax_loop_lag_recent_seconds_count {count}\n");
+        out += &g(
+            "biax_loop_lag_recent_max_seconds",
+            "The latest control tick start over the last 30-60 s.",
+            "gauge",
+            max_s,
+        );
+        out += &g(
+            "biax_loop_ticks_skipped_total",
+            "Control deadlines skipped because a tick ran later than a whole period.",
+            "counter",
+            self.ticks_skipped.load(Ordering::Relaxed) as f64,
+        );
+        out += &g(
+            "biax_loop_ticks_late_total",
+            "Control ticks that started more than a tenth of a period late.",
+            "counter",
+            self.ticks_late.load(Ordering::Relaxed) as f64,
         );
         out += &summary(
             "biax_estop_latency_seconds",
@@ -144,6 +257,45 @@ impl Metrics {
             "counter",
             self.sample_errors.load(Ordering::Relaxed) as f64,
         );
+        out += &g(
+            "biax_http_unauthenticated_total",
+            "State-changing requests without a valid token (counted, not audited row by row).",
+            "counter",
+            self.http_unauthenticated.load(Ordering::Relaxed) as f64,
+        );
+        out
+    }
+
+    /// The audit writer's counters, in Prometheus text.
+    pub fn render_audit(stats: &crate::audit::AuditStats) -> String {
+        let mut out = String::new();
+        for (name, help, v) in [
+            (
+                "biax_audit_rows_total",
+                "Audit rows committed.",
+                &stats.rows_written,
+            ),
+            (
+                "biax_audit_commits_total",
+                "Audit transactions committed.",
+                &stats.commits,
+            ),
+            (
+                "biax_audit_write_errors_total",
+                "Audit batches the database refused (retried).",
+                &stats.write_errors,
+            ),
+            (
+                "biax_audit_dropped_total",
+                "Audit entries lost (queue full on the e-stop path, or the store unwritable for a minute).",
+                &stats.dropped,
+            ),
+        ] {
+            out += &format!(
+                "# HELP {name} {help}\n# TYPE {name} counter\n{name} {}\n",
+                v.load(Ordering::Relaxed)
+            );
+        }
         out
     }
 }

@@ -12,11 +12,14 @@ use super::error::ApiError;
 use super::runs::blocking;
 use crate::auth::Admin;
 
-/// `GET /healthz`: 200 while the control loop produces samples, 503 otherwise.
-#[utoipa::path(get, path = "/healthz", tag = "admin", responses((status = 200, description = "The control loop is producing samples (503 otherwise)", body = Object), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)))]
+/// `GET /healthz`: 200 while the control loop produces samples and the store can be
+/// written; 503 otherwise, saying which (`rig_not_ready`, `store_failing`).
+#[utoipa::path(get, path = "/healthz", tag = "admin", responses((status = 200, description = "The control loop is producing samples and the store can be written (503 otherwise)", body = Object), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)))]
 pub async fn healthz(State(state): State<AppState>) -> Response {
     let snap = state.control.snapshot.borrow().clone();
-    let ok = snap.sample.is_some() && snap.last_error.is_none();
+    let rig_ok = snap.sample.is_some() && snap.last_error.is_none();
+    let store = state.store.health();
+    let ok = rig_ok && store.writable;
     let status = if ok {
         StatusCode::OK
     } else {
@@ -25,9 +28,10 @@ pub async fn healthz(State(state): State<AppState>) -> Response {
     (
         status,
         Json(json!({
-            "status": if ok { "ok" } else { "rig_not_ready" },
+            "status": if !rig_ok { "rig_not_ready" } else if !store.writable { "store_failing" } else { "ok" },
             "ticks": snap.ticks,
             "last_error": snap.last_error,
+            "store": store,
             "uptime_s": state.started.elapsed().as_secs_f64(),
         })),
     )
@@ -39,7 +43,9 @@ pub async fn healthz(State(state): State<AppState>) -> Response {
 pub async fn metrics(State(state): State<AppState>) -> Response {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
-        state.metrics.render() + &crate::metrics::render_links(&state.links),
+        state.metrics.render()
+            + &crate::metrics::Metrics::render_audit(state.audit.stats())
+            + &crate::metrics::render_links(&state.links),
     )
         .into_response()
 }

@@ -141,9 +141,10 @@ pub async fn analysis(
     let runs = parse_runs(q.runs.as_deref())?;
     let options = options(&q)?;
     let store = state.store.clone();
-    let report = tokio::task::spawn_blocking(move || analyze_runs(&store, &runs, &options))
-        .await
-        .map_err(|e| ApiError::internal(format!("analysis task failed: {e}")))?
+    let report = state
+        .heavy
+        .run(move || analyze_runs(&store, &runs, &options))
+        .await?
         .map_err(from_analysis)?;
     Ok(Json(report))
 }

@@ -45,6 +45,12 @@ pub struct AppState {
     pub store: Store,
     /// Tokens.
     pub tokens: Arc<Tokens>,
+    /// The audit log's writer.
+    pub audit: crate::audit::AuditSink,
+    /// Refused (unauthenticated) requests, logged at a bounded rate.
+    pub refused_log: Arc<crate::audit::RefusedLog>,
+    /// The pool for CPU-heavy requests (protocol checks, dry runs, analyses).
+    pub heavy: Arc<HeavyWork>,
     /// Who holds control.
     pub lease: Arc<ControlLease>,
     /// Counters.
@@ -55,6 +61,73 @@ pub struct AppState {
     pub config: Arc<DaemonConfig>,
     /// When the daemon started.
     pub started: Instant,
+}
+
+/// CPU-heavy request work (protocol checks, dry runs, analyses) runs here: on the blocking
+/// pool, at most [`HeavyWork::concurrency`] at a time, so that however many viewers post
+/// protocols, a core stays free for the async workers (the e-stop's answer) and the control
+/// thread; at most [`HeavyWork::MAX_WAITING`] wait, and more are refused with 503 `busy`.
+#[derive(Debug)]
+pub struct HeavyWork {
+    permits: tokio::sync::Semaphore,
+    concurrency: usize,
+    waiting: std::sync::atomic::AtomicUsize,
+}
+
+impl HeavyWork {
+    /// Requests that may wait for a turn before more are refused.
+    pub const MAX_WAITING: usize = 64;
+
+    /// One fewer than the machine's cores, at least one.
+    pub fn new() -> HeavyWork {
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        HeavyWork::with_concurrency(cores.saturating_sub(1).max(1))
+    }
+
+    /// At most `n` at a time.
+    pub fn with_concurrency(n: usize) -> HeavyWork {
+        HeavyWork {
+            permits: tokio::sync::Semaphore::new(n.max(1)),
+            concurrency: n.max(1),
+            waiting: std::sync::atomic::AtomicUsize::new(0),
+        }
+    }
+
+    /// How many run at once.
+    pub fn concurrency(&self) -> usize {
+        self.concurrency
+    }
+
+    /// Runs `f` when a turn is free; 503 `busy` if too many are waiting already.
+    pub async fn run<T: Send + 'static>(
+        &self,
+        f: impl FnOnce() -> T + Send + 'static,
+    ) -> Result<T, ApiError> {
+        use std::sync::atomic::Ordering;
+        if self.waiting.fetch_add(1, Ordering::AcqRel) >= Self::MAX_WAITING {
+            self.waiting.fetch_sub(1, Ordering::AcqRel);
+            return Err(ApiError::new(
+                axum::http::StatusCode::SERVICE_UNAVAILABLE,
+                "busy",
+                format!(
+                    "{} heavy requests (protocol checks, dry runs, analyses) are waiting already; retry later",
+                    Self::MAX_WAITING
+                ),
+            ));
+        }
+        let permit = self.permits.acquire().await;
+        self.waiting.fetch_sub(1, Ordering::AcqRel);
+        let _permit = permit.map_err(|_| ApiError::internal("the heavy-work pool is closed"))?;
+        tokio::task::spawn_blocking(f)
+            .await
+            .map_err(|e| ApiError::internal(format!("heavy task failed: {e}")))
+    }
+}
+
+impl Default for HeavyWork {
+    fn default() -> Self {
+        HeavyWork::new()
+    }
 }
 
 impl HasTokens for AppState {
@@ -110,40 +183,58 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// Every state-changing request goes to the append-only audit log: who, what, outcome.
+/// Every state-changing request by a known caller goes to the append-only audit log (who,
+/// what, outcome) through the one audit writer ([`crate::audit`]); so does every e-stop,
+/// which anyone may press. Requests without a valid token are counted and logged at a
+/// bounded rate instead, so an anonymous flood cannot grow the database or hold its lock.
 async fn audit_layer(State(state): State<AppState>, req: Request, next: Next) -> Response {
     let method = req.method().clone();
     if method == Method::GET || method == Method::HEAD || method == Method::OPTIONS {
         return next.run(req).await;
     }
     let path = req.uri().path().to_string();
-    let who = req
-        .headers()
-        .get(axum::http::header::AUTHORIZATION)
-        .and_then(|h| h.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "))
-        .and_then(|s| state.tokens.lookup(s.trim()).map(|c| c.name.clone()))
-        .unwrap_or_else(|| "anonymous".to_string());
+    let caller = crate::auth::caller_of(&state.tokens, &method, req.uri(), req.headers());
+    let peer = req
+        .extensions()
+        .get::<axum::extract::ConnectInfo<std::net::SocketAddr>>()
+        .map(|c| c.0);
     let resp = next.run(req).await;
+    let status = resp.status();
+    let is_estop = path == "/api/v1/rig/estop";
+    let Some(who) = caller
+        .map(|c| c.name)
+        .or_else(|| is_estop.then(|| "anonymous".to_string()))
+    else {
+        state
+            .metrics
+            .http_unauthenticated
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        state
+            .refused_log
+            .note(&format!("{method} {path}"), peer, status.as_u16());
+        return resp;
+    };
     let entry = AuditEntry {
         who,
         action: format!("{method} {path}"),
         target: path,
-        outcome: if resp.status().is_success() {
+        outcome: if status.is_success() {
             "ok".to_string()
-        } else if resp.status().is_client_error() {
-            format!("refused: {}", resp.status())
+        } else if status.is_client_error() {
+            format!("refused: {status}")
         } else {
-            format!("failed: {}", resp.status())
+            format!("failed: {status}")
         },
-        detail: serde_json::json!({ "status": resp.status().as_u16() }),
+        detail: serde_json::json!({
+            "status": status.as_u16(),
+            "peer": peer.map(|p| p.to_string()),
+        }),
     };
-    let store = state.store.clone();
-    // Off the request path: the audit row must not delay an e-stop's answer.
-    tokio::task::spawn_blocking(move || {
-        if let Err(e) = store.audit_append(&entry) {
-            tracing::error!(message = "Writing the audit log failed.", error = %e);
-        }
-    });
+    if is_estop {
+        // The e-stop's answer never waits for the audit queue.
+        state.audit.try_record(entry);
+    } else {
+        state.audit.record(entry).await;
+    }
     resp
 }

@@ -112,7 +112,7 @@ pub async fn save(
         .field("name"));
     }
     let text = body_text(req, state.config.max_body_bytes).await?;
-    let plan = validate_protocol(&state, &text)?;
+    let plan = validate_protocol(&state, text.clone()).await?;
     let dir = saved_dir(&state);
     let pretty = serde_json::to_string_pretty(&plan.protocol).unwrap_or(text);
     let path = dir.join(format!("{name}.json"));
@@ -144,7 +144,7 @@ pub async fn validate(
     req: Request,
 ) -> Result<Json<Value>, ApiError> {
     let text = body_text(req, state.config.max_body_bytes).await?;
-    let plan = validate_protocol(&state, &text)?;
+    let plan = validate_protocol(&state, text).await?;
     Ok(Json(json!({
         "valid": true,
         "name": plan.protocol.metadata.name,
@@ -163,20 +163,19 @@ pub async fn dry_run(
     req: Request,
 ) -> Result<Json<Value>, ApiError> {
     let text = body_text(req, state.config.max_body_bytes).await?;
-    let plan = validate_protocol(&state, &text)?;
+    let plan = validate_protocol(&state, text).await?;
     let rig = state.rig.clone();
-    let report = tokio::task::spawn_blocking(move || {
-        biax_protocols::dry_run::dry_run(&rig, plan, 6.0 * 3600.0)
-    })
-    .await
-    .map_err(|e| ApiError::internal(e.to_string()))?
-    .map_err(|e| {
-        ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "dry_run_failed",
-            e.message().to_string(),
-        )
-    })?;
+    let report = state
+        .heavy
+        .run(move || biax_protocols::dry_run::dry_run(&rig, plan, 6.0 * 3600.0))
+        .await?
+        .map_err(|e| {
+            ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "dry_run_failed",
+                e.message().to_string(),
+            )
+        })?;
     Ok(Json(serde_json::to_value(report).unwrap_or_default()))
 }
 

@@ -218,14 +218,23 @@ pub async fn jog(
     ))
 }
 
-/// `POST /rig/stop`: stop all plates (aborts a running run).
+/// `POST /rig/stop`: stop all plates (aborts a running run). **Decision:** any operator may
+/// stop, lease or not — stopping is a safety action, like the e-stop (which anyone may
+/// press), and one operator must be able to stop another's run that they see going wrong.
+/// It is audited with the caller's name, and the run's abort reason names them.
 #[utoipa::path(post, path = "/api/v1/rig/stop", tag = "rig", responses((status = 200, description = "Stopped", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
 pub async fn stop(
     State(state): State<AppState>,
-    Operator(_): Operator,
+    Operator(caller): Operator,
 ) -> Result<Json<serde_json::Value>, ApiError> {
-    state.control.ask(Request::Stop).await?;
-    Ok(Json(json!({ "stopped": true })))
+    let holder = state.lease.current().map(|l| l.holder);
+    state
+        .control
+        .ask(|r| Request::Stop(caller.name.clone(), r))
+        .await?;
+    Ok(Json(
+        json!({ "stopped": true, "by": caller.name, "control_holder": holder }),
+    ))
 }
 
 /// Body of `POST /rig/tare`.

@@ -29,9 +29,19 @@ pub async fn blocking<T: Send + 'static>(
         .map_err(ApiError::from)
 }
 
+/// [`check_protocol`] on the heavy-work pool ([`super::HeavyWork`]): never on the async
+/// workers, whose time the e-stop's answer needs.
+pub async fn validate_protocol(
+    state: &AppState,
+    text: String,
+) -> Result<biax_protocols::plan::Plan, ApiError> {
+    let st = state.clone();
+    state.heavy.run(move || check_protocol(&st, &text)).await?
+}
+
 /// Validate protocol JSON against the rig: 400 for malformed JSON or unknown fields, 422 for
 /// a protocol the rig cannot run — with every problem in `details`.
-pub fn validate_protocol(
+pub fn check_protocol(
     state: &AppState,
     text: &str,
 ) -> Result<biax_protocols::plan::Plan, ApiError> {
@@ -62,7 +72,7 @@ pub async fn create(
 ) -> Result<Response, ApiError> {
     state.lease.require(&caller)?;
     let text = body_text(req, state.config.max_body_bytes).await?;
-    let plan = validate_protocol(&state, &text)?;
+    let plan = validate_protocol(&state, text).await?;
     let snap = state.control.snapshot.borrow().clone();
     let calibration_ids = match &snap.sample {
         Some(s) => s

@@ -21,6 +21,23 @@ impl Store {
         })
     }
 
+    /// Appends entries in one transaction (the audit writer's batches): all or none.
+    pub fn audit_append_batch(&self, entries: &[AuditEntry]) -> Result<()> {
+        self.with_write(|conn| {
+            let err = self.sqlite_err(format!(
+                "appending {} entries to the audit log",
+                entries.len()
+            ));
+            let tx = conn
+                .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
+                .map_err(&err)?;
+            for entry in entries {
+                insert_audit(&tx, entry).map_err(&err)?;
+            }
+            tx.commit().map_err(&err)
+        })
+    }
+
     /// A page of the audit log, newest first. `limit` is clamped to 1 ..= [`MAX_AUDIT_LIMIT`].
     pub fn audit_list(&self, limit: u32, offset: u64) -> Result<Page<AuditRecord>> {
         let limit = limit.clamp(1, MAX_AUDIT_LIMIT);

@@ -6,8 +6,11 @@ use std::time::Duration;
 
 use rusqlite::{Connection, OpenFlags};
 
+use serde::Serialize;
+
 use super::error::{Result, StoreError};
 use super::model::{RunId, now_rfc3339};
+use super::pending_stops::PendingStops;
 use super::schema::{self, LATEST_VERSION, Migration};
 
 /// The database file inside the data directory.
@@ -49,6 +52,21 @@ struct Inner {
     readers: Mutex<Vec<Connection>>,
     /// Runs found still open at [`Store::open`] and marked interrupted.
     interrupted_at_open: Vec<RunId>,
+    /// Stop records the database has not taken yet.
+    pending_stops: PendingStops,
+    /// The last write that failed for want of space or an I/O error, until one succeeds.
+    write_failure: Mutex<Option<String>>,
+}
+
+/// Whether the store can be written, for `/healthz`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StoreHealth {
+    /// False while the last attempt to write failed (full disk, file-size limit, I/O).
+    pub writable: bool,
+    /// That failure.
+    pub last_error: Option<String>,
+    /// Runs whose stop record waits for the database (kept in `pending-stops.json`).
+    pub pending_stops: Vec<i64>,
 }
 
 impl Store {
@@ -58,12 +76,14 @@ impl Store {
     /// [`Store::interrupted_at_open`]). Only the daemon should open a store this way: the
     /// recovery assumes nobody else is writing. Tools use [`Store::open_read_only`].
     pub fn open(data_dir: &Path) -> Result<Store> {
+        let created = !data_dir.exists();
         std::fs::create_dir_all(data_dir).map_err(|source| StoreError::Io {
             context: "creating the data directory".into(),
             path: data_dir.to_path_buf(),
             source,
         })?;
         let db_path = data_dir.join(DB_FILE_NAME);
+        make_private(data_dir, created, &db_path)?;
         let mut conn = open_connection(&db_path, false)?;
         let err = |context: &str| {
             let path = db_path.clone();
@@ -88,7 +108,16 @@ impl Store {
             }
             Migration::UpToDate => {}
         }
-        let interrupted = mark_interrupted(&mut conn).map_err(err("marking interrupted runs"))?;
+        let pending = PendingStops::open(data_dir, true);
+        let (interrupted, closed_late) =
+            mark_interrupted(&mut conn, &pending).map_err(err("marking interrupted runs"))?;
+        for run in &closed_late {
+            pending.remove(*run);
+            tracing::warn!(
+                message = "A run's stop record had not reached the database before the daemon stopped; recorded now with its reason.",
+                run = run.0
+            );
+        }
         for run in &interrupted {
             tracing::warn!(
                 message = "Run was still open when the store was opened; marked interrupted.",
@@ -102,6 +131,7 @@ impl Store {
             conn,
             false,
             interrupted,
+            pending,
         ))
     }
 
@@ -134,7 +164,15 @@ impl Store {
                 db_path.display()
             )));
         }
-        Ok(Store::from_parts(data_dir, db_path, conn, true, Vec::new()))
+        let pending = PendingStops::open(data_dir, false);
+        Ok(Store::from_parts(
+            data_dir,
+            db_path,
+            conn,
+            true,
+            Vec::new(),
+            pending,
+        ))
     }
 
     fn from_parts(
@@ -143,6 +181,7 @@ impl Store {
         conn: Connection,
         read_only: bool,
         interrupted_at_open: Vec<RunId>,
+        pending_stops: PendingStops,
     ) -> Store {
         Store {
             inner: Arc::new(Inner {
@@ -152,7 +191,44 @@ impl Store {
                 write: Mutex::new(conn),
                 readers: Mutex::new(Vec::new()),
                 interrupted_at_open,
+                pending_stops,
+                write_failure: Mutex::new(None),
             }),
+        }
+    }
+
+    /// Stop records waiting for the database (see [`super::pending_stops`]).
+    pub(crate) fn pending_stops(&self) -> &PendingStops {
+        &self.inner.pending_stops
+    }
+
+    /// Notes a write that failed for want of space or by I/O (not a busy database).
+    pub(crate) fn note_write_failure(&self, message: String) {
+        *lock(&self.inner.write_failure) = Some(message);
+    }
+
+    /// Notes a write that succeeded: the store is writable again.
+    pub(crate) fn note_write_ok(&self) {
+        let mut g = lock(&self.inner.write_failure);
+        if g.is_some() {
+            *g = None;
+        }
+    }
+
+    /// Whether the store can be written now, and what waits for it.
+    pub fn health(&self) -> StoreHealth {
+        let last_error = lock(&self.inner.write_failure).clone();
+        let pending_stops: Vec<i64> = self
+            .inner
+            .pending_stops
+            .list()
+            .iter()
+            .map(|p| p.run)
+            .collect();
+        StoreHealth {
+            writable: last_error.is_none() && pending_stops.is_empty(),
+            last_error,
+            pending_stops,
         }
     }
 
@@ -214,6 +290,56 @@ impl Store {
     }
 }
 
+/// The data directory is the operator's alone (0700, when the store creates it; an existing
+/// one that others can read is reported, not changed, since it may be shared on purpose) and
+/// so is the database (0600): runs, the audit log and the admin token are not for other
+/// users of the machine. The database
+/// file is created here, before SQLite opens it, because SQLite gives its `-wal` and `-shm`
+/// files the database file's permissions; an older store's files are tightened in place.
+fn make_private(data_dir: &Path, created: bool, db_path: &Path) -> Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+        let io = |context: &str, path: &Path| {
+            let context = context.to_owned();
+            let path = path.to_path_buf();
+            move |source| StoreError::Io {
+                context: context.clone(),
+                path: path.clone(),
+                source,
+            }
+        };
+        if created {
+            std::fs::set_permissions(data_dir, std::fs::Permissions::from_mode(0o700))
+                .map_err(io("making the data directory private (0700)", data_dir))?;
+        } else if let Ok(meta) = std::fs::metadata(data_dir)
+            && meta.permissions().mode() & 0o077 != 0
+        {
+            tracing::warn!(
+                message = "The data directory can be read by other users; `chmod 700` it unless that is meant.",
+                path = %data_dir.display(),
+                mode = format!("{:o}", meta.permissions().mode() & 0o777)
+            );
+        }
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .mode(0o600)
+            .open(db_path)
+            .map_err(io("creating the database file", db_path))?;
+        for suffix in ["", "-wal", "-shm"] {
+            let path = PathBuf::from(format!("{}{suffix}", db_path.display()));
+            if path.exists() {
+                std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+                    .map_err(io("making the database private (0600)", &path))?;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = (data_dir, created, db_path);
+    Ok(())
+}
+
 /// Locks a mutex, recovering from poisoning: a panic elsewhere never leaves a connection in
 /// a half-written transaction (rusqlite rolls back on drop), so the data behind it is sound.
 fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -268,10 +394,45 @@ fn open_connection(db_path: &Path, read_only: bool) -> Result<Connection> {
     Ok(conn)
 }
 
-/// Marks every run left `running` or `queued` as interrupted, with an event saying so.
-fn mark_interrupted(conn: &mut Connection) -> rusqlite::Result<Vec<RunId>> {
+/// Closes every run left `running` or `queued`: with the stop record waiting in the journal
+/// if there is one (the real reason: a full disk, an abort), as interrupted otherwise, each
+/// with an event saying so. Returns (interrupted, closed from the journal).
+fn mark_interrupted(
+    conn: &mut Connection,
+    pending: &PendingStops,
+) -> rusqlite::Result<(Vec<RunId>, Vec<RunId>)> {
     let now = now_rfc3339();
     let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+    let mut closed_late = Vec::new();
+    for p in pending.list() {
+        let run = RunId(p.run);
+        let changed = tx.execute(
+            "UPDATE runs SET state = ?2, stop_reason = ?3, stop_fault = ?4, stopped_at = ?5 \
+             WHERE id = ?1 AND state IN ('running', 'queued')",
+            (
+                p.run,
+                p.stop.state.key(),
+                &p.stop.reason,
+                &p.stop.fault,
+                &now,
+            ),
+        )?;
+        if changed == 1 {
+            tx.execute(
+                "INSERT INTO run_events (run_id, time_s, wall_time, kind, message, data) \
+                 VALUES (?1, coalesce((SELECT last_sample_time_s FROM runs WHERE id = ?1), 0.0), \
+                 ?2, 'stop_recorded_late', ?3, 'null')",
+                (
+                    p.run,
+                    &now,
+                    "the stop record could not be written before the daemon stopped (the store \
+                     was full or failing); recorded at the next start from pending-stops.json",
+                ),
+            )?;
+        }
+        // Written now, or the database had it already: either way it is done.
+        closed_late.push(run);
+    }
     let runs: Vec<(RunId, f64)> = {
         let mut stmt = tx.prepare(
             "UPDATE runs SET state = 'interrupted', stop_reason = ?1, stop_fault = NULL, \
@@ -293,5 +454,5 @@ fn mark_interrupted(conn: &mut Connection) -> rusqlite::Result<Vec<RunId>> {
     tx.commit()?;
     let mut runs: Vec<RunId> = runs.into_iter().map(|(run, _)| run).collect();
     runs.sort();
-    Ok(runs)
+    Ok((runs, closed_late))
 }

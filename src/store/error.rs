@@ -111,6 +111,20 @@ pub enum StoreError {
         disk_full: bool,
     },
 
+    /// The run's stop record could not be written (the store is full or failing): it is kept
+    /// in the pending-stops journal and retried until the database takes it; a restart
+    /// applies it from the journal.
+    #[error(
+        "run {run}: the stop record could not be written ({message}); it is kept in \
+         pending-stops.json and retried until the store takes it"
+    )]
+    StopPending {
+        /// The run.
+        run: RunId,
+        /// Why the database refused it.
+        message: String,
+    },
+
     /// JSON (de)serialisation of a run document failed.
     #[error("JSON error while {context}: {source}")]
     Json {
@@ -154,6 +168,19 @@ impl StoreError {
                     disk_full: true,
                     ..
                 }
+        )
+    }
+
+    /// True when another connection held the database's lock: a reason to try again later,
+    /// never to fault a run.
+    pub fn is_busy(&self) -> bool {
+        matches!(
+            self,
+            StoreError::Sqlite { source, .. }
+                if matches!(
+                    source.sqlite_error_code(),
+                    Some(rusqlite::ErrorCode::DatabaseBusy | rusqlite::ErrorCode::DatabaseLocked)
+                )
         )
     }
 

@@ -53,6 +53,7 @@ mod db;
 mod error;
 mod export;
 pub mod model;
+pub mod pending_stops;
 mod query;
 mod runs;
 mod samples;
@@ -61,7 +62,7 @@ pub mod synthetic;
 pub mod writer;
 
 pub use audit::MAX_AUDIT_LIMIT;
-pub use db::{DB_FILE_NAME, DEFAULT_DATA_DIR, INTERRUPTED_REASON, Store};
+pub use db::{DB_FILE_NAME, DEFAULT_DATA_DIR, INTERRUPTED_REASON, Store, StoreHealth};
 pub use error::{Result, StoreError};
 pub use export::{ChunkWriter, csv_header};
 pub use model::{

@@ -66,6 +66,19 @@ impl Store {
     /// [`RunWriter::finish`](super::RunWriter::finish) instead, which flushes the samples.
     pub fn stop_run(&self, run: RunId, stop: &RunStop) -> Result<()> {
         check_stop(stop)?;
+        let result = self.stop_run_once(run, stop);
+        // A store that cannot take the stop (full disk) keeps it in the journal, so a restart
+        // records the real reason instead of "interrupted".
+        if let Err(e) = &result
+            && matches!(e, StoreError::DiskFull { .. } | StoreError::Sqlite { .. })
+        {
+            self.note_write_failure(e.to_string());
+            self.pending_stops().insert(run, stop);
+        }
+        result
+    }
+
+    fn stop_run_once(&self, run: RunId, stop: &RunStop) -> Result<()> {
         self.with_write(|conn| {
             let state = read_state(self, conn, run)?;
             if state.is_terminal() {

@@ -777,3 +777,133 @@ fn reads_and_document_writes_run_beside_a_live_writer_without_busy_errors() {
     assert_eq!(stats.error, None);
     assert!(read_all(&store, run, SampleRange::ALL, 1) == data);
 }
+
+/// Waits (up to a minute, checking often) for `f` to hold.
+fn eventually(what: &str, mut f: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !f() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "never: {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_busy_database_is_retried_and_never_faults_the_run() {
+    let (dir, store) = open_scratch("busy");
+    let data = samples(600, 4);
+    let mut writer = store
+        .begin_run(&start("busy", &[], "cip"), quick())
+        .expect("begins");
+    let run = writer.run();
+    for s in &data[..200] {
+        writer.push(s.clone()).expect("accepted");
+    }
+    eventually("the first samples are committed", || {
+        writer.stats().samples_stored == 200
+    });
+    // Another connection holds the write lock longer than any busy timeout (a tool, a
+    // checkpoint, a flood of audit rows): the run's commits must wait, not fail.
+    let blocker = rusqlite::Connection::open(dir.path().join(DB_FILE_NAME)).unwrap();
+    blocker.execute_batch("BEGIN IMMEDIATE").unwrap();
+    let until = Instant::now() + Duration::from_secs(6);
+    let mut i = 200;
+    while Instant::now() < until {
+        if i < 400 {
+            writer
+                .push(data[i].clone())
+                .expect("accepted while the database is busy");
+            i += 1;
+        }
+        assert!(writer.error().is_none(), "{:?}", writer.error());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(
+        writer.stats().samples_stored,
+        200,
+        "nothing gets past the lock"
+    );
+    blocker.execute_batch("COMMIT").unwrap();
+    for s in &data[i..] {
+        writer.push(s.clone()).expect("accepted after");
+    }
+    let stats = writer.finish(done()).expect("the stop is recorded");
+    assert_eq!(stats.error, None);
+    assert_eq!(stats.samples_stored, data.len() as u64);
+    let record = store.get_run(run).unwrap();
+    assert_eq!(record.state, RunState::Done);
+    assert!(read_all(&store, run, SampleRange::ALL, 1) == data);
+}
+
+fn fill_then_fault(store: &Store, label: &str) -> (RunWriter, RunId, Vec<Sample>) {
+    let data = samples(300, 8);
+    let mut writer = store
+        .begin_run(&start(label, &[], "cip"), quick())
+        .expect("begins");
+    let run = writer.run();
+    for s in &data[..100] {
+        writer.push(s.clone()).unwrap();
+    }
+    eventually("committed", || writer.stats().samples_stored == 100);
+    writer.fail_writes_for_tests(true);
+    let mut accepted = 100;
+    for s in &data[100..] {
+        if writer.push(s.clone()).is_err() {
+            break;
+        }
+        accepted += 1;
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    eventually("the writer fails", || writer.error().is_some());
+    let stop = RunStop {
+        state: RunState::Faulted,
+        reason: "the run store failed: disk full".into(),
+        fault: Some("disk full".into()),
+    };
+    let e = writer.finish(stop).expect_err("the stop cannot be written");
+    assert!(
+        matches!(e, StoreError::StopPending { run: r, .. } if r == run),
+        "{e}"
+    );
+    assert!(e.to_string().contains("pending-stops.json"), "{e}");
+    let health = store.health();
+    assert!(!health.writable, "{health:?}");
+    assert_eq!(health.pending_stops, vec![run.0]);
+    (writer, run, data[..accepted].to_vec())
+}
+
+#[test]
+fn a_stop_the_full_disk_refused_is_retried_until_written_with_every_sample() {
+    let (_dir, store) = open_scratch("stop-retry");
+    let (writer, run, accepted) = fill_then_fault(&store, "retry");
+    assert_eq!(store.get_run(run).unwrap().state, RunState::Running);
+    // Space is freed: the writer's retry stores the samples it kept, then the stop.
+    writer.fail_writes_for_tests(false);
+    eventually("the stop is written", || {
+        store.get_run(run).unwrap().state == RunState::Faulted
+    });
+    let record = store.get_run(run).unwrap();
+    assert!(record.stop.unwrap().reason.contains("disk full"));
+    assert_eq!(
+        record.sample_count,
+        accepted.len() as u64,
+        "every accepted sample"
+    );
+    eventually("the journal is cleared", || store.health().writable);
+}
+
+#[test]
+fn a_stop_kept_in_the_journal_survives_a_restart_with_its_reason() {
+    let (dir, store) = open_scratch("stop-journal");
+    let (_writer, run, _) = fill_then_fault(&store, "journal");
+    let journal =
+        std::fs::read_to_string(dir.path().join(super::pending_stops::FILE_NAME)).unwrap();
+    assert!(journal.contains("disk full"), "{journal}");
+    assert_eq!(journal.len(), super::pending_stops::RESERVE_BYTES);
+    // The daemon stops before space is freed; the next start applies the journal.
+    let reopened = Store::open(dir.path()).expect("reopens");
+    let record = reopened.get_run(run).unwrap();
+    assert_eq!(record.state, RunState::Faulted, "not `interrupted`");
+    assert!(record.stop.unwrap().reason.contains("disk full"));
+    assert!(reopened.interrupted_at_open().is_empty());
+    assert!(reopened.health().pending_stops.is_empty());
+}

@@ -113,6 +113,8 @@ struct Shared {
     error: Mutex<Option<(String, bool)>>,
     /// Test knob: the thread stops taking messages while set.
     paused: AtomicBool,
+    /// Test knob: every write fails as on a full disk while set.
+    fail_writes: AtomicBool,
 }
 
 impl Shared {
@@ -157,6 +159,8 @@ impl RunWriter {
             ));
         }
         let conn = store.open_writer_connection()?;
+        conn.busy_timeout(WRITER_BUSY_TIMEOUT)
+            .map_err(store.sqlite_err("setting the writer's busy timeout"))?;
         if let Some(extra) = config.test_disk_limit_extra_pages {
             let pages: i64 = conn
                 .pragma_query_value(None, "page_count", |row| row.get(0))
@@ -193,6 +197,7 @@ impl RunWriter {
             rows: Vec::new(),
             events: Vec::new(),
             next_batch_no: 0,
+            busy_retries: 0,
         };
         let thread = std::thread::Builder::new()
             .name(format!("biax-store-run-{run}"))
@@ -290,6 +295,12 @@ impl RunWriter {
             Err(_) => Err(self.stopped()),
         };
         drop(sender);
+        if let Ok(Err(StoreError::StopPending { .. })) = &outcome {
+            // The thread goes on retrying the stop record until the store takes it; the
+            // caller (the control loop's closing task) must not wait for that.
+            self.thread = None;
+            return outcome.unwrap_or_else(Err);
+        }
         self.join();
         match outcome {
             Ok(result) => result,
@@ -304,6 +315,13 @@ impl RunWriter {
                 Err(thread_gone)
             }
         }
+    }
+
+    /// Test knob: while set, every write of this run (samples, events, the stop) fails as on
+    /// a full disk (`SQLITE_FULL`); cleared, the disk has room again.
+    #[doc(hidden)]
+    pub fn fail_writes_for_tests(&self, fail: bool) {
+        self.shared.fail_writes.store(fail, Ordering::Release);
     }
 
     /// Test knob: while paused, the writer thread takes nothing from the queue (a stalled
@@ -408,7 +426,13 @@ struct Worker {
     /// Events not yet committed.
     events: Vec<RunEvent>,
     next_batch_no: i64,
+    /// Commits that found the database busy (retried, never a fault).
+    busy_retries: u64,
 }
+
+/// How long the writer's connection waits for another connection's lock before it gives the
+/// thread back to draining its queue (the commit is retried at the next interval).
+const WRITER_BUSY_TIMEOUT: Duration = Duration::from_millis(100);
 
 impl Worker {
     fn run(mut self, receiver: Receiver<Message>) {
@@ -436,8 +460,12 @@ impl Worker {
                 }
                 Ok(Message::Finish(stop, reply)) => {
                     let result = self.close(&stop);
+                    let pending = matches!(result, Err(StoreError::StopPending { .. }));
                     // The handle may be gone (finish called from a dropped future): nothing to do.
                     let _ = reply.send(result);
+                    if pending {
+                        self.retry_stop_until_written(&stop);
+                    }
                     return;
                 }
                 Err(RecvTimeoutError::Timeout) => {}
@@ -447,7 +475,7 @@ impl Worker {
                         reason: "the run's writer was dropped without finishing the run".into(),
                         fault: None,
                     };
-                    if let Err(e) = self.close(&stop) {
+                    if let Err(e) = self.close_once(&stop) {
                         tracing::error!(
                             message = "Could not close a run whose writer was dropped.",
                             run = self.run.0,
@@ -494,14 +522,13 @@ impl Worker {
         if self.rows.is_empty() && self.events.is_empty() && stop.is_none() {
             return Ok(());
         }
-        let result = write_pending(&mut self.conn, self.run, &self.rows, &self.events, stop)
-            .map_err(|e| {
-                StoreError::sqlite(
-                    format!("storing samples of run {}", self.run),
-                    self.store.db_path(),
-                    e,
-                )
-            });
+        let result = self.write(true, stop).map_err(|e| {
+            StoreError::sqlite(
+                format!("storing samples of run {}", self.run),
+                self.store.db_path(),
+                e,
+            )
+        });
         match result {
             Ok(()) => {
                 let samples: usize = self.rows.iter().map(|row| row.count).sum();
@@ -515,7 +542,22 @@ impl Worker {
                 s.commits.fetch_add(1, Ordering::Relaxed);
                 self.rows.clear();
                 self.events.clear();
+                self.store.note_write_ok();
                 Ok(())
+            }
+            // Another connection holding the write lock (the audit writer, a checkpoint, a
+            // tool) is no fault of the run: the rows stay in memory and the next interval
+            // retries. Only a failure of the disk or the file faults the run.
+            Err(e) if e.is_busy() => {
+                self.busy_retries += 1;
+                if self.busy_retries.is_power_of_two() {
+                    tracing::warn!(
+                        message = "The database is busy; the run's samples are kept and the commit retried.",
+                        run = self.run.0,
+                        retries = self.busy_retries
+                    );
+                }
+                Err(e)
             }
             Err(e) => {
                 if !self.shared.failed.load(Ordering::Acquire) {
@@ -526,36 +568,105 @@ impl Worker {
                     );
                 }
                 self.shared.record_error(&e);
+                self.store.note_write_failure(e.to_string());
                 Err(e)
             }
         }
     }
 
-    /// The last commit, with the stop; if the samples cannot be written, the stop alone.
+    /// [`write_pending`] of the pending rows and events (or none of them), and the stop.
+    fn write(&mut self, with_rows: bool, stop: Option<&RunStop>) -> rusqlite::Result<()> {
+        if self.shared.fail_writes.load(Ordering::Acquire) {
+            return Err(rusqlite::Error::SqliteFailure(
+                rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_FULL),
+                Some("database or disk is full (test knob)".into()),
+            ));
+        }
+        if with_rows {
+            write_pending(&mut self.conn, self.run, &self.rows, &self.events, stop)
+        } else {
+            write_pending(&mut self.conn, self.run, &[], &[], stop)
+        }
+    }
+
+    /// The last commit, with the stop; if the samples cannot be written, the stop alone. A
+    /// busy database is waited for (it is no failure). If the stop cannot be written either,
+    /// it goes to the pending-stops journal and [`StoreError::StopPending`] is returned.
     fn close(&mut self, stop: &RunStop) -> Result<WriterStats> {
-        if self.commit(Some(stop)).is_err() {
+        loop {
+            match self.close_once(stop) {
+                Err(e) if e.is_busy() => std::thread::sleep(self.config.commit_interval),
+                Err(e) => {
+                    self.store
+                        .pending_stops()
+                        .insert(self.run, &self.stop_with_unsaved(stop));
+                    return Err(StoreError::StopPending {
+                        run: self.run,
+                        message: e.to_string(),
+                    });
+                }
+                Ok(stats) => return Ok(stats),
+            }
+        }
+    }
+
+    /// After [`Worker::close`] failed: retries (samples and stop, or the stop alone) until the
+    /// store takes it, then forgets the journal's copy. Ends with the process otherwise; the
+    /// next start applies the journal.
+    fn retry_stop_until_written(&mut self, stop: &RunStop) {
+        let mut tries = 0u64;
+        loop {
+            std::thread::sleep(self.config.commit_interval.max(Duration::from_millis(500)));
+            tries += 1;
+            if self.close_once(stop).is_ok() {
+                self.store.pending_stops().remove(self.run);
+                tracing::warn!(
+                    message = "The store took the run's stop record after all.",
+                    run = self.run.0,
+                    tries
+                );
+                return;
+            }
+        }
+    }
+
+    /// `stop`, its reason saying how many samples could not be stored, if any.
+    fn stop_with_unsaved(&self, stop: &RunStop) -> RunStop {
+        let unsaved: usize =
+            self.rows.iter().map(|row| row.count).sum::<usize>() + self.batch.len();
+        let mut stop = stop.clone();
+        if unsaved > 0 {
+            stop.reason = format!(
+                "{} ({unsaved} samples acquired at the end could not be stored)",
+                stop.reason
+            );
+        }
+        stop
+    }
+
+    /// One try of [`Worker::close`].
+    fn close_once(&mut self, stop: &RunStop) -> Result<WriterStats> {
+        if let Err(e) = self.commit(Some(stop)) {
+            if e.is_busy() {
+                return Err(e);
+            }
             let unsaved: usize =
                 self.rows.iter().map(|row| row.count).sum::<usize>() + self.batch.len();
-            self.shared
-                .samples_unsaved
-                .store(unsaved as u64, Ordering::Relaxed);
-            let mut stop = stop.clone();
-            if unsaved > 0 {
-                stop.reason = format!(
-                    "{} ({unsaved} samples acquired at the end could not be stored)",
-                    stop.reason
-                );
-            }
-            write_pending(&mut self.conn, self.run, &[], &[], Some(&stop)).map_err(|e| {
+            let stop = self.stop_with_unsaved(stop);
+            self.write(false, Some(&stop)).map_err(|e| {
                 StoreError::sqlite(
                     format!("recording the stop of run {}", self.run),
                     self.store.db_path(),
                     e,
                 )
             })?;
+            self.shared
+                .samples_unsaved
+                .store(unsaved as u64, Ordering::Relaxed);
             self.rows.clear();
             self.batch.clear();
         }
+        self.store.note_write_ok();
         Ok(stats(self.run, &self.shared))
     }
 }

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use crate::common::{self, OPERATOR, VIEWER, call, json};
 
 /// The daemon process; killed and reaped when dropped, so a failing test leaves no process.
-struct Proc(std::process::Child);
+pub(crate) struct Proc(pub(crate) std::process::Child);
 
 impl Drop for Proc {
     fn drop(&mut self) {
@@ -18,7 +18,7 @@ impl Drop for Proc {
     }
 }
 
-fn spawn_daemon(dir: &std::path::Path) -> (Proc, String) {
+pub(crate) fn spawn_daemon(dir: &std::path::Path) -> (Proc, String) {
     let cfg = dir.join("biax.toml");
     let mut text = format!(
         "listen = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n",

@@ -13,6 +13,7 @@ mod api;
 mod auth;
 mod cli;
 mod crash;
+mod hostile;
 mod modbus;
 mod real;
 mod runs;
