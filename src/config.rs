@@ -14,6 +14,9 @@ use crate::auth::Role;
 pub struct DaemonConfig {
     /// Address to listen on (default loopback only).
     pub listen: SocketAddr,
+    /// A second address serving only `POST /api/v1/rig/estop`, from its own real-time thread
+    /// (none by default).
+    pub estop_listen: Option<SocketAddr>,
     /// Data directory: the run store, saved protocols, generated tokens.
     pub data_dir: PathBuf,
     /// Rig description file; the built-in Braunschweig description if absent.
@@ -56,6 +59,7 @@ impl Default for DaemonConfig {
     fn default() -> Self {
         DaemonConfig {
             listen: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            estop_listen: None,
             data_dir: PathBuf::from("biax-data"),
             rig_file: None,
             control_rate_hz: None,
@@ -127,6 +131,12 @@ impl DaemonConfig {
                     t.name
                 );
             }
+        }
+        if let Some(e) = self.estop_listen {
+            anyhow::ensure!(
+                e != self.listen || e.port() == 0,
+                "estop_listen = {e} is the API's own address: give the e-stop a port of its own"
+            );
         }
         if !self.listen.ip().is_loopback() && self.tokens.is_empty() {
             anyhow::bail!(

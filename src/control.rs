@@ -174,6 +174,9 @@ impl ControlHandle {
 /// as late (`biax_loop_ticks_late_total`): 1 ms at 100 Hz.
 const LATE_FRACTION: f64 = 0.1;
 
+/// A plate whose readback is slower than this is at rest (for the e-stop's time to rest).
+const AT_REST_M_PER_S: f64 = 1e-6;
+
 /// tokio's timer grain: the loop wakes this long before a deadline and sleeps the rest precisely.
 const TIMER_GRAIN: Duration = Duration::from_millis(2);
 
@@ -290,6 +293,8 @@ pub fn spawn<R: Rig + 'static>(
         let mut ticks = 0u64;
         let mut last_error: Option<String> = None;
         let mut last_sample: Option<Arc<Sample>> = None;
+        // When the e-stop being carried out was requested, until every plate reads at rest.
+        let mut estop_rest_pending: Option<Instant> = None;
         info!(message = "Control task started.", rate_hz, backend = %backend);
 
         // Close a run in the store off the loop (flushing may take a moment).
@@ -374,6 +379,7 @@ pub fn spawn<R: Rig + 'static>(
                     .take();
                 if let Some(at) = requested {
                     metrics.estop_latency.record_s(at.elapsed().as_secs_f64());
+                    estop_rest_pending.get_or_insert(at);
                 }
                 // The snapshot says `estopped` before the e-stop's answer goes out: a client
                 // that reads the rig right after its 200 must not see the old state.
@@ -448,6 +454,17 @@ pub fn spawn<R: Rig + 'static>(
                     continue;
                 }
             };
+            if let Some(at) = estop_rest_pending
+                && sample
+                    .axes
+                    .iter()
+                    .all(|a| a.velocity_m_per_s.abs() < AT_REST_M_PER_S)
+            {
+                metrics
+                    .estop_rest_latency
+                    .record_s(at.elapsed().as_secs_f64());
+                estop_rest_pending = None;
+            }
             for ev in rig.take_events() {
                 publish(StreamBody::Event(
                     "supervisor",

@@ -52,6 +52,8 @@ pub fn catch_file_size_limit() {
 pub struct Daemon {
     /// Where it listens (useful with port 0).
     pub local_addr: SocketAddr,
+    /// Where the e-stop's own listener is, if configured.
+    pub estop_addr: Option<SocketAddr>,
     /// The control task's handles (for tests and benchmarks).
     pub control: ControlHandle,
     /// Counters.
@@ -64,6 +66,7 @@ pub struct Daemon {
     pub state: AppState,
     deadline: Duration,
     shutdown_http: Option<oneshot::Sender<()>>,
+    shutdown_estop: Option<oneshot::Sender<()>>,
     control_task: Option<std::thread::JoinHandle<()>>,
     http_task: tokio::task::JoinHandle<std::io::Result<()>>,
 }
@@ -240,9 +243,18 @@ pub async fn start(
         })
         .await
     });
-    info!(message = "Listening.", addr = %local_addr, ?backend, rate_hz = rate);
+    let (estop_addr, shutdown_estop) = match config.estop_listen {
+        Some(addr) => {
+            let (a, tx) = serve_estop(addr, state.clone(), settings.realtime_priority)?;
+            (Some(a), Some(tx))
+        }
+        None => (None, None),
+    };
+    info!(message = "Listening.", addr = %local_addr, estop_addr = ?estop_addr, ?backend, rate_hz = rate);
     Ok(Daemon {
         local_addr,
+        estop_addr,
+        shutdown_estop,
         control: handle,
         metrics,
         store,
@@ -253,6 +265,56 @@ pub async fn start(
         control_task: Some(control_task),
         http_task,
     })
+}
+
+/// Serves [`crate::api::estop_app`] on `addr` from a thread of its own, with its own
+/// single-threaded runtime, one real-time priority step below the control loop: however busy
+/// the API's workers are, an e-stop sent here is read and carried out at once.
+fn serve_estop(
+    addr: SocketAddr,
+    state: AppState,
+    control_priority: Option<u8>,
+) -> anyhow::Result<(SocketAddr, oneshot::Sender<()>)> {
+    let listener = std::net::TcpListener::bind(addr)
+        .with_context(|| format!("cannot listen for the e-stop on {addr}"))?;
+    listener.set_nonblocking(true)?;
+    let local = listener.local_addr()?;
+    let (tx, rx) = oneshot::channel::<()>();
+    std::thread::Builder::new()
+        .name("biax-estop".into())
+        .spawn(move || {
+            crate::realtime::raise_current_thread(control_priority.map(|p| p.saturating_sub(1).max(1)));
+            let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+                Ok(rt) => rt,
+                Err(e) => {
+                    tracing::error!(message = "Cannot start the e-stop listener's runtime.", error = %e);
+                    return;
+                }
+            };
+            rt.block_on(async move {
+                let listener = match TcpListener::from_std(listener) {
+                    Ok(l) => l,
+                    Err(e) => {
+                        tracing::error!(message = "Cannot serve the e-stop listener.", error = %e);
+                        return;
+                    }
+                };
+                let router = crate::api::estop_app(state);
+                let served = axum::serve(
+                    listener,
+                    router.into_make_service_with_connect_info::<SocketAddr>(),
+                )
+                .with_graceful_shutdown(async {
+                    let _ = rx.await;
+                })
+                .await;
+                if let Err(e) = served {
+                    tracing::error!(message = "The e-stop listener failed.", error = %e);
+                }
+            });
+        })
+        .context("starting the e-stop listener's thread")?;
+    Ok((local, tx))
 }
 
 impl Daemon {
@@ -275,6 +337,9 @@ impl Daemon {
             // The thread ends when its request channel closes, once the daemon is dropped.
         }
         if let Some(tx) = self.shutdown_http.take() {
+            let _ = tx.send(());
+        }
+        if let Some(tx) = self.shutdown_estop.take() {
             let _ = tx.send(());
         }
         match tokio::time::timeout(Duration::from_secs(2), &mut self.http_task).await {

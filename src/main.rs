@@ -88,6 +88,9 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         let daemon = biax::daemon::start(config, rig, backend).await?;
         let addr = daemon.local_addr;
         eprintln!("biax: serving the {backend:?} rig on http://{addr}/  (API: http://{addr}/api/v1/rig)");
+        if let Some(e) = daemon.estop_addr {
+            eprintln!("biax: e-stop alone on http://{e}/api/v1/rig/estop (its own real-time thread)");
+        }
         if let Some((name, token)) = &daemon.generated_token {
             eprintln!("biax: dashboard: http://{addr}/?token={token}");
             eprintln!(

@@ -162,6 +162,9 @@ pub struct Metrics {
     pub ticks_late: AtomicU64,
     /// Time from an e-stop request arriving to the stop being commanded.
     pub estop_latency: Latency,
+    /// Time from an e-stop request arriving to every plate reading at rest (the drives'
+    /// deceleration included), as the control loop samples it.
+    pub estop_rest_latency: Latency,
     /// Samples accepted for storage.
     pub samples_stored: AtomicU64,
     /// Stream clients connected now.
@@ -231,6 +234,12 @@ impl Metrics {
             "biax_estop_latency_seconds",
             "From e-stop request to stop commanded.",
             &self.estop_latency,
+            &[0.5, 0.99],
+        );
+        out += &summary(
+            "biax_estop_rest_seconds",
+            "From e-stop request to every plate read at rest (deceleration included, to the next sample).",
+            &self.estop_rest_latency,
             &[0.5, 0.99],
         );
         out += &g(

@@ -183,6 +183,18 @@ pub fn app(state: AppState) -> Router {
         .with_state(state)
 }
 
+/// The e-stop alone, for its own listener ([`crate::config::DaemonConfig::estop_listen`]):
+/// the same handler and audit as on the API, nothing else to queue behind.
+pub fn estop_app(state: AppState) -> Router {
+    Router::new()
+        .route("/api/v1/rig/estop", post(rig::estop))
+        .fallback(admin::not_found)
+        .method_not_allowed_fallback(admin::method_not_allowed)
+        .layer(middleware::from_fn_with_state(state.clone(), audit_layer))
+        .layer(DefaultBodyLimit::max(1024))
+        .with_state(state)
+}
+
 /// Every state-changing request by a known caller goes to the append-only audit log (who,
 /// what, outcome) through the one audit writer ([`crate::audit`]); so does every e-stop,
 /// which anyone may press. Requests without a valid token are counted and logged at a

@@ -18,6 +18,11 @@ pub struct ServeArgs {
     /// Address to listen on [default: 127.0.0.1:8080]. Loopback only unless opened deliberately.
     #[arg(long, env = "BIAX_LISTEN")]
     pub listen: Option<SocketAddr>,
+    /// Also serve `POST /api/v1/rig/estop` (and nothing else) on this address, from a thread of
+    /// its own at real-time priority: for an e-stop panel, or scripts, that must never queue
+    /// behind the API's other requests.
+    #[arg(long)]
+    pub estop_listen: Option<SocketAddr>,
     /// Data directory for the run store [default: ./biax-data].
     #[arg(long, env = "BIAX_DATA_DIR")]
     pub data_dir: Option<PathBuf>,
@@ -62,6 +67,9 @@ impl ServeArgs {
         };
         if let Some(l) = self.listen {
             config.listen = l;
+        }
+        if let Some(l) = self.estop_listen {
+            config.estop_listen = Some(l);
         }
         if let Some(d) = &self.data_dir {
             config.data_dir.clone_from(d);

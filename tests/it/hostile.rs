@@ -450,3 +450,31 @@ async fn a_heavy_validation_does_not_hold_up_the_estop() {
     );
     d.shutdown().await.unwrap();
 }
+
+/// The e-stop's own listener (its own real-time thread) stops the rig and serves nothing else.
+#[test]
+fn the_estop_listener_stops_the_rig_and_serves_nothing_else() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let mut cfg = common::config("hostile-estop-listener");
+    cfg.estop_listen = Some("127.0.0.1:0".parse().unwrap());
+    let d = rt.block_on(common::start_with(cfg));
+    let base = format!("http://{}", d.local_addr);
+    let estop = format!("http://{}", d.estop_addr.expect("an e-stop listener"));
+    let (s, b) = call("GET", &format!("{estop}/api/v1/rig"), Some(VIEWER), None);
+    assert_eq!(s, 404, "{b}");
+    let (s, b) = call(
+        "POST",
+        &format!("{estop}/api/v1/rig/reset"),
+        Some(OPERATOR),
+        None,
+    );
+    assert_eq!(s, 404, "{b}");
+    let (s, b) = call("POST", &format!("{estop}/api/v1/rig/estop"), None, None);
+    assert_eq!(s, 200, "{b}");
+    let (_, r) = call("GET", &format!("{base}/api/v1/rig"), Some(VIEWER), None);
+    assert_eq!(json(&r)["estopped"], true, "{r}");
+    assert!(rt.block_on(d.state.audit.flush(Duration::from_secs(10))));
+    let (_, b) = call("GET", &format!("{base}/api/v1/audit"), Some(ADMIN), None);
+    assert!(b.contains("POST /api/v1/rig/estop"), "{b}");
+    rt.block_on(d.shutdown()).unwrap();
+}
