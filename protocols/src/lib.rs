@@ -1,6 +1,7 @@
 //! biax-protocols: the test-protocol language, its validation against a rig, and a pure
 //! executor (no I/O, no tokio).
 //!
+//! - [`document`]: the raw document's shape (duplicate keys, arrays for objects, depth);
 //! - [`spec`]: the JSON language as posted (serde, unknown fields rejected; JSON Schema via
 //!   schemars);
 //! - [`plan`]: validation against the rig description (errors name the step, field and limit),
@@ -10,6 +11,7 @@
 //! - [`dry_run`]: a protocol run against the kinematic simulator on a stepped clock.
 
 pub mod control;
+pub mod document;
 pub mod dry_run;
 pub mod executor;
 pub mod plan;

@@ -389,8 +389,11 @@ pub struct Repeat {
     pub steps: Vec<Step>,
 }
 
-/// Parse protocol JSON, with the path of the offending field in the error.
+/// Parse protocol JSON, with the path of the offending field in the error. The document's
+/// shape is checked first ([`crate::document`]: duplicate keys, arrays where objects belong,
+/// nesting depth), since serde would accept the first two silently.
 pub fn parse(json: &str) -> Result<Protocol, crate::plan::ValidationErrors> {
+    crate::document::check(json).map_err(|e| crate::plan::ValidationErrors(vec![e]))?;
     let de = &mut serde_json::Deserializer::from_str(json);
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();

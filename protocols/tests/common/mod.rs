@@ -40,3 +40,4 @@ pub fn with_steps(steps: &str) -> String {
 }}"#
     )
 }
+pub mod errors;
