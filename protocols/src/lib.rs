@@ -4,6 +4,7 @@
 //! - [`document`]: the raw document's shape (duplicate keys, arrays for objects, depth);
 //! - [`spec`]: the JSON language as posted (serde, unknown fields rejected; JSON Schema via
 //!   schemars);
+//! - [`cost`]: the expanded size of a protocol, bounded before anything is expanded;
 //! - [`plan`]: validation against the rig description (errors name the step, field and limit),
 //!   repeats expanded;
 //! - [`executor`]: `tick(sample) -> commands` at the control rate; pause, resume, abort, halt;
@@ -11,6 +12,7 @@
 //! - [`dry_run`]: a protocol run against the kinematic simulator on a stepped clock.
 
 pub mod control;
+pub mod cost;
 pub mod document;
 pub mod dry_run;
 pub mod executor;

@@ -12,10 +12,13 @@ use crate::spec::{
     Sides, Step, StopConditions, Unload,
 };
 
+pub use crate::cost::{MAX_EXPANDED_POINTS, MAX_EXPANDED_STEPS};
+
 /// Deepest nesting of `repeat` accepted.
 pub const MAX_REPEAT_DEPTH: usize = 4;
-/// Most steps a protocol may expand to.
-pub const MAX_EXPANDED_STEPS: usize = 1_000_000;
+/// Most errors one report lists: a document under the body limit can hold hundreds of
+/// thousands of bad values, and a report of them all would cost more than the document.
+pub const MAX_REPORTED_ERRORS: usize = 100;
 
 /// One problem with a protocol.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -383,6 +386,18 @@ impl Checker<'_> {
                 "is empty: name the plates that approach",
             );
         }
+        if a.plates.len() > PlateId::ALL.len() {
+            // Checked first: the checks below compare every plate with every other.
+            self.err(
+                format!("{path}.plates"),
+                format!(
+                    "lists {} plates: at most {}, each plate once",
+                    a.plates.len(),
+                    PlateId::ALL.len()
+                ),
+            );
+            return;
+        }
         for (i, p) in a.plates.iter().enumerate() {
             if a.plates[..i].contains(p) {
                 self.err(
@@ -631,29 +646,17 @@ fn default_label(s: &Step) -> String {
     "step".into()
 }
 
-fn expand(
-    steps: &[Step],
-    prefix: &str,
-    passes: &[(u32, u32)],
-    out: &mut Vec<PlanStep>,
-) -> Result<(), ValidationError> {
+/// Repeats multiplied out. Only called once [`crate::cost::check`] has bounded the result.
+fn expand(steps: &[Step], prefix: &str, passes: &[(u32, u32)], out: &mut Vec<PlanStep>) {
     for (i, s) in steps.iter().enumerate() {
         let path = format!("{prefix}[{i}]");
         if let Some(r) = &s.repeat {
             for pass in 1..=r.times {
                 let mut p = passes.to_vec();
                 p.push((pass, r.times));
-                expand(&r.steps, &format!("{path}.repeat.steps"), &p, out)?;
+                expand(&r.steps, &format!("{path}.repeat.steps"), &p, out);
             }
         } else {
-            if out.len() >= MAX_EXPANDED_STEPS {
-                return Err(ValidationError {
-                    path,
-                    message: format!(
-                        "the protocol expands to more than {MAX_EXPANDED_STEPS} steps"
-                    ),
-                });
-            }
             out.push(PlanStep {
                 path,
                 label: default_label(s),
@@ -662,7 +665,21 @@ fn expand(
             });
         }
     }
-    Ok(())
+}
+
+/// The report, cut to [`MAX_REPORTED_ERRORS`] with a last line saying how many were left out.
+fn bounded_report(mut errors: Vec<ValidationError>) -> ValidationErrors {
+    if errors.len() > MAX_REPORTED_ERRORS {
+        let more = errors.len() - MAX_REPORTED_ERRORS;
+        errors.truncate(MAX_REPORTED_ERRORS);
+        errors.push(ValidationError {
+            path: "(document)".into(),
+            message: format!(
+                "and {more} more problem(s): only the first {MAX_REPORTED_ERRORS} are reported (MAX_REPORTED_ERRORS)"
+            ),
+        });
+    }
+    ValidationErrors(errors)
 }
 
 /// Check a protocol against the rig and turn it into a plan.
@@ -748,11 +765,19 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
     for (i, s) in protocol.steps.iter().enumerate() {
         c.step(&format!("steps[{i}]"), s, solid_volume_m3, 0);
     }
-    if !c.errors.is_empty() {
-        return Err(ValidationErrors(c.errors));
-    }
-    let mut steps = Vec::new();
-    expand(&protocol.steps, "steps", &[], &mut steps).map_err(|e| ValidationErrors(vec![e]))?;
+    // The expanded size is known before anything is expanded.
+    let size = match crate::cost::check(&protocol.steps) {
+        Ok(size) => Some(size),
+        Err(e) => {
+            c.errors.push(e);
+            None
+        }
+    };
+    let Some(size) = size.filter(|_| c.errors.is_empty()) else {
+        return Err(bounded_report(c.errors));
+    };
+    let mut steps = Vec::with_capacity(usize::try_from(size.steps).unwrap_or(0));
+    expand(&protocol.steps, "steps", &[], &mut steps);
     Ok(Plan {
         protocol,
         steps,
