@@ -7,6 +7,8 @@
 use biax_hardware::limits::Limits;
 use biax_hardware::{BoxAxis, LoadCellId, PlateId, ValidRig};
 
+use crate::reach::{Plates, Span};
+use crate::run_time::{MAX_RUN_TIME_S, describe_s, limit_text, move_time_s};
 use crate::spec::{
     Approach, AxisHold, AxisTarget, Compact, Drive, Hold, MoveTo, Path, PrecompactionZ, Protocol,
     Sides, Step, StopConditions, Unload,
@@ -148,6 +150,10 @@ pub struct Plan {
 struct Checker<'a> {
     rig: &'a RigContext,
     errors: Vec<ValidationError>,
+    /// Where the plates may be when the step being checked starts.
+    plates: Plates,
+    /// Whether the run-time limit was already reported (once is enough).
+    time_reported: bool,
 }
 
 impl Checker<'_> {
@@ -177,6 +183,108 @@ impl Checker<'_> {
             self.err(path, format!("= {v} {unit} must be a finite number ≥ 0"));
             false
         }
+    }
+
+    /// A time value (s) that must fit the longest run.
+    fn not_too_long(&mut self, path: &str, v: f64) {
+        if v.is_finite() && v > MAX_RUN_TIME_S {
+            self.time_reported = true;
+            self.err(
+                path,
+                format!("= {} is longer than {}", describe_s(v), limit_text()),
+            );
+        }
+    }
+
+    /// A step's longest duration, refused at the field that makes it too long. Returns 0 for
+    /// values already refused as not finite, so they are reported once.
+    fn bounded(&mut self, path: &str, t: f64, what: &str) -> f64 {
+        if !t.is_finite() || t < 0.0 {
+            return 0.0;
+        }
+        if t > MAX_RUN_TIME_S {
+            self.time_reported = true;
+            self.err(
+                path,
+                format!(
+                    "makes {what} last up to {}, longer than {}",
+                    describe_s(t),
+                    limit_text()
+                ),
+            );
+        }
+        t
+    }
+
+    /// The box along the plate's axis when it is at `value_m` must be one the rig allows.
+    fn legal_box(&mut self, path: &str, plate: PlateId, value_m: f64, length: Span, how: &str) {
+        let limits = self.plates.box_limits();
+        if value_m.is_finite() && !length.meets(limits) {
+            self.err(
+                path,
+                format!(
+                    "= {value_m} m {how}makes a {} box along {}; the box must stay within {} (geometry.min_opposite_distance_m, max_opposite_distance_m, plate_face_length_m)",
+                    length.mm(),
+                    axis_name(plate.axis()),
+                    limits.mm()
+                ),
+            );
+        }
+    }
+
+    /// Words for where the opposite plate is: `with x_minus at -0.03 m `.
+    fn opposite_words(&self, plate: PlateId) -> String {
+        let q = plate.opposite();
+        let at = self.plates.at(q);
+        if at.hi - at.lo < 1e-9 {
+            format!("with {q} at {} m ", at.lo)
+        } else {
+            format!("with {q} anywhere in [{}, {}] m ", at.lo, at.hi)
+        }
+    }
+
+    /// Targets of a move or approach against the box, with the plates that are not named where
+    /// they may be.
+    fn targets_in_box(&mut self, path: &str, targets: &std::collections::BTreeMap<PlateId, f64>) {
+        let mut trial = self.plates;
+        for (p, v) in targets {
+            trial.set(*p, Span::exact(*v));
+        }
+        for axis in [BoxAxis::X, BoxAxis::Y] {
+            // Named once per axis: at the plus plate when both are named.
+            let Some((p, v)) = targets.iter().rev().find(|(p, _)| p.axis() == axis) else {
+                continue;
+            };
+            let saved = self.plates;
+            self.plates = trial;
+            let how = self.opposite_words(*p);
+            let length = trial.length(axis);
+            self.legal_box(
+                &format!("{path}.positions_m.{}", p.key()),
+                *p,
+                *v,
+                length,
+                &how,
+            );
+            self.plates = saved;
+        }
+    }
+
+    /// Longest time for plates to reach targets (or, without one, the inner end of their
+    /// travel) at a speed.
+    fn travel_time(&self, targets: &[(PlateId, Option<f64>)], speed_m_per_s: f64) -> f64 {
+        let mut t: f64 = 0.0;
+        for (p, target) in targets {
+            let at = self.plates.at(*p);
+            let distance = match target {
+                Some(v) => (v - at.lo).abs().max((v - at.hi).abs()),
+                None if p.outward_sign() > 0.0 => at.hi - self.plates.travel(*p).lo,
+                None => self.plates.travel(*p).hi - at.lo,
+            };
+            let a = self.rig.limits.plate(*p).max_acceleration_m_per_s2;
+            t = t.max(move_time_s(distance, speed_m_per_s, a));
+        }
+        t
     }
 
     fn stress(&mut self, path: &str, v: f64, axis: BoxAxis) {
@@ -273,8 +381,10 @@ impl Checker<'_> {
         if let Some(p) = u.position_m {
             self.position(&format!("{path}.position_m.value_m"), p.value_m, p.plate);
         }
-        if let Some(t) = u.time_s {
-            self.positive(&format!("{path}.time_s"), t, "s");
+        if let Some(t) = u.time_s
+            && self.positive(&format!("{path}.time_s"), t, "s")
+        {
+            self.not_too_long(&format!("{path}.time_s"), t);
         }
         if let Some(d) = u.peak_drop_pct
             && !(d.is_finite() && d > 0.0 && d < 100.0)
@@ -303,7 +413,18 @@ impl Checker<'_> {
         }
     }
 
-    fn step(&mut self, path: &str, s: &Step, solid_volume_m3: f64, depth: usize) {
+    /// Check steps in order, from where the plates may be; returns their longest duration (s).
+    fn steps(&mut self, prefix: &str, steps: &[Step], solid_volume_m3: f64, depth: usize) -> f64 {
+        let mut total = 0.0;
+        for (i, st) in steps.iter().enumerate() {
+            total += self.step(&format!("{prefix}[{i}]"), st, solid_volume_m3, depth);
+        }
+        total
+    }
+
+    /// Check one step and move [`Checker::plates`] on to where the step may leave them;
+    /// returns the step's longest duration (s).
+    fn step(&mut self, path: &str, s: &Step, solid_volume_m3: f64, depth: usize) -> f64 {
         let kinds = [
             ("approach", s.approach.is_some()),
             ("move", s.move_to.is_some()),
@@ -322,7 +443,7 @@ impl Checker<'_> {
                     if set.is_empty() { "none".to_string() } else { set.join(", ") }
                 ),
             );
-            return;
+            return 0.0;
         }
         if let Some(r) = s.sample_rate_hz
             && !(r.is_finite() && r > 0.0 && r <= self.rig.control_rate_hz)
@@ -336,50 +457,140 @@ impl Checker<'_> {
             );
         }
         self.until(&format!("{path}.until"), &s.until, solid_volume_m3);
-        if let Some(a) = &s.approach {
-            self.approach(&format!("{path}.approach"), a);
-        }
-        if let Some(m) = &s.move_to {
-            self.move_to(&format!("{path}.move"), m);
-        }
-        if let Some(c) = &s.compact {
-            self.compact(&format!("{path}.compact"), c, &s.until);
-        }
-        if let Some(h) = &s.hold {
-            self.hold(&format!("{path}.hold"), h);
-        }
-        if let Some(u) = &s.unload {
-            self.unload(&format!("{path}.unload"), u);
-        }
-        if let Some(p) = &s.path {
-            self.path(&format!("{path}.path"), p);
-        }
         if let Some(r) = &s.repeat {
-            if depth >= MAX_REPEAT_DEPTH {
-                self.err(
-                    format!("{path}.repeat"),
-                    format!("nests deeper than {MAX_REPEAT_DEPTH} levels"),
+            return self.repeat(path, r, solid_volume_m3, depth);
+        }
+        self.until_position_in_box(path, s);
+        let natural = if let Some(a) = &s.approach {
+            self.approach(&format!("{path}.approach"), a)
+        } else if let Some(m) = &s.move_to {
+            self.move_to(&format!("{path}.move"), m)
+        } else if let Some(c) = &s.compact {
+            self.compact(&format!("{path}.compact"), c, &s.until)
+        } else if let Some(h) = &s.hold {
+            self.hold(&format!("{path}.hold"), h)
+        } else if let Some(u) = &s.unload {
+            self.unload(&format!("{path}.unload"), u)
+        } else if let Some(p) = &s.path {
+            self.path(&format!("{path}.path"), p)
+        } else {
+            0.0
+        };
+        match s.until.time_s {
+            Some(t) if t.is_finite() && t > 0.0 => natural.min(t),
+            _ => natural,
+        }
+    }
+
+    /// A repeat: its body checked from where the plates are, and again (if it runs more than
+    /// once) from where any pass may start; returns the longest duration of all passes.
+    fn repeat(
+        &mut self,
+        path: &str,
+        r: &crate::spec::Repeat,
+        solid_volume_m3: f64,
+        depth: usize,
+    ) -> f64 {
+        if depth >= MAX_REPEAT_DEPTH {
+            self.err(
+                format!("{path}.repeat"),
+                format!("nests deeper than {MAX_REPEAT_DEPTH} levels"),
+            );
+            return 0.0;
+        }
+        if r.times == 0 {
+            self.err(format!("{path}.repeat.times"), "= 0 must be at least 1");
+        }
+        if r.steps.is_empty() {
+            self.err(format!("{path}.repeat.steps"), "is empty");
+        }
+        let body = format!("{path}.repeat.steps");
+        let entry = self.plates;
+        let first = self.steps(&body, &r.steps, solid_volume_m3, depth + 1);
+        let mut total = first;
+        if r.times > 1 {
+            self.plates = entry.widened_by(&self.plates);
+            let known = self.errors.len();
+            let later = self.steps(&body, &r.steps, solid_volume_m3, depth + 1);
+            // A problem of the first pass is reported once, not again for the later ones.
+            let mut seen: std::collections::HashSet<String> = self.errors[..known]
+                .iter()
+                .map(|e| e.path.clone())
+                .collect();
+            let mut kept = self.errors.split_off(known);
+            kept.retain(|e| seen.insert(e.path.clone()));
+            self.errors.extend(kept);
+            total += later * f64::from(r.times - 1);
+        }
+        if total > MAX_RUN_TIME_S && first <= MAX_RUN_TIME_S && !self.time_reported {
+            self.time_reported = true;
+            self.err(
+                format!("{path}.repeat.times"),
+                format!(
+                    "= {} passes of up to {} each may last {}, longer than {}",
+                    r.times,
+                    describe_s(first),
+                    describe_s(total),
+                    limit_text()
+                ),
+            );
+        }
+        total
+    }
+
+    /// `until.position_m` against the box: where the other plate of the axis is when the
+    /// plate gets there depends on how the step moves the axis.
+    fn until_position_in_box(&mut self, path: &str, s: &Step) {
+        let Some(pp) = s.until.position_m else {
+            return;
+        };
+        let (plate, v) = (pp.plate, pp.value_m);
+        let axis = plate.axis();
+        let sides = s
+            .compact
+            .as_ref()
+            .filter(|c| c.axis == axis)
+            .map(|c| c.sides)
+            .or(s
+                .unload
+                .as_ref()
+                .filter(|u| u.axis == axis)
+                .map(|u| u.sides))
+            .or(s.path.as_ref().map(|_| Sides::Symmetric))
+            .or(s.approach.as_ref().and_then(|a| {
+                let on_axis: Vec<&PlateId> = a.plates.iter().filter(|p| p.axis() == axis).collect();
+                let no_targets = a.positions_m.as_ref().is_none_or(|m| m.is_empty());
+                (on_axis.len() == 2 && no_targets).then_some(Sides::Symmetric)
+            }));
+        let field = format!("{path}.until.position_m.value_m");
+        match sides {
+            Some(Sides::Symmetric) => {
+                let [m, p] = RigContext::axis_plates(axis);
+                let c = (self.plates.at(m).lo + self.plates.at(p).lo) / 2.0;
+                let how = format!(
+                    "reached with both {} plates moving symmetrically about {:.1} mm ",
+                    axis_name(axis),
+                    c * 1e3
                 );
-                return;
+                let length = self.plates.length_symmetric(plate, v);
+                self.legal_box(&field, plate, v, length, &how);
             }
-            if r.times == 0 {
-                self.err(format!("{path}.repeat.times"), "= 0 must be at least 1");
+            Some(Sides::OneSided { plate: moving }) if moving == plate => {
+                let how = self.opposite_words(plate);
+                let length = self.plates.length_with(plate, v);
+                self.legal_box(&field, plate, v, length, &how);
             }
-            if r.steps.is_empty() {
-                self.err(format!("{path}.repeat.steps"), "is empty");
-            }
-            for (i, st) in r.steps.iter().enumerate() {
-                self.step(
-                    &format!("{path}.repeat.steps[{i}]"),
-                    st,
-                    solid_volume_m3,
-                    depth + 1,
-                );
+            _ => {
+                // The opposite plate may move too: only a box no position of it allows.
+                let mut anywhere = self.plates;
+                anywhere.free(plate.opposite());
+                let length = anywhere.length_with(plate, v);
+                self.legal_box(&field, plate, v, length, "");
             }
         }
     }
 
-    fn approach(&mut self, path: &str, a: &Approach) {
+    fn approach(&mut self, path: &str, a: &Approach) -> f64 {
         if a.plates.is_empty() {
             self.err(
                 format!("{path}.plates"),
@@ -396,7 +607,7 @@ impl Checker<'_> {
                     PlateId::ALL.len()
                 ),
             );
-            return;
+            return 0.0;
         }
         for (i, p) in a.plates.iter().enumerate() {
             if a.plates[..i].contains(p) {
@@ -441,10 +652,39 @@ impl Checker<'_> {
                 }
                 self.position(&format!("{path}.positions_m.{}", p.key()), *v, *p);
             }
+            self.targets_in_box(path, pos);
         }
+        let targets: Vec<(PlateId, Option<f64>)> = a
+            .plates
+            .iter()
+            .map(|p| (*p, a.positions_m.as_ref().and_then(|m| m.get(p)).copied()))
+            .collect();
+        let mut t = 0.0;
+        if a.speed_m_per_s.is_finite() && a.speed_m_per_s > 0.0 {
+            t = self.travel_time(&targets, a.speed_m_per_s);
+            t = self.bounded(&format!("{path}.speed_m_per_s"), t, "the approach");
+        }
+        for (p, target) in targets {
+            match target {
+                // Contact may stop the plate anywhere on the way.
+                Some(v) if a.contact_force_n.is_some() => {
+                    let at = self.plates.at(p);
+                    self.plates.set(
+                        p,
+                        Span {
+                            lo: at.lo.min(v),
+                            hi: at.hi.max(v),
+                        },
+                    );
+                }
+                Some(v) => self.plates.set(p, Span::exact(v)),
+                None => self.plates.close(p),
+            }
+        }
+        t
     }
 
-    fn move_to(&mut self, path: &str, m: &MoveTo) {
+    fn move_to(&mut self, path: &str, m: &MoveTo) -> f64 {
         if m.positions_m.is_empty() {
             self.err(
                 format!("{path}.positions_m"),
@@ -455,9 +695,46 @@ impl Checker<'_> {
             self.position(&format!("{path}.positions_m.{}", p.key()), *v, *p);
             self.speed(&format!("{path}.speed_m_per_s"), m.speed_m_per_s, *p);
         }
+        self.targets_in_box(path, &m.positions_m);
+        let mut t = 0.0;
+        if m.speed_m_per_s.is_finite() && m.speed_m_per_s > 0.0 {
+            let targets: Vec<(PlateId, Option<f64>)> =
+                m.positions_m.iter().map(|(p, v)| (*p, Some(*v))).collect();
+            t = self.travel_time(&targets, m.speed_m_per_s);
+            t = self.bounded(&format!("{path}.speed_m_per_s"), t, "the move");
+        }
+        for (p, v) in &m.positions_m {
+            self.plates.set(*p, Span::exact(*v));
+        }
+        t
     }
 
-    fn compact(&mut self, path: &str, c: &Compact, until: &StopConditions) {
+    /// Where a step leaves the plates of an axis it drives: closed in by a constant rate, or
+    /// anywhere under stress control.
+    fn drive_plates(&mut self, axis: BoxAxis, sides: Sides, closing_only: bool) {
+        let moving: Vec<PlateId> = match sides {
+            Sides::Symmetric => RigContext::axis_plates(axis).to_vec(),
+            Sides::OneSided { plate } => vec![plate],
+        };
+        for p in moving {
+            if closing_only {
+                self.plates.close(p);
+            } else {
+                self.plates.free(p);
+            }
+        }
+    }
+
+    /// An axis held at a stress may end anywhere; one held in position stays.
+    fn held_plates(&mut self, axis: BoxAxis, h: &AxisHold) {
+        if let AxisHold::Stress { .. } = h {
+            for p in RigContext::axis_plates(axis) {
+                self.plates.free(p);
+            }
+        }
+    }
+
+    fn compact(&mut self, path: &str, c: &Compact, until: &StopConditions) -> f64 {
         self.sides(&format!("{path}.sides"), &c.sides, c.axis);
         self.axis_hold(&format!("{path}.other_axis"), &c.other_axis, other(c.axis));
         let dpath = format!("{path}.drive");
@@ -520,6 +797,9 @@ impl Checker<'_> {
                 self.non_negative(&format!("{sp}.within_s"), settle.within_s, "s");
                 self.non_negative(&format!("{sp}.hold_s"), settle.hold_s, "s");
                 self.positive(&format!("{sp}.max_wait_s"), settle.max_wait_s, "s");
+                self.not_too_long(&format!("{sp}.within_s"), settle.within_s);
+                self.not_too_long(&format!("{sp}.hold_s"), settle.hold_s);
+                self.not_too_long(&format!("{sp}.max_wait_s"), settle.max_wait_s);
             }
         }
         if matches!(c.drive, Drive::Velocity { .. } | Drive::StrainRate { .. }) && until.is_empty()
@@ -529,28 +809,83 @@ impl Checker<'_> {
                 "at a constant rate needs a stop condition in `until` (stress_pa, strain, position_m, void_ratio or time_s), or it runs into the rig's limits",
             );
         }
+        let natural = self.compact_time(path, c, until);
+        self.held_plates(other(c.axis), &c.other_axis);
+        let closing_only = matches!(c.drive, Drive::Velocity { .. } | Drive::StrainRate { .. });
+        self.drive_plates(c.axis, c.sides, closing_only);
+        natural
     }
 
-    fn hold(&mut self, path: &str, h: &Hold) {
-        self.positive(&format!("{path}.duration_s"), h.duration_s, "s");
+    /// A compaction's longest duration (s), from where the plates are when it starts.
+    fn compact_time(&mut self, path: &str, c: &Compact, until: &StopConditions) -> f64 {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        let l = self.plates.legal_length(c.axis);
+        let l_min = self.plates.box_limits().lo;
+        let s_max = self.rig.max_stress(c.axis);
+        let dpath = format!("{path}.drive");
+        let (natural, field) = match &c.drive {
+            // Closing at a constant rate, the box reaches its smallest size in this time.
+            Drive::Velocity { speed_m_per_s: v } if ok(*v) => (
+                (l.hi - l_min).max(0.0) / v,
+                format!("{dpath}.speed_m_per_s"),
+            ),
+            Drive::StrainRate { rate_per_s: r } if ok(*r) => (
+                (l.hi / l_min).ln().max(0.0) / r,
+                format!("{dpath}.rate_per_s"),
+            ),
+            Drive::StressRamp {
+                rate_pa_per_s: r,
+                target_stress_pa: s,
+            } if ok(*r) && s.is_finite() => (
+                s.max(s_max - s).max(0.0) / r,
+                format!("{dpath}.rate_pa_per_s"),
+            ),
+            Drive::StressSteps { levels_pa, settle } => (
+                levels_pa.len() as f64 * (settle.max_wait_s + settle.hold_s),
+                format!("{dpath}.settle.max_wait_s"),
+            ),
+            _ => return 0.0,
+        };
+        let bound = match until.time_s {
+            Some(t) if ok(t) => natural.min(t),
+            _ => natural,
+        };
+        self.bounded(&field, bound, "the compaction")
+    }
+
+    fn hold(&mut self, path: &str, h: &Hold) -> f64 {
+        let ok = self.positive(&format!("{path}.duration_s"), h.duration_s, "s");
+        self.not_too_long(&format!("{path}.duration_s"), h.duration_s);
         self.axis_hold(&format!("{path}.x"), &h.x, BoxAxis::X);
         self.axis_hold(&format!("{path}.y"), &h.y, BoxAxis::Y);
+        self.held_plates(BoxAxis::X, &h.x);
+        self.held_plates(BoxAxis::Y, &h.y);
+        if ok { h.duration_s } else { 0.0 }
     }
 
-    fn unload(&mut self, path: &str, u: &Unload) {
+    fn unload(&mut self, path: &str, u: &Unload) -> f64 {
         self.sides(&format!("{path}.sides"), &u.sides, u.axis);
-        self.positive(&format!("{path}.rate_pa_per_s"), u.rate_pa_per_s, "Pa/s");
+        let rate_ok = self.positive(&format!("{path}.rate_pa_per_s"), u.rate_pa_per_s, "Pa/s");
         self.stress(&format!("{path}.to_stress_pa"), u.to_stress_pa, u.axis);
         self.axis_hold(&format!("{path}.other_axis"), &u.other_axis, other(u.axis));
+        let mut t = 0.0;
+        if rate_ok && u.to_stress_pa.is_finite() {
+            // From at most the largest stress the load cell measures.
+            t = (self.rig.max_stress(u.axis) - u.to_stress_pa).max(0.0) / u.rate_pa_per_s;
+            t = self.bounded(&format!("{path}.rate_pa_per_s"), t, "the unload");
+        }
+        self.held_plates(other(u.axis), &u.other_axis);
+        self.drive_plates(u.axis, u.sides, false);
+        t
     }
 
-    fn path(&mut self, path: &str, p: &Path) {
+    fn path(&mut self, path: &str, p: &Path) -> f64 {
         if p.points.len() < 2 {
             self.err(
                 format!("{path}.points"),
                 format!("has {} point(s): a path needs at least 2", p.points.len()),
             );
-            return;
+            return 0.0;
         }
         if p.points[0].time_s != 0.0 {
             self.err(
@@ -599,10 +934,43 @@ impl Checker<'_> {
                                     "= {e} is beyond the largest strain the box allows, ±{max:.4}"
                                 ),
                             );
+                        } else {
+                            self.strain_in_box(&format!("{k}.strain"), e, axis);
                         }
                     }
                 }
             }
+        }
+        let last = p.points.len() - 1;
+        let end_s = p.points[last].time_s;
+        self.not_too_long(&format!("{path}.points[{last}].time_s"), end_s);
+        // Both axes follow their targets (strain symmetrically, stress closed loop).
+        for plate in PlateId::ALL {
+            self.plates.free(plate);
+        }
+        if end_s.is_finite() && end_s > 0.0 {
+            end_s
+        } else {
+            0.0
+        }
+    }
+
+    /// A path strain (from the step's start) against the box: L = L_start·e^(−ε).
+    fn strain_in_box(&mut self, path: &str, eps: f64, axis: BoxAxis) {
+        let l0 = self.plates.legal_length(axis);
+        let l = l0.scale((-eps).exp());
+        let limits = self.plates.box_limits();
+        if !l.meets(limits) {
+            self.err(
+                path,
+                format!(
+                    "= {eps} makes a {} box along {} (from {} at the step's start); the box must stay within {}",
+                    l.mm(),
+                    axis_name(axis),
+                    l0.mm(),
+                    limits.mm()
+                ),
+            );
         }
     }
 }
@@ -687,6 +1055,8 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
     let mut c = Checker {
         rig,
         errors: Vec::new(),
+        plates: Plates::home(rig),
+        time_reported: false,
     };
     if protocol.metadata.name.trim().is_empty() {
         c.err("metadata.name", "is empty: give the protocol a name");
@@ -762,8 +1132,16 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
     if protocol.steps.is_empty() {
         c.err("steps", "is empty: a protocol needs at least one step");
     }
-    for (i, s) in protocol.steps.iter().enumerate() {
-        c.step(&format!("steps[{i}]"), s, solid_volume_m3, 0);
+    let run_time_s = c.steps("steps", &protocol.steps, solid_volume_m3, 0);
+    if run_time_s > MAX_RUN_TIME_S && !c.time_reported {
+        c.err(
+            "steps",
+            format!(
+                "may run for up to {}, longer than {}",
+                describe_s(run_time_s),
+                limit_text()
+            ),
+        );
     }
     // The expanded size is known before anything is expanded.
     let size = match crate::cost::check(&protocol.steps) {
