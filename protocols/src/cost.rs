@@ -2,19 +2,19 @@
 //! expanded. A `repeat` multiplies its body, and a repeat inside a repeat multiplies again, so a
 //! 135 KB document (`repeat` 999 999 × one path step of 2000 points) would expand to 2·10⁹
 //! points, about 80 GB; the step count alone does not bound that. The limits here bound the
-//! plan's memory (about 250 bytes per step and 40 per point: a plan at the limits is well
-//! under 100 MB) and the executor's step list.
+//! plan's memory: an expanded step takes about 650 bytes (the step, its path and label), a point
+//! 40, so a plan at both limits takes about 55 MB.
 
 use crate::plan::ValidationError;
 use crate::spec::Step;
 
 /// Most steps a protocol may expand to (repeats multiplied out). A 10 000-step protocol (the
-/// executor bench) is far inside; a day of 1 s cycles is 86 400.
-pub const MAX_EXPANDED_STEPS: u64 = 100_000;
+/// executor bench) is well inside; so are 10 000 cycles of a few steps each.
+pub const MAX_EXPANDED_STEPS: u64 = 50_000;
 
 /// Most path points and stress levels a protocol may expand to (repeats multiplied out):
-/// 1000 shear cycles of a 1000-point path.
-pub const MAX_EXPANDED_POINTS: u64 = 1_000_000;
+/// 500 shear cycles of a 1000-point path.
+pub const MAX_EXPANDED_POINTS: u64 = 500_000;
 
 /// The expanded size of some steps. Saturating: a product past `u64::MAX` still compares as
 /// too big.

@@ -506,14 +506,16 @@ impl Checker<'_> {
         }
         let body = format!("{path}.repeat.steps");
         let entry = self.plates;
+        let before = self.errors.len();
         let first = self.steps(&body, &r.steps, solid_volume_m3, depth + 1);
         let mut total = first;
         if r.times > 1 {
             self.plates = entry.widened_by(&self.plates);
             let known = self.errors.len();
             let later = self.steps(&body, &r.steps, solid_volume_m3, depth + 1);
-            // A problem of the first pass is reported once, not again for the later ones.
-            let mut seen: std::collections::HashSet<String> = self.errors[..known]
+            // A problem of the first pass is reported once, not again for the later ones
+            // (only this body's own errors can come again: their paths are under it).
+            let mut seen: std::collections::HashSet<String> = self.errors[before..known]
                 .iter()
                 .map(|e| e.path.clone())
                 .collect();

@@ -62,9 +62,9 @@ fn nested_repeats_multiply() {
 #[test]
 fn many_steps_in_sequence_are_bounded_too() {
     let one =
-        r#"{ "repeat": { "times": 60000, "steps": [ { "hold": { "duration_s": 0.001 } } ] } }"#;
+        r#"{ "repeat": { "times": 30000, "steps": [ { "hold": { "duration_s": 0.001 } } ] } }"#;
     let json = common::with_steps(&format!("[ {one}, {one} ]"));
-    assert_error(&json, "steps", "would expand to 120000 steps");
+    assert_error(&json, "steps", "would expand to 60000 steps");
 }
 
 #[test]
@@ -96,4 +96,21 @@ fn the_error_report_is_bounded() {
     let e = errors(&common::with_steps(&format!("[ {bad} ]")));
     assert!(e.0.len() <= 101, "{} errors", e.0.len());
     assert!(e.0.last().unwrap().message.contains("more"), "{e}");
+}
+
+#[test]
+fn a_document_at_the_body_limit_validates_quickly() {
+    // Four nested repeats (each checked twice: first pass and later passes) around a path of
+    // about 1 MB: the worst shape for the checker's own cost.
+    let mut steps = format!(
+        r#"{{ "path": {{ "points": [ {} ] }} }}"#,
+        path_points(14_000)
+    );
+    for _ in 0..4 {
+        steps = format!(r#"{{ "repeat": {{ "times": 2, "steps": [ {steps} ] }} }}"#);
+    }
+    let json = common::with_steps(&format!("[ {steps} ]"));
+    assert!(json.len() < 1 << 20, "{} bytes", json.len());
+    let plan = quickly(Duration::from_secs(10), || common::plan(&json));
+    assert_eq!(plan.steps.len(), 16);
 }
