@@ -1,6 +1,10 @@
 //! Validation of a protocol against the rig it will run on, before anything moves. Every error
 //! names the step, the field and the limit, e.g.
 //! `steps[2].compact.drive.target_stress_pa = 2.5e6 Pa exceeds the x load cell range 4.2e5 Pa`.
+//! Besides each value's own range: targets, stop positions and path strains are checked
+//! against the box from where the plates may be ([`crate::reach`]), every step's duration
+//! against the longest run ([`crate::run_time`]), and the expanded size is bounded before
+//! anything is expanded ([`crate::cost`]).
 //! A valid protocol becomes a [`Plan`]: its steps flattened (repeats expanded), each with the
 //! path it came from.
 
@@ -1105,6 +1109,10 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
                 duration_s,
                 "s",
             );
+            c.not_too_long(
+                "specimen.preparation.precompaction_z.duration_s",
+                duration_s,
+            );
         }
         PrecompactionZ::Displacement { displacement_m } => {
             c.positive(
@@ -1134,6 +1142,15 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
     if protocol.steps.is_empty() {
         c.err("steps", "is empty: a protocol needs at least one step");
     }
+    // The expanded size is known before anything is expanded (and before the steps are
+    // checked, so it is the first thing a report of a protocol too big says).
+    let size = match crate::cost::check(&protocol.steps) {
+        Ok(size) => Some(size),
+        Err(e) => {
+            c.errors.push(e);
+            None
+        }
+    };
     let run_time_s = c.steps("steps", &protocol.steps, solid_volume_m3, 0);
     if run_time_s > MAX_RUN_TIME_S && !c.time_reported {
         c.err(
@@ -1145,14 +1162,6 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
             ),
         );
     }
-    // The expanded size is known before anything is expanded.
-    let size = match crate::cost::check(&protocol.steps) {
-        Ok(size) => Some(size),
-        Err(e) => {
-            c.errors.push(e);
-            None
-        }
-    };
     let Some(size) = size.filter(|_| c.errors.is_empty()) else {
         return Err(bounded_report(c.errors));
     };
