@@ -14,6 +14,7 @@ mod auth;
 mod cli;
 mod crash;
 mod modbus;
+mod protocol_limits;
 mod real;
 mod runs;
 mod stream;
