@@ -528,18 +528,29 @@ impl Checker<'_> {
             self.errors.extend(kept);
             total += later * f64::from(r.times - 1);
         }
-        if total > MAX_RUN_TIME_S && first <= MAX_RUN_TIME_S && !self.time_reported {
+        if total > MAX_RUN_TIME_S && !self.time_reported {
             self.time_reported = true;
-            self.err(
-                format!("{path}.repeat.times"),
-                format!(
-                    "= {} passes of up to {} each may last {}, longer than {}",
-                    r.times,
-                    describe_s(first),
-                    describe_s(total),
-                    limit_text()
-                ),
-            );
+            if first <= MAX_RUN_TIME_S {
+                self.err(
+                    format!("{path}.repeat.times"),
+                    format!(
+                        "= {} passes of up to {} each may last {}, longer than {}",
+                        r.times,
+                        describe_s(first),
+                        describe_s(total),
+                        limit_text()
+                    ),
+                );
+            } else {
+                self.err(
+                    body,
+                    format!(
+                        "may last up to {} in one pass, longer than {}",
+                        describe_s(first),
+                        limit_text()
+                    ),
+                );
+            }
         }
         total
     }

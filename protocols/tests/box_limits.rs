@@ -86,3 +86,33 @@ fn legal_boxes_are_still_accepted() {
                { "move": { "positions_m": { "y_minus": -0.065 }, "speed_m_per_s": 0.002 } } ] } } ]"#,
     ));
 }
+
+#[test]
+fn a_one_sided_stop_position_is_checked_against_the_plate_that_stays() {
+    let json = common::with_steps(
+        r#"[ { "move": { "positions_m": { "x_minus": -0.03 }, "speed_m_per_s": 0.001 } },
+             { "compact": { "axis": "x", "sides": { "kind": "one_sided", "plate": "x_plus" },
+                            "drive": { "mode": "velocity", "speed_m_per_s": 0.001 } },
+               "until": { "position_m": { "plate": "x_plus", "value_m": 0.02 } } } ]"#,
+    );
+    assert_error(
+        &json,
+        "steps[1].until.position_m.value_m",
+        "with x_minus at -0.03 m makes a 50.0 mm box along x",
+    );
+}
+
+#[test]
+fn a_problem_inside_a_repeat_is_reported_once() {
+    let json = common::with_steps(
+        r#"[ { "repeat": { "times": 3, "steps": [
+               { "move": { "positions_m": { "x_minus": -0.005 }, "speed_m_per_s": 0.001 } },
+               { "move": { "positions_m": { "x_plus": 0.03 }, "speed_m_per_s": 0.001 } } ] } } ]"#,
+    );
+    let e = common::errors::errors(&json);
+    assert_eq!(e.0.len(), 1, "{e}");
+    assert_eq!(
+        e.0[0].path,
+        "steps[0].repeat.steps[1].move.positions_m.x_plus"
+    );
+}
