@@ -7,8 +7,8 @@
 //! - [`cost`]: the expanded size of a protocol, bounded before anything is expanded;
 //! - [`plan`]: validation against the rig description (errors name the step, field and limit),
 //!   repeats expanded;
-//! - [`reach`]: where the plates may be at each step, for the box checks;
-//! - [`run_time`]: the longest a step and a run may last;
+//! - [`reach`]: where the plates may be at each step, for the box checks (`plan::box_checks`);
+//! - [`run_time`]: the longest a step and a run may last (`plan::time_checks`);
 //! - [`executor`]: `tick(sample) -> commands` at the control rate; pause, resume, abort, halt;
 //! - [`control`]: PID stress control and stop conditions;
 //! - [`dry_run`]: a protocol run against the kinematic simulator on a stepped clock.

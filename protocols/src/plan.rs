@@ -12,13 +12,16 @@ use biax_hardware::limits::Limits;
 use biax_hardware::{BoxAxis, LoadCellId, PlateId, ValidRig};
 
 use crate::reach::{Plates, Span};
-use crate::run_time::{MAX_RUN_TIME_S, describe_s, limit_text, move_time_s};
+use crate::run_time::{MAX_RUN_TIME_S, describe_s, limit_text};
 use crate::spec::{
     Approach, AxisHold, AxisTarget, Compact, Drive, Hold, MoveTo, Path, PrecompactionZ, Protocol,
     Sides, Step, StopConditions, Unload,
 };
 
 pub use crate::cost::{MAX_EXPANDED_POINTS, MAX_EXPANDED_STEPS};
+
+mod box_checks;
+mod time_checks;
 
 /// Deepest nesting of `repeat` accepted.
 pub const MAX_REPEAT_DEPTH: usize = 4;
@@ -187,108 +190,6 @@ impl Checker<'_> {
             self.err(path, format!("= {v} {unit} must be a finite number ≥ 0"));
             false
         }
-    }
-
-    /// A time value (s) that must fit the longest run.
-    fn not_too_long(&mut self, path: &str, v: f64) {
-        if v.is_finite() && v > MAX_RUN_TIME_S {
-            self.time_reported = true;
-            self.err(
-                path,
-                format!("= {} is longer than {}", describe_s(v), limit_text()),
-            );
-        }
-    }
-
-    /// A step's longest duration, refused at the field that makes it too long. Returns 0 for
-    /// values already refused as not finite, so they are reported once.
-    fn bounded(&mut self, path: &str, t: f64, what: &str) -> f64 {
-        if !t.is_finite() || t < 0.0 {
-            return 0.0;
-        }
-        if t > MAX_RUN_TIME_S {
-            self.time_reported = true;
-            self.err(
-                path,
-                format!(
-                    "makes {what} last up to {}, longer than {}",
-                    describe_s(t),
-                    limit_text()
-                ),
-            );
-        }
-        t
-    }
-
-    /// The box along the plate's axis when it is at `value_m` must be one the rig allows.
-    fn legal_box(&mut self, path: &str, plate: PlateId, value_m: f64, length: Span, how: &str) {
-        let limits = self.plates.box_limits();
-        if value_m.is_finite() && !length.meets(limits) {
-            self.err(
-                path,
-                format!(
-                    "= {value_m} m {how}makes a {} box along {}; the box must stay within {} (geometry.min_opposite_distance_m, max_opposite_distance_m, plate_face_length_m)",
-                    length.mm(),
-                    axis_name(plate.axis()),
-                    limits.mm()
-                ),
-            );
-        }
-    }
-
-    /// Words for where the opposite plate is: `with x_minus at -0.03 m `.
-    fn opposite_words(&self, plate: PlateId) -> String {
-        let q = plate.opposite();
-        let at = self.plates.at(q);
-        if at.hi - at.lo < 1e-9 {
-            format!("with {q} at {} m ", at.lo)
-        } else {
-            format!("with {q} anywhere in [{}, {}] m ", at.lo, at.hi)
-        }
-    }
-
-    /// Targets of a move or approach against the box, with the plates that are not named where
-    /// they may be.
-    fn targets_in_box(&mut self, path: &str, targets: &std::collections::BTreeMap<PlateId, f64>) {
-        let mut trial = self.plates;
-        for (p, v) in targets {
-            trial.set(*p, Span::exact(*v));
-        }
-        for axis in [BoxAxis::X, BoxAxis::Y] {
-            // Named once per axis: at the plus plate when both are named.
-            let Some((p, v)) = targets.iter().rev().find(|(p, _)| p.axis() == axis) else {
-                continue;
-            };
-            let saved = self.plates;
-            self.plates = trial;
-            let how = self.opposite_words(*p);
-            let length = trial.length(axis);
-            self.legal_box(
-                &format!("{path}.positions_m.{}", p.key()),
-                *p,
-                *v,
-                length,
-                &how,
-            );
-            self.plates = saved;
-        }
-    }
-
-    /// Longest time for plates to reach targets (or, without one, the inner end of their
-    /// travel) at a speed.
-    fn travel_time(&self, targets: &[(PlateId, Option<f64>)], speed_m_per_s: f64) -> f64 {
-        let mut t: f64 = 0.0;
-        for (p, target) in targets {
-            let at = self.plates.at(*p);
-            let distance = match target {
-                Some(v) => (v - at.lo).abs().max((v - at.hi).abs()),
-                None if p.outward_sign() > 0.0 => at.hi - self.plates.travel(*p).lo,
-                None => self.plates.travel(*p).hi - at.lo,
-            };
-            let a = self.rig.limits.plate(*p).max_acceleration_m_per_s2;
-            t = t.max(move_time_s(distance, speed_m_per_s, a));
-        }
-        t
     }
 
     fn stress(&mut self, path: &str, v: f64, axis: BoxAxis) {
@@ -555,58 +456,6 @@ impl Checker<'_> {
         total
     }
 
-    /// `until.position_m` against the box: where the other plate of the axis is when the
-    /// plate gets there depends on how the step moves the axis.
-    fn until_position_in_box(&mut self, path: &str, s: &Step) {
-        let Some(pp) = s.until.position_m else {
-            return;
-        };
-        let (plate, v) = (pp.plate, pp.value_m);
-        let axis = plate.axis();
-        let sides = s
-            .compact
-            .as_ref()
-            .filter(|c| c.axis == axis)
-            .map(|c| c.sides)
-            .or(s
-                .unload
-                .as_ref()
-                .filter(|u| u.axis == axis)
-                .map(|u| u.sides))
-            .or(s.path.as_ref().map(|_| Sides::Symmetric))
-            .or(s.approach.as_ref().and_then(|a| {
-                let on_axis: Vec<&PlateId> = a.plates.iter().filter(|p| p.axis() == axis).collect();
-                let no_targets = a.positions_m.as_ref().is_none_or(|m| m.is_empty());
-                (on_axis.len() == 2 && no_targets).then_some(Sides::Symmetric)
-            }));
-        let field = format!("{path}.until.position_m.value_m");
-        match sides {
-            Some(Sides::Symmetric) => {
-                let [m, p] = RigContext::axis_plates(axis);
-                let c = (self.plates.at(m).lo + self.plates.at(p).lo) / 2.0;
-                let how = format!(
-                    "reached with both {} plates moving symmetrically about {:.1} mm ",
-                    axis_name(axis),
-                    c * 1e3
-                );
-                let length = self.plates.length_symmetric(plate, v);
-                self.legal_box(&field, plate, v, length, &how);
-            }
-            Some(Sides::OneSided { plate: moving }) if moving == plate => {
-                let how = self.opposite_words(plate);
-                let length = self.plates.length_with(plate, v);
-                self.legal_box(&field, plate, v, length, &how);
-            }
-            _ => {
-                // The opposite plate may move too: only a box no position of it allows.
-                let mut anywhere = self.plates;
-                anywhere.free(plate.opposite());
-                let length = anywhere.length_with(plate, v);
-                self.legal_box(&field, plate, v, length, "");
-            }
-        }
-    }
-
     fn approach(&mut self, path: &str, a: &Approach) -> f64 {
         if a.plates.is_empty() {
             self.err(
@@ -726,31 +575,6 @@ impl Checker<'_> {
         t
     }
 
-    /// Where a step leaves the plates of an axis it drives: closed in by a constant rate, or
-    /// anywhere under stress control.
-    fn drive_plates(&mut self, axis: BoxAxis, sides: Sides, closing_only: bool) {
-        let moving: Vec<PlateId> = match sides {
-            Sides::Symmetric => RigContext::axis_plates(axis).to_vec(),
-            Sides::OneSided { plate } => vec![plate],
-        };
-        for p in moving {
-            if closing_only {
-                self.plates.close(p);
-            } else {
-                self.plates.free(p);
-            }
-        }
-    }
-
-    /// An axis held at a stress may end anywhere; one held in position stays.
-    fn held_plates(&mut self, axis: BoxAxis, h: &AxisHold) {
-        if let AxisHold::Stress { .. } = h {
-            for p in RigContext::axis_plates(axis) {
-                self.plates.free(p);
-            }
-        }
-    }
-
     fn compact(&mut self, path: &str, c: &Compact, until: &StopConditions) -> f64 {
         self.sides(&format!("{path}.sides"), &c.sides, c.axis);
         self.axis_hold(&format!("{path}.other_axis"), &c.other_axis, other(c.axis));
@@ -831,43 +655,6 @@ impl Checker<'_> {
         let closing_only = matches!(c.drive, Drive::Velocity { .. } | Drive::StrainRate { .. });
         self.drive_plates(c.axis, c.sides, closing_only);
         natural
-    }
-
-    /// A compaction's longest duration (s), from where the plates are when it starts.
-    fn compact_time(&mut self, path: &str, c: &Compact, until: &StopConditions) -> f64 {
-        let ok = |v: f64| v.is_finite() && v > 0.0;
-        let l = self.plates.legal_length(c.axis);
-        let l_min = self.plates.box_limits().lo;
-        let s_max = self.rig.max_stress(c.axis);
-        let dpath = format!("{path}.drive");
-        let (natural, field) = match &c.drive {
-            // Closing at a constant rate, the box reaches its smallest size in this time.
-            Drive::Velocity { speed_m_per_s: v } if ok(*v) => (
-                (l.hi - l_min).max(0.0) / v,
-                format!("{dpath}.speed_m_per_s"),
-            ),
-            Drive::StrainRate { rate_per_s: r } if ok(*r) => (
-                (l.hi / l_min).ln().max(0.0) / r,
-                format!("{dpath}.rate_per_s"),
-            ),
-            Drive::StressRamp {
-                rate_pa_per_s: r,
-                target_stress_pa: s,
-            } if ok(*r) && s.is_finite() => (
-                s.max(s_max - s).max(0.0) / r,
-                format!("{dpath}.rate_pa_per_s"),
-            ),
-            Drive::StressSteps { levels_pa, settle } => (
-                levels_pa.len() as f64 * (settle.max_wait_s + settle.hold_s),
-                format!("{dpath}.settle.max_wait_s"),
-            ),
-            _ => return 0.0,
-        };
-        let bound = match until.time_s {
-            Some(t) if ok(t) => natural.min(t),
-            _ => natural,
-        };
-        self.bounded(&field, bound, "the compaction")
     }
 
     fn hold(&mut self, path: &str, h: &Hold) -> f64 {
@@ -969,25 +756,6 @@ impl Checker<'_> {
             end_s
         } else {
             0.0
-        }
-    }
-
-    /// A path strain (from the step's start) against the box: L = L_start·e^(−ε).
-    fn strain_in_box(&mut self, path: &str, eps: f64, axis: BoxAxis) {
-        let l0 = self.plates.legal_length(axis);
-        let l = l0.scale((-eps).exp());
-        let limits = self.plates.box_limits();
-        if !l.meets(limits) {
-            self.err(
-                path,
-                format!(
-                    "= {eps} makes a {} box along {} (from {} at the step's start); the box must stay within {}",
-                    l.mm(),
-                    axis_name(axis),
-                    l0.mm(),
-                    limits.mm()
-                ),
-            );
         }
     }
 }
