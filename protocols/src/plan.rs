@@ -1,21 +1,33 @@
 //! Validation of a protocol against the rig it will run on, before anything moves. Every error
 //! names the step, the field and the limit, e.g.
 //! `steps[2].compact.drive.target_stress_pa = 2.5e6 Pa exceeds the x load cell range 4.2e5 Pa`.
+//! Besides each value's own range: targets, stop positions and path strains are checked
+//! against the box from where the plates may be ([`crate::reach`]), every step's duration
+//! against the longest run ([`crate::run_time`]), and the expanded size is bounded before
+//! anything is expanded ([`crate::cost`]).
 //! A valid protocol becomes a [`Plan`]: its steps flattened (repeats expanded), each with the
 //! path it came from.
 
 use biax_hardware::limits::Limits;
 use biax_hardware::{BoxAxis, LoadCellId, PlateId, ValidRig};
 
+use crate::reach::{Plates, Span};
+use crate::run_time::{MAX_RUN_TIME_S, describe_s, limit_text};
 use crate::spec::{
     Approach, AxisHold, AxisTarget, Compact, Drive, Hold, MoveTo, Path, PrecompactionZ, Protocol,
     Sides, Step, StopConditions, Unload,
 };
 
+pub use crate::cost::{MAX_EXPANDED_POINTS, MAX_EXPANDED_STEPS};
+
+mod box_checks;
+mod time_checks;
+
 /// Deepest nesting of `repeat` accepted.
 pub const MAX_REPEAT_DEPTH: usize = 4;
-/// Most steps a protocol may expand to.
-pub const MAX_EXPANDED_STEPS: usize = 1_000_000;
+/// Most errors one report lists: a document under the body limit can hold hundreds of
+/// thousands of bad values, and a report of them all would cost more than the document.
+pub const MAX_REPORTED_ERRORS: usize = 100;
 
 /// One problem with a protocol.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -145,6 +157,10 @@ pub struct Plan {
 struct Checker<'a> {
     rig: &'a RigContext,
     errors: Vec<ValidationError>,
+    /// Where the plates may be when the step being checked starts.
+    plates: Plates,
+    /// Whether the run-time limit was already reported (once is enough).
+    time_reported: bool,
 }
 
 impl Checker<'_> {
@@ -270,8 +286,10 @@ impl Checker<'_> {
         if let Some(p) = u.position_m {
             self.position(&format!("{path}.position_m.value_m"), p.value_m, p.plate);
         }
-        if let Some(t) = u.time_s {
-            self.positive(&format!("{path}.time_s"), t, "s");
+        if let Some(t) = u.time_s
+            && self.positive(&format!("{path}.time_s"), t, "s")
+        {
+            self.not_too_long(&format!("{path}.time_s"), t);
         }
         if let Some(d) = u.peak_drop_pct
             && !(d.is_finite() && d > 0.0 && d < 100.0)
@@ -300,7 +318,18 @@ impl Checker<'_> {
         }
     }
 
-    fn step(&mut self, path: &str, s: &Step, solid_volume_m3: f64, depth: usize) {
+    /// Check steps in order, from where the plates may be; returns their longest duration (s).
+    fn steps(&mut self, prefix: &str, steps: &[Step], solid_volume_m3: f64, depth: usize) -> f64 {
+        let mut total = 0.0;
+        for (i, st) in steps.iter().enumerate() {
+            total += self.step(&format!("{prefix}[{i}]"), st, solid_volume_m3, depth);
+        }
+        total
+    }
+
+    /// Check one step and move [`Checker::plates`] on to where the step may leave them;
+    /// returns the step's longest duration (s).
+    fn step(&mut self, path: &str, s: &Step, solid_volume_m3: f64, depth: usize) -> f64 {
         let kinds = [
             ("approach", s.approach.is_some()),
             ("move", s.move_to.is_some()),
@@ -319,7 +348,7 @@ impl Checker<'_> {
                     if set.is_empty() { "none".to_string() } else { set.join(", ") }
                 ),
             );
-            return;
+            return 0.0;
         }
         if let Some(r) = s.sample_rate_hz
             && !(r.is_finite() && r > 0.0 && r <= self.rig.control_rate_hz)
@@ -333,55 +362,118 @@ impl Checker<'_> {
             );
         }
         self.until(&format!("{path}.until"), &s.until, solid_volume_m3);
-        if let Some(a) = &s.approach {
-            self.approach(&format!("{path}.approach"), a);
-        }
-        if let Some(m) = &s.move_to {
-            self.move_to(&format!("{path}.move"), m);
-        }
-        if let Some(c) = &s.compact {
-            self.compact(&format!("{path}.compact"), c, &s.until);
-        }
-        if let Some(h) = &s.hold {
-            self.hold(&format!("{path}.hold"), h);
-        }
-        if let Some(u) = &s.unload {
-            self.unload(&format!("{path}.unload"), u);
-        }
-        if let Some(p) = &s.path {
-            self.path(&format!("{path}.path"), p);
-        }
         if let Some(r) = &s.repeat {
-            if depth >= MAX_REPEAT_DEPTH {
-                self.err(
-                    format!("{path}.repeat"),
-                    format!("nests deeper than {MAX_REPEAT_DEPTH} levels"),
-                );
-                return;
-            }
-            if r.times == 0 {
-                self.err(format!("{path}.repeat.times"), "= 0 must be at least 1");
-            }
-            if r.steps.is_empty() {
-                self.err(format!("{path}.repeat.steps"), "is empty");
-            }
-            for (i, st) in r.steps.iter().enumerate() {
-                self.step(
-                    &format!("{path}.repeat.steps[{i}]"),
-                    st,
-                    solid_volume_m3,
-                    depth + 1,
-                );
-            }
+            return self.repeat(path, r, solid_volume_m3, depth);
+        }
+        self.until_position_in_box(path, s);
+        let natural = if let Some(a) = &s.approach {
+            self.approach(&format!("{path}.approach"), a)
+        } else if let Some(m) = &s.move_to {
+            self.move_to(&format!("{path}.move"), m)
+        } else if let Some(c) = &s.compact {
+            self.compact(&format!("{path}.compact"), c, &s.until)
+        } else if let Some(h) = &s.hold {
+            self.hold(&format!("{path}.hold"), h)
+        } else if let Some(u) = &s.unload {
+            self.unload(&format!("{path}.unload"), u)
+        } else if let Some(p) = &s.path {
+            self.path(&format!("{path}.path"), p)
+        } else {
+            0.0
+        };
+        match s.until.time_s {
+            Some(t) if t.is_finite() && t > 0.0 => natural.min(t),
+            _ => natural,
         }
     }
 
-    fn approach(&mut self, path: &str, a: &Approach) {
+    /// A repeat: its body checked from where the plates are, and again (if it runs more than
+    /// once) from where any pass may start; returns the longest duration of all passes.
+    fn repeat(
+        &mut self,
+        path: &str,
+        r: &crate::spec::Repeat,
+        solid_volume_m3: f64,
+        depth: usize,
+    ) -> f64 {
+        if depth >= MAX_REPEAT_DEPTH {
+            self.err(
+                format!("{path}.repeat"),
+                format!("nests deeper than {MAX_REPEAT_DEPTH} levels"),
+            );
+            return 0.0;
+        }
+        if r.times == 0 {
+            self.err(format!("{path}.repeat.times"), "= 0 must be at least 1");
+        }
+        if r.steps.is_empty() {
+            self.err(format!("{path}.repeat.steps"), "is empty");
+        }
+        let body = format!("{path}.repeat.steps");
+        let entry = self.plates;
+        let before = self.errors.len();
+        let first = self.steps(&body, &r.steps, solid_volume_m3, depth + 1);
+        let mut total = first;
+        if r.times > 1 {
+            self.plates = entry.widened_by(&self.plates);
+            let known = self.errors.len();
+            let later = self.steps(&body, &r.steps, solid_volume_m3, depth + 1);
+            // A problem of the first pass is reported once, not again for the later ones
+            // (only this body's own errors can come again: their paths are under it).
+            let mut seen: std::collections::HashSet<String> = self.errors[before..known]
+                .iter()
+                .map(|e| e.path.clone())
+                .collect();
+            let mut kept = self.errors.split_off(known);
+            kept.retain(|e| seen.insert(e.path.clone()));
+            self.errors.extend(kept);
+            total += later * f64::from(r.times - 1);
+        }
+        if total > MAX_RUN_TIME_S && !self.time_reported {
+            self.time_reported = true;
+            if first <= MAX_RUN_TIME_S {
+                self.err(
+                    format!("{path}.repeat.times"),
+                    format!(
+                        "= {} passes of up to {} each may last {}, longer than {}",
+                        r.times,
+                        describe_s(first),
+                        describe_s(total),
+                        limit_text()
+                    ),
+                );
+            } else {
+                self.err(
+                    body,
+                    format!(
+                        "may last up to {} in one pass, longer than {}",
+                        describe_s(first),
+                        limit_text()
+                    ),
+                );
+            }
+        }
+        total
+    }
+
+    fn approach(&mut self, path: &str, a: &Approach) -> f64 {
         if a.plates.is_empty() {
             self.err(
                 format!("{path}.plates"),
                 "is empty: name the plates that approach",
             );
+        }
+        if a.plates.len() > PlateId::ALL.len() {
+            // Checked first: the checks below compare every plate with every other.
+            self.err(
+                format!("{path}.plates"),
+                format!(
+                    "lists {} plates: at most {}, each plate once",
+                    a.plates.len(),
+                    PlateId::ALL.len()
+                ),
+            );
+            return 0.0;
         }
         for (i, p) in a.plates.iter().enumerate() {
             if a.plates[..i].contains(p) {
@@ -426,10 +518,39 @@ impl Checker<'_> {
                 }
                 self.position(&format!("{path}.positions_m.{}", p.key()), *v, *p);
             }
+            self.targets_in_box(path, pos);
         }
+        let targets: Vec<(PlateId, Option<f64>)> = a
+            .plates
+            .iter()
+            .map(|p| (*p, a.positions_m.as_ref().and_then(|m| m.get(p)).copied()))
+            .collect();
+        let mut t = 0.0;
+        if a.speed_m_per_s.is_finite() && a.speed_m_per_s > 0.0 {
+            t = self.travel_time(&targets, a.speed_m_per_s);
+            t = self.bounded(&format!("{path}.speed_m_per_s"), t, "the approach");
+        }
+        for (p, target) in targets {
+            match target {
+                // Contact may stop the plate anywhere on the way.
+                Some(v) if a.contact_force_n.is_some() => {
+                    let at = self.plates.at(p);
+                    self.plates.set(
+                        p,
+                        Span {
+                            lo: at.lo.min(v),
+                            hi: at.hi.max(v),
+                        },
+                    );
+                }
+                Some(v) => self.plates.set(p, Span::exact(v)),
+                None => self.plates.close(p),
+            }
+        }
+        t
     }
 
-    fn move_to(&mut self, path: &str, m: &MoveTo) {
+    fn move_to(&mut self, path: &str, m: &MoveTo) -> f64 {
         if m.positions_m.is_empty() {
             self.err(
                 format!("{path}.positions_m"),
@@ -440,9 +561,21 @@ impl Checker<'_> {
             self.position(&format!("{path}.positions_m.{}", p.key()), *v, *p);
             self.speed(&format!("{path}.speed_m_per_s"), m.speed_m_per_s, *p);
         }
+        self.targets_in_box(path, &m.positions_m);
+        let mut t = 0.0;
+        if m.speed_m_per_s.is_finite() && m.speed_m_per_s > 0.0 {
+            let targets: Vec<(PlateId, Option<f64>)> =
+                m.positions_m.iter().map(|(p, v)| (*p, Some(*v))).collect();
+            t = self.travel_time(&targets, m.speed_m_per_s);
+            t = self.bounded(&format!("{path}.speed_m_per_s"), t, "the move");
+        }
+        for (p, v) in &m.positions_m {
+            self.plates.set(*p, Span::exact(*v));
+        }
+        t
     }
 
-    fn compact(&mut self, path: &str, c: &Compact, until: &StopConditions) {
+    fn compact(&mut self, path: &str, c: &Compact, until: &StopConditions) -> f64 {
         self.sides(&format!("{path}.sides"), &c.sides, c.axis);
         self.axis_hold(&format!("{path}.other_axis"), &c.other_axis, other(c.axis));
         let dpath = format!("{path}.drive");
@@ -505,6 +638,9 @@ impl Checker<'_> {
                 self.non_negative(&format!("{sp}.within_s"), settle.within_s, "s");
                 self.non_negative(&format!("{sp}.hold_s"), settle.hold_s, "s");
                 self.positive(&format!("{sp}.max_wait_s"), settle.max_wait_s, "s");
+                self.not_too_long(&format!("{sp}.within_s"), settle.within_s);
+                self.not_too_long(&format!("{sp}.hold_s"), settle.hold_s);
+                self.not_too_long(&format!("{sp}.max_wait_s"), settle.max_wait_s);
             }
         }
         if matches!(c.drive, Drive::Velocity { .. } | Drive::StrainRate { .. }) && until.is_empty()
@@ -514,28 +650,46 @@ impl Checker<'_> {
                 "at a constant rate needs a stop condition in `until` (stress_pa, strain, position_m, void_ratio or time_s), or it runs into the rig's limits",
             );
         }
+        let natural = self.compact_time(path, c, until);
+        self.held_plates(other(c.axis), &c.other_axis);
+        let closing_only = matches!(c.drive, Drive::Velocity { .. } | Drive::StrainRate { .. });
+        self.drive_plates(c.axis, c.sides, closing_only);
+        natural
     }
 
-    fn hold(&mut self, path: &str, h: &Hold) {
-        self.positive(&format!("{path}.duration_s"), h.duration_s, "s");
+    fn hold(&mut self, path: &str, h: &Hold) -> f64 {
+        let ok = self.positive(&format!("{path}.duration_s"), h.duration_s, "s");
+        self.not_too_long(&format!("{path}.duration_s"), h.duration_s);
         self.axis_hold(&format!("{path}.x"), &h.x, BoxAxis::X);
         self.axis_hold(&format!("{path}.y"), &h.y, BoxAxis::Y);
+        self.held_plates(BoxAxis::X, &h.x);
+        self.held_plates(BoxAxis::Y, &h.y);
+        if ok { h.duration_s } else { 0.0 }
     }
 
-    fn unload(&mut self, path: &str, u: &Unload) {
+    fn unload(&mut self, path: &str, u: &Unload) -> f64 {
         self.sides(&format!("{path}.sides"), &u.sides, u.axis);
-        self.positive(&format!("{path}.rate_pa_per_s"), u.rate_pa_per_s, "Pa/s");
+        let rate_ok = self.positive(&format!("{path}.rate_pa_per_s"), u.rate_pa_per_s, "Pa/s");
         self.stress(&format!("{path}.to_stress_pa"), u.to_stress_pa, u.axis);
         self.axis_hold(&format!("{path}.other_axis"), &u.other_axis, other(u.axis));
+        let mut t = 0.0;
+        if rate_ok && u.to_stress_pa.is_finite() {
+            // From at most the largest stress the load cell measures.
+            t = (self.rig.max_stress(u.axis) - u.to_stress_pa).max(0.0) / u.rate_pa_per_s;
+            t = self.bounded(&format!("{path}.rate_pa_per_s"), t, "the unload");
+        }
+        self.held_plates(other(u.axis), &u.other_axis);
+        self.drive_plates(u.axis, u.sides, false);
+        t
     }
 
-    fn path(&mut self, path: &str, p: &Path) {
+    fn path(&mut self, path: &str, p: &Path) -> f64 {
         if p.points.len() < 2 {
             self.err(
                 format!("{path}.points"),
                 format!("has {} point(s): a path needs at least 2", p.points.len()),
             );
-            return;
+            return 0.0;
         }
         if p.points[0].time_s != 0.0 {
             self.err(
@@ -584,10 +738,24 @@ impl Checker<'_> {
                                     "= {e} is beyond the largest strain the box allows, ±{max:.4}"
                                 ),
                             );
+                        } else {
+                            self.strain_in_box(&format!("{k}.strain"), e, axis);
                         }
                     }
                 }
             }
+        }
+        let last = p.points.len() - 1;
+        let end_s = p.points[last].time_s;
+        self.not_too_long(&format!("{path}.points[{last}].time_s"), end_s);
+        // Both axes follow their targets (strain symmetrically, stress closed loop).
+        for plate in PlateId::ALL {
+            self.plates.free(plate);
+        }
+        if end_s.is_finite() && end_s > 0.0 {
+            end_s
+        } else {
+            0.0
         }
     }
 }
@@ -631,29 +799,17 @@ fn default_label(s: &Step) -> String {
     "step".into()
 }
 
-fn expand(
-    steps: &[Step],
-    prefix: &str,
-    passes: &[(u32, u32)],
-    out: &mut Vec<PlanStep>,
-) -> Result<(), ValidationError> {
+/// Repeats multiplied out. Only called once [`crate::cost::check`] has bounded the result.
+fn expand(steps: &[Step], prefix: &str, passes: &[(u32, u32)], out: &mut Vec<PlanStep>) {
     for (i, s) in steps.iter().enumerate() {
         let path = format!("{prefix}[{i}]");
         if let Some(r) = &s.repeat {
             for pass in 1..=r.times {
                 let mut p = passes.to_vec();
                 p.push((pass, r.times));
-                expand(&r.steps, &format!("{path}.repeat.steps"), &p, out)?;
+                expand(&r.steps, &format!("{path}.repeat.steps"), &p, out);
             }
         } else {
-            if out.len() >= MAX_EXPANDED_STEPS {
-                return Err(ValidationError {
-                    path,
-                    message: format!(
-                        "the protocol expands to more than {MAX_EXPANDED_STEPS} steps"
-                    ),
-                });
-            }
             out.push(PlanStep {
                 path,
                 label: default_label(s),
@@ -662,7 +818,21 @@ fn expand(
             });
         }
     }
-    Ok(())
+}
+
+/// The report, cut to [`MAX_REPORTED_ERRORS`] with a last line saying how many were left out.
+fn bounded_report(mut errors: Vec<ValidationError>) -> ValidationErrors {
+    if errors.len() > MAX_REPORTED_ERRORS {
+        let more = errors.len() - MAX_REPORTED_ERRORS;
+        errors.truncate(MAX_REPORTED_ERRORS);
+        errors.push(ValidationError {
+            path: "(document)".into(),
+            message: format!(
+                "and {more} more problem(s): only the first {MAX_REPORTED_ERRORS} are reported (MAX_REPORTED_ERRORS)"
+            ),
+        });
+    }
+    ValidationErrors(errors)
 }
 
 /// Check a protocol against the rig and turn it into a plan.
@@ -670,6 +840,8 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
     let mut c = Checker {
         rig,
         errors: Vec::new(),
+        plates: Plates::home(rig),
+        time_reported: false,
     };
     if protocol.metadata.name.trim().is_empty() {
         c.err("metadata.name", "is empty: give the protocol a name");
@@ -716,6 +888,10 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
                 duration_s,
                 "s",
             );
+            c.not_too_long(
+                "specimen.preparation.precompaction_z.duration_s",
+                duration_s,
+            );
         }
         PrecompactionZ::Displacement { displacement_m } => {
             c.positive(
@@ -745,14 +921,31 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
     if protocol.steps.is_empty() {
         c.err("steps", "is empty: a protocol needs at least one step");
     }
-    for (i, s) in protocol.steps.iter().enumerate() {
-        c.step(&format!("steps[{i}]"), s, solid_volume_m3, 0);
+    // The expanded size is known before anything is expanded (and before the steps are
+    // checked, so it is the first thing a report of a protocol too big says).
+    let size = match crate::cost::check(&protocol.steps) {
+        Ok(size) => Some(size),
+        Err(e) => {
+            c.errors.push(e);
+            None
+        }
+    };
+    let run_time_s = c.steps("steps", &protocol.steps, solid_volume_m3, 0);
+    if run_time_s > MAX_RUN_TIME_S && !c.time_reported {
+        c.err(
+            "steps",
+            format!(
+                "may run for up to {}, longer than {}",
+                describe_s(run_time_s),
+                limit_text()
+            ),
+        );
     }
-    if !c.errors.is_empty() {
-        return Err(ValidationErrors(c.errors));
-    }
-    let mut steps = Vec::new();
-    expand(&protocol.steps, "steps", &[], &mut steps).map_err(|e| ValidationErrors(vec![e]))?;
+    let Some(size) = size.filter(|_| c.errors.is_empty()) else {
+        return Err(bounded_report(c.errors));
+    };
+    let mut steps = Vec::with_capacity(usize::try_from(size.steps).unwrap_or(0));
+    expand(&protocol.steps, "steps", &[], &mut steps);
     Ok(Plan {
         protocol,
         steps,

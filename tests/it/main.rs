@@ -15,6 +15,7 @@ mod cli;
 mod crash;
 mod hostile;
 mod modbus;
+mod protocol_limits;
 mod real;
 mod runs;
 mod stream;
