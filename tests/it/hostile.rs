@@ -407,7 +407,12 @@ fn a_store_that_cannot_grow_faults_the_run_and_its_stop_is_never_lost() {
         r["stop"]["reason"].as_str().unwrap().contains("store"),
         "{r}"
     );
-    assert_eq!(healthz(&base).0, 200);
+    // Healthy once the restarted loop has its first sample: nothing is pending any more.
+    wait_until("healthy after the restart", 30, || healthz(&base).0 == 200);
+    assert_eq!(
+        healthz(&base).1["store"]["pending_stops"],
+        serde_json::json!([])
+    );
     drop(child);
 }
 
