@@ -230,8 +230,9 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
                     return Err(Error::new(
                         ErrorKind::Fault,
                         format!(
-                            "plate {}: drive reports fault code {code}; reset it before moving",
-                            c.plate
+                            "plate {}: drive reports fault {}; reset it before moving",
+                            c.plate,
+                            crate::types::FaultCode(code)
                         ),
                     )
                     .with_plate(c.plate));
@@ -261,7 +262,21 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
                 )
             }
         });
-        let accepted = limits::accept(&self.limits, now, &self.planned, &states, commands)?;
+        // A plate at rest by its plan but elsewhere by its readback is where the readback says
+        // (its last stop was planned on readbacks that were wrong, or it was moved by hand):
+        // the interlock checks the plates that are not re-commanded from there.
+        let current: [Trajectory; 4] = std::array::from_fn(|i| {
+            let s = statuses[i];
+            let (planned_p, _) = self.planned[i].state_at(s.time_s);
+            if !self.planned[i].is_moving_at(now)
+                && (planned_p - s.position_m).abs() > PLAN_MATCH_TOLERANCE_M
+            {
+                Trajectory::at_rest(now, states[i].0)
+            } else {
+                self.planned[i].clone()
+            }
+        });
+        let accepted = limits::accept(&self.limits, now, &current, &states, commands)?;
         let extra: Vec<PlateCommand> = accepted
             .also_stopped
             .iter()

@@ -1,6 +1,6 @@
 //! The specimen box from the plate positions, and the quantities derived from it.
 
-use crate::types::{Derived, LoadCellId, PlateId, SpecimenMass, Wrench5};
+use crate::types::{BoxAxis, Derived, LoadCellId, PlateId, SpecimenMass, Wrench5};
 
 /// The box as the four side plates and the fixed bottom/top plates make it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -25,6 +25,13 @@ impl BoxGeometry {
     /// Distance between the y plates (m).
     pub fn ly_m(&self) -> f64 {
         self.positions_m[PlateId::YPlus.index()] - self.positions_m[PlateId::YMinus.index()]
+    }
+
+    /// Distance between the two plates that bound the box along `axis` (m): positive side
+    /// minus negative side, so plates that have crossed give a negative length.
+    pub fn opposite_distance_m(&self, axis: BoxAxis) -> f64 {
+        let (minus, plus) = axis.plates();
+        self.positions_m[plus.index()] - self.positions_m[minus.index()]
     }
 
     /// Specimen volume (m³).
@@ -122,6 +129,14 @@ mod tests {
         assert!((e - 3.5552).abs() < 1e-4);
         let n = d.porosity.unwrap();
         assert!((n - e / (1.0 + e)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn opposite_distances_are_the_box_lengths() {
+        let g = BoxGeometry::new([-0.05, 0.05, -0.04, 0.03], 0.0365);
+        assert_eq!(g.opposite_distance_m(BoxAxis::X), g.lx_m());
+        assert_eq!(g.opposite_distance_m(BoxAxis::Y), g.ly_m());
+        assert!((g.ly_m() - 0.07).abs() < 1e-15);
     }
 
     #[test]

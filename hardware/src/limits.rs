@@ -10,12 +10,21 @@
 
 use crate::description::ValidRig;
 use crate::error::{Error, ErrorKind};
+use crate::geometry::BoxGeometry;
 use crate::motion::{self, Trajectory};
-use crate::types::{AxisCommand, LoadCellId, PlateCommand, PlateId, Sample};
+use crate::types::{AxisCommand, BoxAxis, LoadCellId, PlateCommand, PlateId, Sample};
 
 /// Tolerance on geometric rules (m): 1 µm, far below any drive's resolution, so rounding in the
 /// profile arithmetic never turns a legal move into a violation.
 pub const GEOMETRY_TOLERANCE_M: f64 = 1e-6;
+
+/// How far a *readback* box may lie outside the opposite-distance limits before it counts as
+/// impossible (m): 1 mm. The checker keeps commanded motion within 1 µm of the limits, so a
+/// measured box beyond them is readback noise, a servo's following error or its overshoot at a
+/// stop (tens of µm at these speeds), or a readback that cannot be true. 1 mm is well clear of
+/// the first three and far below what an uncommissioned drive (0, a 0 mm box), a wrong scaling
+/// or an unreferenced encoder reads.
+pub const READBACK_TOLERANCE_M: f64 = 1e-3;
 
 /// Limits of one plate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -238,7 +247,7 @@ impl Limits {
                     ),
                 ));
             }
-            let max = self.max_opposite_distance_m.min(self.plate_face_length_m);
+            let max = self.max_box_length_m();
             if hi > max + tol {
                 return Err(Error::new(
                     ErrorKind::LimitViolated,
@@ -249,6 +258,44 @@ impl Limits {
                     ),
                 ));
             }
+        }
+        Ok(())
+    }
+
+    /// The largest distance opposite plates may have: the rig's maximum, or less where the
+    /// plates' faces are shorter (the box would open) (m).
+    pub fn max_box_length_m(&self) -> f64 {
+        self.max_opposite_distance_m.min(self.plate_face_length_m)
+    }
+
+    /// Could the rig really be where these readbacks say? Each opposite distance (Lx =
+    /// x_plus − x_minus, Ly = y_plus − y_minus) must lie within the box limits, give or take
+    /// [`READBACK_TOLERANCE_M`]; the error names the plate pair, what they read, the distance
+    /// and the limits. Nothing should move on readbacks that fail this.
+    pub fn check_readback_box(&self, positions_m: &[f64; 4]) -> Result<(), Error> {
+        let geometry = BoxGeometry::new(*positions_m, 0.0);
+        let (min, max) = (self.min_opposite_distance_m, self.max_box_length_m());
+        let tol = READBACK_TOLERANCE_M;
+        for axis in BoxAxis::ALL {
+            let distance = geometry.opposite_distance_m(axis);
+            // NaN fails both comparisons: written so that it counts as outside.
+            if distance >= min - tol && distance <= max + tol {
+                continue;
+            }
+            let (minus, plus) = axis.plates();
+            let name = axis.length_name();
+            return Err(Error::new(
+                ErrorKind::LimitViolated,
+                format!(
+                    "impossible box readback: {name} = {plus} − {minus} = {:.3} mm (plate {minus} reads {:.3} mm, {plus} reads {:.3} mm), outside the limits [{:.1}, {:.1}] mm of plates {minus} and {plus} by more than the {:.1} mm tolerance; check the drives' commissioning (position scaling, reference)",
+                    distance * 1e3,
+                    positions_m[minus.index()] * 1e3,
+                    positions_m[plus.index()] * 1e3,
+                    min * 1e3,
+                    max * 1e3,
+                    tol * 1e3,
+                ),
+            ));
         }
         Ok(())
     }

@@ -1,11 +1,21 @@
 //! The safety supervisor: a [`Rig`] wrapper between every command and the hardware.
 //!
 //! On top of what every rig checks before motion (travel, box interlock, speed and acceleration,
-//! in [`crate::limits`]), it watches every sample: a load cell beyond its force range, a load
-//! cell whose raw channels stop changing (a frozen amplifier reads as a plausible, constant
-//! load), and a stale sample or a stalled control loop (time between samples too long) all stop
-//! the rig and *trip* the supervisor: motion is refused until an explicit reset. An emergency
-//! stop bypasses everything. Every intervention is an event with a reason.
+//! in [`crate::limits`]), it watches every sample: a drive that reports a fault (named with its
+//! plate and its code, hex and decimal), a load cell beyond its force range, a load cell whose
+//! raw channels stop changing (a frozen amplifier reads as a plausible, constant load), and a
+//! stale sample or a stalled control loop (time between samples too long) all stop the rig and
+//! *trip* the supervisor: motion is refused until an explicit reset.
+//!
+//! Readbacks that make an impossible box (an opposite distance outside the box limits beyond
+//! [`crate::limits::READBACK_TOLERANCE_M`]: uncommissioned drives that read 0, a wrong scaling)
+//! make the rig *not ready*: the plates are stopped and motion is refused for as long as that
+//! holds. It is a condition of the readbacks, not a latched trip: the first plausible sample
+//! makes the rig ready again without a reset, because nothing happened that an operator must
+//! acknowledge: motion planned on such readbacks was never allowed, and a run that was going
+//! has been faulted with the reason. A trip outranks it and stays until a reset.
+//!
+//! An emergency stop bypasses everything. Every intervention is an event with a reason.
 
 use serde::{Deserialize, Serialize};
 
@@ -14,7 +24,9 @@ use crate::description::ValidRig;
 use crate::error::{Error, ErrorKind};
 use crate::limits::Limits;
 use crate::traits::Rig;
-use crate::types::{AxisCommand, LoadCellId, PlateCommand, Sample, SpecimenMass};
+use crate::types::{
+    AxisCommand, AxisState, FaultCode, LoadCellId, PlateCommand, Sample, SpecimenMass,
+};
 
 /// Thresholds of the supervisor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -55,6 +67,12 @@ pub enum InterventionKind {
     Reset,
     /// Sampling failed.
     SampleFailed,
+    /// A drive reports a fault.
+    DriveFault,
+    /// The readbacks make an impossible box: the rig is not ready.
+    ImplausibleReadback,
+    /// The readbacks make a plausible box again: the rig is ready.
+    ReadbackPlausible,
 }
 
 /// One intervention.
@@ -81,6 +99,12 @@ pub enum SupervisorState {
     },
     /// Emergency-stopped; motion refused until reset.
     EmergencyStopped,
+    /// The readbacks make an impossible box; motion refused until they are plausible again
+    /// (no reset needed).
+    NotReady {
+        /// Why: the plate pair, the measured distance and the limits.
+        reason: String,
+    },
 }
 
 /// A rig under supervision.
@@ -146,12 +170,8 @@ impl<R: Rig> SupervisedRig<R> {
         });
     }
 
-    async fn trip(&mut self, time_s: f64, kind: InterventionKind, reason: String) {
-        if matches!(self.state, SupervisorState::Armed) {
-            self.state = SupervisorState::Tripped {
-                reason: reason.clone(),
-            };
-        }
+    /// Stop every plate, with an event saying why and whether the stops went out.
+    async fn stop_all(&mut self, time_s: f64, kind: InterventionKind, reason: String) {
         let stops: Vec<PlateCommand> = crate::types::PlateId::ALL
             .iter()
             .map(|&plate| PlateCommand {
@@ -167,6 +187,59 @@ impl<R: Rig> SupervisedRig<R> {
         self.note(time_s, kind, reason);
     }
 
+    async fn trip(&mut self, time_s: f64, kind: InterventionKind, reason: String) {
+        if matches!(
+            self.state,
+            SupervisorState::Armed | SupervisorState::NotReady { .. }
+        ) {
+            self.state = SupervisorState::Tripped {
+                reason: reason.clone(),
+            };
+        }
+        self.stop_all(time_s, kind, reason).await;
+    }
+
+    /// Follow the readbacks' plausibility: armed → not ready (plates stopped) when the box they
+    /// make is impossible, not ready → armed when it is plausible again. A tripped or
+    /// emergency-stopped rig stays so; its reset arms it, and the next sample judges again.
+    async fn follow_readbacks(&mut self, s: &Sample) {
+        let problem = self.limits.check_readback_box(&s.positions_m()).err();
+        match (&self.state, problem) {
+            (SupervisorState::Armed, Some(e)) => {
+                let reason = e.message().to_string();
+                self.state = SupervisorState::NotReady {
+                    reason: reason.clone(),
+                };
+                self.stop_all(
+                    s.time_s,
+                    InterventionKind::ImplausibleReadback,
+                    format!("rig not ready: {reason}"),
+                )
+                .await;
+            }
+            // Still impossible: the reason follows the readbacks, one event was enough.
+            (SupervisorState::NotReady { .. }, Some(e)) => {
+                self.state = SupervisorState::NotReady {
+                    reason: e.message().to_string(),
+                };
+            }
+            (SupervisorState::NotReady { .. }, None) => {
+                self.state = SupervisorState::Armed;
+                let d = &s.derived;
+                self.note(
+                    s.time_s,
+                    InterventionKind::ReadbackPlausible,
+                    format!(
+                        "box readback plausible again (Lx = {:.3} mm, Ly = {:.3} mm): the rig is ready",
+                        d.lx_m * 1e3,
+                        d.ly_m * 1e3
+                    ),
+                );
+            }
+            _ => {}
+        }
+    }
+
     fn check(&mut self, s: &Sample) -> Option<(InterventionKind, String)> {
         if let Some(prev) = self.last_time_s {
             let gap = s.time_s - prev;
@@ -179,6 +252,21 @@ impl<R: Rig> SupervisedRig<R> {
                     ),
                 ));
             }
+        }
+        let faults: Vec<String> = s
+            .axes
+            .iter()
+            .filter_map(|a| match a.state {
+                AxisState::Fault { code } => Some(format!(
+                    "plate {}: drive fault {}",
+                    a.plate,
+                    FaultCode(code)
+                )),
+                _ => None,
+            })
+            .collect();
+        if !faults.is_empty() {
+            return Some((InterventionKind::DriveFault, faults.join("; ")));
         }
         if let Err(e) = self.limits.check_forces(s) {
             return Some((InterventionKind::ForceLimit, e.message().to_string()));
@@ -229,8 +317,11 @@ impl<R: Rig> Rig for SupervisedRig<R> {
         };
         let problem = self.check(&s);
         self.last_time_s = Some(s.time_s);
-        if let (Some((kind, reason)), SupervisorState::Armed) = (problem, &self.state) {
-            self.trip(s.time_s, kind, reason).await;
+        match (problem, &self.state) {
+            (Some((kind, reason)), SupervisorState::Armed | SupervisorState::NotReady { .. }) => {
+                self.trip(s.time_s, kind, reason).await
+            }
+            _ => self.follow_readbacks(&s).await,
         }
         Ok(s)
     }
@@ -251,6 +342,12 @@ impl<R: Rig> Rig for SupervisedRig<R> {
             SupervisorState::EmergencyStopped => Some(Error::new(
                 ErrorKind::EmergencyStopped,
                 "the rig is emergency-stopped: reset it before commanding motion",
+            )),
+            SupervisorState::NotReady { reason } => Some(Error::new(
+                ErrorKind::LimitViolated,
+                format!(
+                    "the rig is not ready ({reason}): no motion until the readbacks are plausible"
+                ),
             )),
         };
         if let Some(e) = refusal {
@@ -290,6 +387,7 @@ impl<R: Rig> Rig for SupervisedRig<R> {
             SupervisorState::Armed => "armed".to_string(),
             SupervisorState::Tripped { reason } => format!("tripped ({reason})"),
             SupervisorState::EmergencyStopped => "emergency stop".to_string(),
+            SupervisorState::NotReady { reason } => format!("not ready ({reason})"),
         };
         self.state = SupervisorState::Armed;
         self.unchanged = [0; 3];

@@ -42,6 +42,27 @@ pub enum BoxAxis {
     Y,
 }
 
+impl BoxAxis {
+    /// Both horizontal axes.
+    pub const ALL: [BoxAxis; 2] = [BoxAxis::X, BoxAxis::Y];
+
+    /// The plates that bound the box along this axis: (negative side, positive side).
+    pub fn plates(self) -> (PlateId, PlateId) {
+        match self {
+            BoxAxis::X => (PlateId::XMinus, PlateId::XPlus),
+            BoxAxis::Y => (PlateId::YMinus, PlateId::YPlus),
+        }
+    }
+
+    /// The name of the box length along this axis, as the paper writes it (`Lx`, `Ly`).
+    pub fn length_name(self) -> &'static str {
+        match self {
+            BoxAxis::X => "Lx",
+            BoxAxis::Y => "Ly",
+        }
+    }
+}
+
 impl PlateId {
     /// All plates, in the order used by every `[_; 4]` array in this crate.
     pub const ALL: [PlateId; 4] = [
@@ -254,9 +275,21 @@ pub enum AxisState {
     Disabled,
     /// The drive reports a fault and will not move until reset.
     Fault {
-        /// The drive's own fault code.
+        /// The drive's own fault code (shown to people as [`FaultCode`]).
         code: u32,
     },
+}
+
+/// A drive's fault code, displayed as drive manuals print it (hex, at least four digits) and
+/// in decimal, `0x0A01 (2561)`: an operator looks the code up in the manual, while a drive's
+/// front panel or a register dump may show the decimal value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FaultCode(pub u32);
+
+impl std::fmt::Display for FaultCode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "0x{:04X} ({})", self.0, self.0)
+    }
 }
 
 /// A readback of one axis, timestamped. Setpoints are kept apart, in [`Sample::setpoints`].
@@ -401,5 +434,27 @@ impl Sample {
     /// Plate positions in [`PlateId::ALL`] order (m).
     pub fn positions_m(&self) -> [f64; 4] {
         self.axes.map(|a| a.position_m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fault_codes_read_as_the_manuals_print_them_and_in_decimal() {
+        assert_eq!(FaultCode(0x0A01).to_string(), "0x0A01 (2561)");
+        assert_eq!(FaultCode(7).to_string(), "0x0007 (7)");
+        assert_eq!(FaultCode(0x0001_2345).to_string(), "0x12345 (74565)");
+    }
+
+    #[test]
+    fn each_box_axis_is_bounded_by_its_two_opposite_plates() {
+        for axis in BoxAxis::ALL {
+            let (minus, plus) = axis.plates();
+            assert_eq!(minus.axis(), axis);
+            assert_eq!(minus.opposite(), plus);
+            assert!(minus.outward_sign() < 0.0 && plus.outward_sign() > 0.0);
+        }
     }
 }

@@ -457,3 +457,35 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn a_readback_box_outside_the_opposite_distance_limits_beyond_the_tolerance_is_impossible() {
+    use biax_hardware::limits::READBACK_TOLERANCE_M;
+    let limits = Limits::from_rig(&common::quiet_rig());
+    let home = common::quiet_rig().home_positions_m();
+    limits.check_readback_box(&home).unwrap();
+    // Within the tolerance beyond the maximum (130 mm): noise, overshoot; still plausible.
+    let mut p = home;
+    p[PlateId::XPlus.index()] += 0.5 * READBACK_TOLERANCE_M;
+    limits.check_readback_box(&p).unwrap();
+    // Uncommissioned drives read 0: a 0 mm box, named with its plates and the limits.
+    let e = limits.check_readback_box(&[0.0; 4]).unwrap_err();
+    let m = e.message();
+    for part in [
+        "Lx = x_plus − x_minus = 0.000 mm",
+        "plates x_minus and x_plus",
+        "[70.0, 130.0] mm",
+        "1.0 mm tolerance",
+    ] {
+        assert!(m.contains(part), "`{part}` in: {m}");
+    }
+    // Beyond the tolerance on y only, above the maximum; and a readback that is no number.
+    let mut p = home;
+    p[PlateId::YPlus.index()] += 2.0 * READBACK_TOLERANCE_M;
+    let m = limits.check_readback_box(&p).unwrap_err().to_string();
+    assert!(m.contains("Ly = y_plus − y_minus = 132.000 mm"), "{m}");
+    let mut p = home;
+    p[PlateId::XMinus.index()] = f64::NAN;
+    let m = limits.check_readback_box(&p).unwrap_err().to_string();
+    assert!(m.contains("Lx"), "{m}");
+}

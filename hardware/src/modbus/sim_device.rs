@@ -76,6 +76,12 @@ impl SimDrive {
         self.frozen_position_m = frozen.then(|| self.position_m());
     }
 
+    /// Make the position readback read `position_m` whatever the plate does (fault injection:
+    /// an uncommissioned drive reads 0), or, with `None`, the true position again.
+    pub fn read_position_as(&mut self, position_m: Option<f64>) {
+        self.frozen_position_m = position_m;
+    }
+
     /// Make the drive report a fault (fault injection); it stops.
     pub fn inject_fault(&mut self, code: u16) {
         let now = self.clock.now_s();

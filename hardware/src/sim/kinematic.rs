@@ -31,8 +31,12 @@ pub type KinematicRig = ComposedRig<SimAxis, SimLoadCell>;
 pub struct SimFaults {
     /// Per plate: accepts commands but does not move (a broken coupling, a stalled motor).
     pub stalled: [bool; 4],
-    /// Per plate: a drive fault code to report.
+    /// Per plate: a drive fault code to report. A faulted drive's power stage is off: its plate
+    /// stops where it is when the fault is switched on, and only a stop is accepted.
     pub drive_fault: [Option<u32>; 4],
+    /// Per plate: the encoder reads this position whatever the plate does (an uncommissioned
+    /// drive reads 0).
+    pub position_readback_m: [Option<f64>; 4],
     /// Per load cell: keeps returning its last raw values.
     pub frozen: [bool; 3],
     /// Per load cell: extra normal force added to the true load (N).
@@ -85,12 +89,22 @@ fn lock(world: &Mutex<World>) -> MutexGuard<'_, World> {
 impl SimHandle {
     /// Replace the injected faults.
     pub fn set_faults(&self, faults: SimFaults) {
-        lock(&self.world).faults = faults;
+        self.update_faults(|f| *f = faults);
     }
 
     /// Change one injected fault.
     pub fn update_faults(&self, f: impl FnOnce(&mut SimFaults)) {
-        f(&mut lock(&self.world).faults);
+        let mut w = lock(&self.world);
+        f(&mut w.faults);
+        // A drive in fault has its power stage off: its plate comes to rest where it is now,
+        // as a disabled one does in this model.
+        let now = w.clock.now_s();
+        for i in 0..4 {
+            if w.faults.drive_fault[i].is_some() && w.trajectories[i].is_moving_at(now) {
+                let (p, _) = w.trajectories[i].state_at(now);
+                w.trajectories[i] = Trajectory::at_rest(now, p);
+            }
+        }
     }
 
     /// Fill a fresh analytic specimen at the current plate positions.
@@ -170,10 +184,11 @@ impl Axis for SimAxis {
         } else {
             AxisState::Idle
         };
+        let readback = w.faults.position_readback_m[i];
         drop(w);
         Ok(AxisStatus {
             plate: self.plate,
-            position_m: p + self.noise.sample(&mut self.rng),
+            position_m: readback.unwrap_or(p + self.noise.sample(&mut self.rng)),
             velocity_m_per_s: v,
             state,
             time_s: now,
@@ -184,9 +199,17 @@ impl Axis for SimAxis {
         let i = self.plate.index();
         let mut w = lock(&self.world);
         if let Some(code) = w.faults.drive_fault[i] {
+            if matches!(command, AxisCommand::Stop) {
+                // Already at rest: the power stage is off.
+                return Ok(());
+            }
             return Err(Error::new(
                 ErrorKind::Fault,
-                format!("simulated drive of plate {}: fault {code}", self.plate),
+                format!(
+                    "simulated drive of plate {}: fault {}",
+                    self.plate,
+                    crate::types::FaultCode(code)
+                ),
             )
             .with_plate(self.plate));
         }
