@@ -406,8 +406,11 @@ pub fn spawn<R: Rig + 'static>(
                         | InterventionKind::FrozenLoadCell
                         | InterventionKind::LoopStalled
                         | InterventionKind::SampleFailed
+                        | InterventionKind::DriveFault
+                        | InterventionKind::ImplausibleReadback
                 );
                 if trips {
+                    warn!(message = "The safety supervisor stopped the rig.", kind = ?ev.kind, reason = %ev.reason);
                     publish(StreamBody::Event(
                         "alarm",
                         Arc::new(json!({ "alarm": ev.kind, "message": ev.reason })),

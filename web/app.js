@@ -305,7 +305,7 @@ async function poll() {
     S.rig = rig;
     const sup = rig.supervisor.state;
     const el = $('#supervisor');
-    el.textContent = sup === 'armed' ? 'supervisor armed' : sup === 'tripped' ? `TRIPPED: ${rig.supervisor.reason}` : 'E-STOPPED';
+    el.textContent = sup === 'armed' ? 'supervisor armed' : sup === 'tripped' ? `TRIPPED: ${rig.supervisor.reason}` : sup === 'not_ready' ? `NOT READY: ${rig.supervisor.reason}` : 'E-STOPPED';
     el.className = sup === 'armed' ? 'pill ok' : 'pill bad';
     if (sup === 'armed') $('#alarm').hidden = true;
     $('#holder').textContent = rig.control ? `${rig.control.holder} (${rig.control.expires_in_s} s left)` : 'nobody';

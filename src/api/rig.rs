@@ -89,6 +89,8 @@ pub async fn get_rig(
         "plates": plates,
         "max_stress_pa": { "x": state.ctx.max_stress_pa[0], "y": state.ctx.max_stress_pa[1], "z": state.ctx.max_stress_pa[2] },
         "supervisor": snap.supervisor,
+        "ready": not_ready_reason(&snap).is_none(),
+        "not_ready_reason": not_ready_reason(&snap),
         "estopped": matches!(snap.supervisor, biax_hardware::supervisor::SupervisorState::EmergencyStopped),
         "control": state.lease.current(),
         "run": snap.run,
@@ -101,6 +103,17 @@ pub async fn get_rig(
         "sample": sample,
     }))
     .into_response())
+}
+
+/// Why a run cannot start now, if it cannot: the rig cannot be sampled (the last sampling
+/// error), or its readbacks make an impossible box (the plate pair, the distance, the limits).
+/// Not listed: a daemon that has not tried its first sample yet (a run queued then waits for
+/// it), and a tripped or e-stopped rig (the operator's reset is all it needs).
+pub fn not_ready_reason(snap: &crate::control::Snapshot) -> Option<String> {
+    if let biax_hardware::supervisor::SupervisorState::NotReady { reason } = &snap.supervisor {
+        return Some(format!("the rig is not ready: {reason}"));
+    }
+    snap.last_error.clone()
 }
 
 /// The real backend's Modbus links and their health (empty for the simulators): per link its

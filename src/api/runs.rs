@@ -64,6 +64,15 @@ pub async fn create(
     let text = body_text(req, state.config.max_body_bytes).await?;
     let plan = validate_protocol(&state, &text)?;
     let snap = state.control.snapshot.borrow().clone();
+    // Refused before it exists: a run on readbacks that cannot be true would fail at its
+    // first command.
+    if let Some(why) = super::rig::not_ready_reason(&snap) {
+        return Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "rig_not_ready",
+            why,
+        ));
+    }
     let calibration_ids = match &snap.sample {
         Some(s) => s
             .load_cells

@@ -192,3 +192,46 @@ pub async fn oneshot(
         .unwrap();
     (status, String::from_utf8_lossy(&bytes).to_string())
 }
+
+/// The log of this test binary (tracing, info and above), kept from the first call on: one
+/// global subscriber for every test here, so a test looks for lines that only it can cause.
+static LOGS: std::sync::OnceLock<std::sync::Arc<std::sync::Mutex<Vec<u8>>>> =
+    std::sync::OnceLock::new();
+
+struct LogWriter(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl std::io::Write for LogWriter {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .extend_from_slice(bytes);
+        Ok(bytes.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Start keeping the log (idempotent); call it before starting the daemon.
+pub fn capture_logs() {
+    LOGS.get_or_init(|| {
+        let buf = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let writer = buf.clone();
+        let subscriber = tracing_subscriber::fmt()
+            .with_ansi(false)
+            .with_max_level(tracing::Level::INFO)
+            .with_writer(move || LogWriter(writer.clone()))
+            .finish();
+        tracing::subscriber::set_global_default(subscriber)
+            .expect("no other global log subscriber in the test binary");
+        buf
+    });
+}
+
+/// The log kept since [`capture_logs`], as text.
+pub fn captured_logs() -> String {
+    let buf = LOGS.get().expect("capture_logs() first");
+    String::from_utf8_lossy(&buf.lock().unwrap_or_else(|e| e.into_inner())).into_owned()
+}

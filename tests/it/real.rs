@@ -3,75 +3,17 @@
 //! RTU on a socat pty pair; a link lost mid-run stops the other plates, faults the run with the
 //! reason and keeps every stored sample.
 
-use std::path::Path;
-
 use biax_hardware::description::Backend;
-use biax_hardware::modbus::amplifier::AmplifierMap;
 use biax_hardware::modbus::bus::{Parity, SerialSettings, open_serial};
-use biax_hardware::modbus::map::DriveMap;
 use biax_hardware::modbus::sim_device::SimDevices;
 use biax_hardware::modbus::sim_server::{
     FaultHandle, WireFaults, serve_rtu, serve_tcp_with_faults,
 };
-use biax_hardware::{Clock, PlateId, ValidRig};
+use biax_hardware::{PlateId, ValidRig};
 
 use crate::common::{self, ADMIN, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 use crate::pty::PtyPair;
-use crate::rig_toml::real_rig_toml;
-
-fn devices() -> SimDevices {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("hardware");
-    SimDevices::for_rig(
-        &ValidRig::braunschweig(),
-        &DriveMap::from_file(&root.join("drives/generic_positioning.toml")).unwrap(),
-        &AmplifierMap::from_file(&root.join("amplifiers/generic_5ch.toml")).unwrap(),
-        &Clock::real(),
-    )
-}
-
-async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultHandle) {
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let faults = FaultHandle::default();
-    tokio::spawn(serve_tcp_with_faults(
-        listener,
-        devices.clone(),
-        faults.clone(),
-    ));
-    (addr, faults)
-}
-
-/// The built-in description with a `[real]` section: `links` are `[real.links.*]` tables,
-/// plates on `plate_links` (PlateId::ALL order), the amplifiers on `cell_link`.
-fn real_rig(links: &str, plate_links: [&str; 4], cell_link: &str) -> ValidRig {
-    // Generous timeouts: the test machines are loaded, and a timeout here would fault a run.
-    let s = real_rig_toml(links, plate_links, cell_link, "generic_positioning", 2000);
-    ValidRig::from_toml(&s, "test").unwrap_or_else(|e| panic!("{e}"))
-}
-
-async fn start_daemon(tag: &str, rig: ValidRig) -> biax::daemon::Daemon {
-    let mut config = common::config(tag);
-    // Each sample is 14 Modbus round trips here; 50 Hz keeps a debug build on a loaded
-    // machine on time.
-    config.control_rate_hz = Some(50.0);
-    let d = biax::daemon::start(config, rig, Backend::Real)
-        .await
-        .unwrap_or_else(|e| panic!("{e:#}"));
-    let mut snap = d.control.snapshot.clone();
-    snap.wait_for(|s| s.sample.is_some()).await.unwrap();
-    d
-}
-
-fn post_run(base: &str, protocol: &str) -> i64 {
-    let (s, b) = call(
-        "POST",
-        &format!("{base}/api/v1/runs"),
-        Some(OPERATOR),
-        Some(protocol),
-    );
-    assert_eq!(s, 201, "{b}");
-    json(&b)["id"].as_i64().unwrap()
-}
+use crate::real_backend::{devices, post_run, real_rig, rig_json, serve, start_daemon};
 
 fn csv_rows(base: &str, id: i64) -> usize {
     let (s, text) = call(
@@ -278,12 +220,6 @@ async fn a_link_lost_mid_run_stops_the_other_plates_faults_the_run_and_keeps_its
         "{metrics}"
     );
     d.shutdown().await.unwrap();
-}
-
-fn rig_json(base: &str) -> serde_json::Value {
-    let (s, b) = call("GET", &format!("{base}/api/v1/rig"), Some(VIEWER), None);
-    assert_eq!(s, 200, "{b}");
-    json(&b)
 }
 
 fn metrics_text(base: &str) -> String {
