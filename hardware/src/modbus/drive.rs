@@ -82,10 +82,6 @@ impl ModbusAxis {
         self.map.control_bits.get(name).map_or(0, |b| 1 << b)
     }
 
-    fn status_bit(&self, name: &str) -> u16 {
-        self.map.status_bits.get(name).map_or(0, |b| 1 << b)
-    }
-
     fn reg(&self, role: &str) -> Result<Register, Error> {
         self.map.register(role).copied().ok_or_else(|| {
             self.err(
@@ -222,32 +218,37 @@ impl ModbusAxis {
             );
         }
         let time_s = self.clock.now_s();
-        let value = |role: &str| -> Result<f64, Error> {
+        let raw = |role: &str| -> Result<Vec<u16>, Error> {
             let r = self.reg(role)?;
-            let ws: Vec<u16> = (0..r.value_type.width())
+            Ok((0..r.value_type.width())
                 .filter_map(|k| {
                     words
                         .iter()
                         .find(|(t, a, _)| *t == r.table && *a == r.address + k)
                         .map(|(_, _, w)| *w)
                 })
-                .collect();
-            decode(&r, self.map.drive.word_order, &ws)
-                .ok_or_else(|| self.err(ErrorKind::Garbled, format!("{role} could not be decoded")))
+                .collect())
         };
-        let status = value("status_word")? as u16;
+        let garbled =
+            |role: &str| self.err(ErrorKind::Garbled, format!("{role} could not be decoded"));
+        let value = |role: &str| -> Result<f64, Error> {
+            decode(&self.reg(role)?, self.map.drive.word_order, &raw(role)?)
+                .ok_or_else(|| garbled(role))
+        };
+        // The status word and the fault code are bit patterns, not quantities: the raw word,
+        // whatever type the map declares (the map checks they are 16-bit), so that bit 15 of
+        // an "i16" word does not make a negative number that saturates to 0.
+        let word = |role: &str| -> Result<u16, Error> {
+            match raw(role)?[..] {
+                [w] => Ok(w),
+                _ => Err(garbled(role)),
+            }
+        };
+        let status = word("status_word")?;
         let position_m = value("actual_position")?;
         let velocity_m_per_s = value("actual_velocity")?;
-        let fault_code = value("fault_code")? as u32;
-        let state = if status & self.status_bit("fault") != 0 {
-            AxisState::Fault { code: fault_code }
-        } else if status & self.status_bit("ready") == 0 {
-            AxisState::Disabled
-        } else if status & self.status_bit("moving") != 0 {
-            AxisState::Moving
-        } else {
-            AxisState::Idle
-        };
+        let fault_code = u32::from(word("fault_code")?);
+        let state = axis_state(&self.map, status, fault_code);
         let s = AxisStatus {
             plate: self.plate,
             position_m,
@@ -257,6 +258,25 @@ impl ModbusAxis {
         };
         self.last = Some(s);
         Ok(s)
+    }
+}
+
+/// What a status word says the drive is doing; a set fault bit outranks the rest, and carries
+/// the fault code read with it.
+fn axis_state(map: &DriveMap, status_word: u16, fault_code: u32) -> AxisState {
+    let set = |name: &str| {
+        map.status_bits
+            .get(name)
+            .is_some_and(|b| status_word & (1 << b) != 0)
+    };
+    if set("fault") {
+        AxisState::Fault { code: fault_code }
+    } else if !set("ready") {
+        AxisState::Disabled
+    } else if set("moving") {
+        AxisState::Moving
+    } else {
+        AxisState::Idle
     }
 }
 
@@ -362,6 +382,19 @@ impl Axis for ModbusAxis {
 mod tests {
     use super::*;
     use crate::modbus::map::shipped;
+
+    #[test]
+    fn a_set_fault_bit_outranks_the_rest_of_the_status_word() {
+        // compact_servo: ready 15, moving 12, fault 3.
+        let m = shipped("compact_servo.toml");
+        assert_eq!(axis_state(&m, 0, 0), AxisState::Disabled);
+        assert_eq!(axis_state(&m, 1 << 15, 0), AxisState::Idle);
+        assert_eq!(axis_state(&m, 1 << 15 | 1 << 12, 0), AxisState::Moving);
+        assert_eq!(
+            axis_state(&m, 1 << 15 | 1 << 12 | 1 << 3, 0x8001),
+            AxisState::Fault { code: 0x8001 }
+        );
+    }
 
     #[test]
     fn readbacks_are_read_in_contiguous_runs() {
