@@ -24,12 +24,11 @@ fn one_link_rig(addr: std::net::SocketAddr) -> ValidRig {
     )
 }
 
-/// The next stream event of `kind` that `accept` takes, within `timeout` (a lagging receiver
-/// skips what it missed and keeps looking).
+/// The next stream event that `accept` takes, given each event's kind and data, within
+/// `timeout` (a lagging receiver skips what it missed and keeps looking).
 async fn wait_for_event(
     rx: &mut broadcast::Receiver<StreamMsg>,
-    kind: &str,
-    accept: impl Fn(&serde_json::Value) -> bool,
+    mut accept: impl FnMut(&str, &serde_json::Value) -> bool,
     timeout: Duration,
 ) -> Option<serde_json::Value> {
     let deadline = tokio::time::Instant::now() + timeout;
@@ -39,8 +38,7 @@ async fn wait_for_event(
             Ok(Err(broadcast::error::RecvError::Lagged(_))) => {}
             Ok(Ok(msg)) => {
                 if let StreamBody::Event(k, v) = &msg.body
-                    && *k == kind
-                    && accept(v)
+                    && accept(k, v)
                 {
                     return Some((**v).clone());
                 }
@@ -103,16 +101,27 @@ async fn a_drive_fault_after_an_accepted_command_trips_at_once_and_every_report_
     devices.drive(PlateId::XPlus).inject_fault(0x0A01);
     let named = |text: &str| text.contains("plate x_plus: drive fault 0x0A01 (2561)");
 
-    // The alarm, streamed at once (no command needs to be refused first).
+    // The alarm, streamed at once: the sample that shows the fault trips the supervisor, no
+    // command has to be refused first.
+    let mut before = Vec::new();
     let alarm = wait_for_event(
         &mut stream,
-        "alarm",
-        |v| v["alarm"] == "drive_fault",
+        |kind, v| {
+            if kind == "supervisor" {
+                before.push(v["kind"].clone());
+            }
+            kind == "alarm" && v["alarm"] == "drive_fault"
+        },
         Duration::from_secs(30),
     )
     .await
     .expect("a drive_fault alarm on the stream");
     assert!(named(alarm["message"].as_str().unwrap()), "{alarm}");
+    assert_eq!(
+        before,
+        ["drive_fault"],
+        "the supervisor's events up to the alarm"
+    );
 
     let b = base.clone();
     let (run, events, rig) = tokio::task::spawn_blocking(move || {
@@ -208,8 +217,17 @@ async fn drives_that_read_an_impossible_box_keep_the_rig_not_ready_until_they_re
             "not_ready_reason: {}",
             rig["not_ready_reason"]
         );
-        // A run is refused before it starts, with the same reason.
+        // A run is refused before it starts, with the same reason; so is a jog.
         take_control(&b);
+        let jog = r#"{"plate":"x_plus","velocity_m_per_s":-0.001,"duration_s":0.5}"#;
+        let (s, body) = call(
+            "POST",
+            &format!("{b}/api/v1/rig/jog"),
+            Some(OPERATOR),
+            Some(jog),
+        );
+        assert_eq!(s, 422, "{body}");
+        assert!(says_why(&body), "{body}");
         let (s, body) = call(
             "POST",
             &format!("{b}/api/v1/runs"),
@@ -222,7 +240,7 @@ async fn drives_that_read_an_impossible_box_keep_the_rig_not_ready_until_they_re
         assert!(says_why(e["error"]["message"].as_str().unwrap()), "{body}");
         let (s, runs) = call("GET", &format!("{b}/api/v1/runs"), Some(VIEWER), None);
         assert_eq!(s, 200, "{runs}");
-        assert!(!runs.contains("short test"), "no run was created: {runs}");
+        assert_eq!(json(&runs)["total"], 0, "no run was created: {runs}");
     })
     .await
     .unwrap();
