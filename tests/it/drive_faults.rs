@@ -15,13 +15,17 @@ use tokio::sync::broadcast;
 use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 use crate::real_backend::{devices, post_run, real_rig, rig_json, serve, start_daemon};
 
-/// The real backend's rig with every device on one TCP link.
+/// The real backend's rig with every device on one TCP link. The stalled-loop check is not
+/// what these tests are about, and a loaded machine can stall a debug build's loop for a
+/// quarter of a second: it allows 2 s here, so the supervisor's first event is the one tested.
 fn one_link_rig(addr: std::net::SocketAddr) -> ValidRig {
-    real_rig(
+    let mut rig = real_rig(
         &format!("[real.links.sim]\ntcp = \"{addr}\"\n"),
         ["sim"; 4],
         "sim",
-    )
+    );
+    rig.description.control.supervisor.max_sample_gap_s = 2.0;
+    rig
 }
 
 /// The next stream event that `accept` takes, given each event's kind and data, within
