@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use biax_hardware::calibration::TareRecord;
-use biax_hardware::supervisor::{InterventionKind, SupervisedRig, SupervisorState};
+use biax_hardware::supervisor::{SupervisedRig, SupervisorState};
 use biax_hardware::{AxisCommand, LoadCellId, PlateCommand, PlateId, Rig, Sample, SpecimenMass};
 use biax_protocols::executor::{ExecEvent, ExecState, Executor, ExecutorConfig};
 use biax_protocols::plan::{Plan, RigContext};
@@ -470,15 +470,7 @@ pub fn spawn<R: Rig + 'static>(
                     "supervisor",
                     Arc::new(serde_json::to_value(&ev).unwrap_or_default()),
                 ));
-                let trips = matches!(
-                    ev.kind,
-                    InterventionKind::ForceLimit
-                        | InterventionKind::FrozenLoadCell
-                        | InterventionKind::LoopStalled
-                        | InterventionKind::SampleFailed
-                        | InterventionKind::DriveFault
-                        | InterventionKind::ImplausibleReadback
-                );
+                let trips = ev.kind.stops_the_rig();
                 if trips {
                     warn!(message = "The safety supervisor stopped the rig.", kind = ?ev.kind, reason = %ev.reason);
                     publish(StreamBody::Event(

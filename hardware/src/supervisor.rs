@@ -75,6 +75,22 @@ pub enum InterventionKind {
     ReadbackPlausible,
 }
 
+impl InterventionKind {
+    /// True for the interventions that stop the rig on their own (a trip, or not ready): a
+    /// running protocol must fault with the reason, and operators get an alarm.
+    pub fn stops_the_rig(self) -> bool {
+        matches!(
+            self,
+            InterventionKind::ForceLimit
+                | InterventionKind::FrozenLoadCell
+                | InterventionKind::LoopStalled
+                | InterventionKind::SampleFailed
+                | InterventionKind::DriveFault
+                | InterventionKind::ImplausibleReadback
+        )
+    }
+}
+
 /// One intervention.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Intervention {

@@ -196,13 +196,7 @@ pub fn drive<R: Rig>(
         let t0 = *t_start.get_or_insert(sample.time_s);
         for ev in rig.take_events() {
             report.limit_hits.push((ev.time_s - t0, ev.reason.clone()));
-            if matches!(
-                ev.kind,
-                biax_hardware::supervisor::InterventionKind::ForceLimit
-                    | biax_hardware::supervisor::InterventionKind::FrozenLoadCell
-                    | biax_hardware::supervisor::InterventionKind::LoopStalled
-                    | biax_hardware::supervisor::InterventionKind::SampleFailed
-            ) {
+            if ev.kind.stops_the_rig() {
                 exec.fault(format!("safety supervisor: {}", ev.reason));
             }
         }
