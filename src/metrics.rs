@@ -183,11 +183,11 @@ impl Metrics {
     /// Prometheus text exposition.
     pub fn render(&self) -> String {
         let rate = *self.rate_hz.lock().unwrap_or_else(|e| e.into_inner());
+        let n = |c: &AtomicU64| c.load(Ordering::Relaxed) as f64;
         let g = |n: &str, help: &str, kind: &str, v: f64| {
             format!("# HELP {n} {help}\n# TYPE {n} {kind}\n{n} {v}\n")
         };
-        let mut out = String::new();
-        out += &g(
+        let mut out = g(
             "biax_loop_rate_hz",
             "Configured control loop rate.",
             "gauge",
@@ -197,7 +197,7 @@ impl Metrics {
             "biax_loop_ticks_total",
             "Control loop ticks.",
             "counter",
-            self.ticks.load(Ordering::Relaxed) as f64,
+            n(&self.ticks),
         );
         out += &summary(
             "biax_loop_lag_seconds",
@@ -212,24 +212,6 @@ impl Metrics {
             out += &format!("biax_loop_lag_recent_seconds{{quantile=\"{q}\"}} {v}\n");
         }
         out += &format!("biax_loop_lag_recent_seconds_count {count}\n");
-        out += &g(
-            "biax_loop_lag_recent_max_seconds",
-            "The latest control tick start over the last 30-60 s.",
-            "gauge",
-            max_s,
-        );
-        out += &g(
-            "biax_loop_ticks_skipped_total",
-            "Control deadlines skipped because a tick ran later than a whole period.",
-            "counter",
-            self.ticks_skipped.load(Ordering::Relaxed) as f64,
-        );
-        out += &g(
-            "biax_loop_ticks_late_total",
-            "Control ticks that started more than a tenth of a period late.",
-            "counter",
-            self.ticks_late.load(Ordering::Relaxed) as f64,
-        );
         out += &summary(
             "biax_estop_latency_seconds",
             "From e-stop request to stop commanded.",
@@ -242,36 +224,59 @@ impl Metrics {
             &self.estop_rest_latency,
             &[0.5, 0.99],
         );
-        out += &g(
-            "biax_samples_stored_total",
-            "Samples accepted for storage.",
-            "counter",
-            self.samples_stored.load(Ordering::Relaxed) as f64,
-        );
-        out += &g(
-            "biax_stream_clients",
-            "Stream clients connected.",
-            "gauge",
-            self.stream_clients.load(Ordering::Relaxed) as f64,
-        );
-        out += &g(
-            "biax_stream_dropped_total",
-            "Stream messages dropped for lagging clients.",
-            "counter",
-            self.stream_drops.load(Ordering::Relaxed) as f64,
-        );
-        out += &g(
-            "biax_sample_errors_total",
-            "Control ticks whose sample failed.",
-            "counter",
-            self.sample_errors.load(Ordering::Relaxed) as f64,
-        );
-        out += &g(
-            "biax_http_unauthenticated_total",
-            "State-changing requests without a valid token (counted, not audited row by row).",
-            "counter",
-            self.http_unauthenticated.load(Ordering::Relaxed) as f64,
-        );
+        let rows: [(&str, &str, &str, f64); 8] = [
+            (
+                "biax_loop_lag_recent_max_seconds",
+                "The latest control tick start over the last 30-60 s.",
+                "gauge",
+                max_s,
+            ),
+            (
+                "biax_loop_ticks_skipped_total",
+                "Control deadlines skipped because a tick ran later than a whole period.",
+                "counter",
+                n(&self.ticks_skipped),
+            ),
+            (
+                "biax_loop_ticks_late_total",
+                "Control ticks that started more than a tenth of a period late.",
+                "counter",
+                n(&self.ticks_late),
+            ),
+            (
+                "biax_samples_stored_total",
+                "Samples accepted for storage.",
+                "counter",
+                n(&self.samples_stored),
+            ),
+            (
+                "biax_stream_clients",
+                "Stream clients connected.",
+                "gauge",
+                n(&self.stream_clients),
+            ),
+            (
+                "biax_stream_dropped_total",
+                "Stream messages dropped for lagging clients.",
+                "counter",
+                n(&self.stream_drops),
+            ),
+            (
+                "biax_sample_errors_total",
+                "Control ticks whose sample failed.",
+                "counter",
+                n(&self.sample_errors),
+            ),
+            (
+                "biax_http_unauthenticated_total",
+                "State-changing requests without a valid token (counted, not audited row by row).",
+                "counter",
+                n(&self.http_unauthenticated),
+            ),
+        ];
+        for (name, help, kind, v) in rows {
+            out += &g(name, help, kind, v);
+        }
         out
     }
 

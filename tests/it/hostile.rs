@@ -5,6 +5,7 @@
 use std::time::{Duration, Instant};
 
 use crate::common::{self, ADMIN, OPERATOR, OPERATOR2, VIEWER, call, json};
+use crate::real_backend::post_run;
 
 fn metric(base: &str, name: &str) -> f64 {
     let (_, text) = call("GET", &format!("{base}/metrics"), None, None);
@@ -22,14 +23,7 @@ fn an_anonymous_flood_is_counted_not_audited_and_the_run_completes() {
     let d = rt.block_on(common::start("hostile-flood"));
     let base = format!("http://{}", d.local_addr);
     common::take_control(&base);
-    let (s, b) = call(
-        "POST",
-        &format!("{base}/api/v1/runs"),
-        Some(OPERATOR),
-        Some(&common::short_protocol(2.0)),
-    );
-    assert_eq!(s, 201, "{b}");
-    let id = json(&b)["id"].as_i64().unwrap();
+    let id = post_run(&base, &common::short_protocol(2.0));
 
     const PER_THREAD: usize = 500;
     let flooders: Vec<_> = (0..4)
@@ -161,14 +155,7 @@ fn a_stop_by_another_operator_is_allowed_and_named() {
     let d = rt.block_on(common::start("hostile-stop"));
     let base = format!("http://{}", d.local_addr);
     common::take_control(&base);
-    let (s, b) = call(
-        "POST",
-        &format!("{base}/api/v1/runs"),
-        Some(OPERATOR),
-        Some(&common::short_protocol(60.0)),
-    );
-    assert_eq!(s, 201, "{b}");
-    let id = json(&b)["id"].as_i64().unwrap();
+    let id = post_run(&base, &common::short_protocol(60.0));
     let mut snap = d.control.snapshot.clone();
     rt.block_on(snap.wait_for(|s| s.run.is_some())).unwrap();
     let (s, b) = call(
@@ -295,14 +282,7 @@ fn wait_until(what: &str, timeout_s: u64, mut f: impl FnMut() -> bool) {
 /// Starts a long run and waits until it has stored samples; returns its id.
 fn start_long_run(base: &str) -> i64 {
     common::take_control(base);
-    let (s, b) = call(
-        "POST",
-        &format!("{base}/api/v1/runs"),
-        Some(OPERATOR),
-        Some(&common::short_protocol(600.0)),
-    );
-    assert_eq!(s, 201, "{b}");
-    let id = json(&b)["id"].as_i64().unwrap();
+    let id = post_run(base, &common::short_protocol(600.0));
     wait_until("samples are stored", 60, || {
         let (_, r) = call(
             "GET",
