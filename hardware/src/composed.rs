@@ -1,6 +1,12 @@
 //! A [`Rig`] assembled from four [`Axis`] drives and three [`LoadCell`]s: the one place that
 //! turns readbacks into coherent samples and checks every command against the limits before it
 //! reaches a drive. The simulators and the real backend are all built this way.
+//!
+//! A drive that runs on its own ([`Axis::runs_on_its_own`]: a separate device) is never sent a
+//! whole motion: it gets the checked trajectory in bounded segments ([`crate::segments`]),
+//! the first with the command and the next ones from [`Rig::sample`], which the control loop
+//! calls every tick; when the loop or the link dies, the plate stops within the bound. A
+//! velocity of exactly zero is a stop (drives refuse a profile velocity of 0).
 
 use crate::calibration::TareRecord;
 use crate::clock::Clock;
@@ -8,7 +14,8 @@ use crate::description::ValidRig;
 use crate::error::{Error, ErrorKind};
 use crate::geometry::BoxGeometry;
 use crate::limits::{self, Limits};
-use crate::motion::Trajectory;
+use crate::motion::{self, Trajectory};
+use crate::segments::SegmentFeed;
 use crate::traits::{Axis, LoadCell, Rig};
 use crate::types::{
     AxisCommand, AxisSetpoint, AxisState, AxisStatus, LoadCellId, LoadCellReading, PlateCommand,
@@ -32,6 +39,8 @@ pub struct ComposedRig<A, L> {
     /// re-commanded to keep their predicted motion.
     planned: [Trajectory; 4],
     setpoints: [AxisSetpoint; 4],
+    /// Per plate, the checked motion still being fed to a drive that runs on its own.
+    feeds: [Option<SegmentFeed>; 4],
     specimen: Option<SpecimenMass>,
     sequence: u64,
     /// The latest readbacks, reused by `apply` when fresh so a command costs no extra bus reads.
@@ -80,6 +89,7 @@ impl<A: Axis, L: LoadCell> ComposedRig<A, L> {
                 target_position_m: home[i],
                 velocity_m_per_s: 0.0,
             }),
+            feeds: [None; 4],
             rig,
             clock,
             axes,
@@ -149,12 +159,79 @@ impl<A: Axis, L: LoadCell> ComposedRig<A, L> {
                 (s[i].position_m, s[i].velocity_m_per_s)
             });
             let lim = self.limits.plates[i];
-            self.planned[i] = crate::motion::plan_stop(now, p, v, lim.max_acceleration_m_per_s2);
+            self.feeds[i] = None;
+            self.planned[i] = motion::plan_stop(now, p, v, lim.max_acceleration_m_per_s2);
             self.setpoints[i].target_position_m = self.planned[i].final_position_m();
             self.setpoints[i].velocity_m_per_s = 0.0;
         }
         first_err.map_or(Ok(()), Err)
     }
+
+    /// Send the next segment of every motion still being fed, each plate whose end moved.
+    async fn feed_segments(&mut self) -> Result<(), Error> {
+        let now = self.clock.now_s();
+        for i in 0..4 {
+            let Some(feed) = self.feeds[i].as_mut() else {
+                continue;
+            };
+            if let Some(segment) = feed.next(&self.planned[i], now)
+                && let Err(e) = self.axes[i].command(segment).await
+            {
+                self.stop_feeding(i, now);
+                return Err(e);
+            }
+            if feed.is_complete() {
+                self.feeds[i] = None;
+            }
+        }
+        Ok(())
+    }
+
+    /// Feed plate `i` no more: its drive stops at the end of the last segment it took, and
+    /// that is its motion now (a part of the checked one).
+    fn stop_feeding(&mut self, i: usize, now_s: f64) {
+        let Some(feed) = self.feeds[i].take() else {
+            return;
+        };
+        let (p, v) = self.planned[i].state_at(now_s);
+        let (speed, accel) = feed.profile();
+        self.planned[i] = motion::plan_move(now_s, p, v, feed.sent_end_m(), speed, accel);
+        self.setpoints[i].target_position_m = feed.sent_end_m();
+    }
+
+    /// What goes to plate `i`'s drive for an accepted command with trajectory `checked`: the
+    /// first segment for a drive that runs on its own (and the feed of the rest), else the
+    /// command itself.
+    fn to_drive(
+        &self,
+        i: usize,
+        command: AxisCommand,
+        checked: &Trajectory,
+        now_s: f64,
+    ) -> (AxisCommand, Option<SegmentFeed>) {
+        if !self.axes[i].runs_on_its_own() {
+            return (command, None);
+        }
+        match SegmentFeed::start(&command, checked, now_s) {
+            Some((feed, first)) => (first, (!feed.is_complete()).then_some(feed)),
+            None => (command, None),
+        }
+    }
+}
+
+/// A velocity of exactly zero asks for no motion: it is sent as the stop it is.
+fn zero_speed_as_stop(c: &PlateCommand) -> PlateCommand {
+    if let AxisCommand::Velocity {
+        velocity_m_per_s, ..
+    } = c.command
+        && velocity_m_per_s == 0.0
+    {
+        return PlateCommand {
+            plate: c.plate,
+            command: AxisCommand::Stop,
+        };
+    }
+    *c
 }
 
 impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
@@ -163,6 +240,9 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
     }
 
     async fn sample(&mut self) -> Result<Sample, Error> {
+        // Keep the moving plates fed first: the control loop calls this every tick, and a
+        // drive must get its next segment before it brakes at the end of the last.
+        self.feed_segments().await?;
         let axes = self.read_axes().await?;
         let mut readings: Vec<LoadCellReading> = Vec::with_capacity(3);
         for c in &mut self.cells {
@@ -196,6 +276,8 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
     }
 
     async fn apply(&mut self, commands: &[PlateCommand]) -> Result<(), Error> {
+        let commands: Vec<PlateCommand> = commands.iter().map(zero_speed_as_stop).collect();
+        let commands = commands.as_slice();
         let all_stops = commands
             .iter()
             .all(|c| matches!(c.command, AxisCommand::Stop));
@@ -272,14 +354,22 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
             .collect();
         let mut first_err = None;
         for c in commands.iter().chain(&extra) {
-            if let Err(e) = self.axes[c.plate.index()].command(c.command).await {
+            let i = c.plate.index();
+            let (to_drive, feed) = self.to_drive(i, c.command, &accepted.trajectories[i], now);
+            if let Err(e) = self.axes[i].command(to_drive).await {
                 // A stop goes to every plate even if one fails; any other command stops at
                 // the first failure.
+                // Whatever it was fed before, it is fed no more: it stops within the bound.
+                self.stop_feeding(i, now);
                 if !all_stops {
                     return Err(e);
                 }
                 first_err.get_or_insert(e);
+                continue;
             }
+            // The drive has this motion now: feed it (the plates sent before a failure too).
+            self.feeds[i] = feed;
+            self.planned[i] = accepted.trajectories[i].clone();
         }
         if let Some(e) = first_err {
             return Err(e);

@@ -4,6 +4,7 @@
 //! - [`geometry`]: the box from the plate positions, stresses, void ratio;
 //! - [`motion`] and [`limits`]: the trajectories plates follow and the checker that proves a
 //!   command safe over its whole motion (travel, distances, box interlock, speed, acceleration);
+//!   [`segments`]: checked motion sent to a drive of its own in bounded pieces;
 //! - [`calibration`]: five-component load-cell calibrations with tares;
 //! - [`description`]: rig description files (TOML) with provenance per value; its `[real]`
 //!   section in [`description_real`];
@@ -23,6 +24,7 @@ pub mod geometry;
 pub mod limits;
 pub mod modbus;
 pub mod motion;
+pub mod segments;
 pub mod sim;
 pub mod supervisor;
 pub mod traits;

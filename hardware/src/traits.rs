@@ -26,6 +26,13 @@ pub trait Axis: Send {
     /// Switch the power stage on or off.
     fn enable(&mut self, enabled: bool) -> impl Future<Output = Result<(), Error>> + Send;
 
+    /// True for a drive that is a device of its own: it goes on with its last command when the
+    /// daemon or the link dies. The rig then sends it every motion in bounded segments
+    /// ([`crate::segments`]). A drive in the daemon's process (a simulator) dies with it.
+    fn runs_on_its_own(&self) -> bool {
+        false
+    }
+
     /// Clear a drive fault the drive lets clear; drives that cannot do nothing.
     fn reset_fault(&mut self) -> impl Future<Output = Result<(), Error>> + Send {
         async { Ok(()) }

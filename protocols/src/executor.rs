@@ -7,7 +7,10 @@
 //!
 //! Motion is commanded as *bounded* velocity commands re-issued every tick (each runs for
 //! `deadman_s` and then stops by itself), so a stalled control loop stops the plates without
-//! anybody's help; positions are commanded as moves.
+//! anybody's help; positions are commanded as moves, which the rig sends to drives that run on
+//! their own in bounded segments refreshed every tick (`biax_hardware::segments`), so the same
+//! holds for them. A zero velocity is sent as a stop (or nothing at rest), never as a command
+//! with zero speed.
 
 use biax_hardware::motion::{self, Trajectory};
 use biax_hardware::{AxisCommand, BoxAxis, LoadCellId, PlateCommand, PlateId, Sample};
@@ -1079,9 +1082,13 @@ impl Executor {
                     _ => None,
                 };
                 let lim = self.rig.limits.plates[i];
+                // A zero speed asks for no motion: it is a stop (or nothing, at rest), never a
+                // command with a zero speed, which drives refuse.
+                let v = v
+                    .map(|v| v.clamp(-lim.max_speed_m_per_s, lim.max_speed_m_per_s))
+                    .filter(|v| *v != 0.0);
                 match v {
                     Some(v) => {
-                        let v = v.clamp(-lim.max_speed_m_per_s, lim.max_speed_m_per_s);
                         commands.push(PlateCommand {
                             plate,
                             command: AxisCommand::Velocity {

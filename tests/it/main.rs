@@ -15,6 +15,8 @@ mod cli;
 mod crash;
 mod modbus;
 mod real;
+mod real_examples;
+mod real_kill;
 mod runs;
 mod stream;
 mod twin;

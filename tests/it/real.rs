@@ -19,7 +19,9 @@ use crate::common::{self, ADMIN, OPERATOR, VIEWER, call, json, take_control, wai
 use crate::pty::PtyPair;
 use crate::rig_toml::real_rig_toml;
 
-fn devices() -> SimDevices {
+/// The devices `biax sim-devices` serves by default: the built-in rig's drives (generic
+/// positioning map) and amplifiers (generic 5-channel map).
+pub(crate) fn devices() -> SimDevices {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("hardware");
     SimDevices::for_rig(
         &ValidRig::braunschweig(),
@@ -29,7 +31,8 @@ fn devices() -> SimDevices {
     )
 }
 
-async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultHandle) {
+/// Serve `devices` over Modbus TCP on a free loopback port.
+pub(crate) async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultHandle) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let faults = FaultHandle::default();
@@ -43,13 +46,13 @@ async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultHandle) {
 
 /// The built-in description with a `[real]` section: `links` are `[real.links.*]` tables,
 /// plates on `plate_links` (PlateId::ALL order), the amplifiers on `cell_link`.
-fn real_rig(links: &str, plate_links: [&str; 4], cell_link: &str) -> ValidRig {
+pub(crate) fn real_rig(links: &str, plate_links: [&str; 4], cell_link: &str) -> ValidRig {
     // Generous timeouts: the test machines are loaded, and a timeout here would fault a run.
     let s = real_rig_toml(links, plate_links, cell_link, "generic_positioning", 2000);
     ValidRig::from_toml(&s, "test").unwrap_or_else(|e| panic!("{e}"))
 }
 
-async fn start_daemon(tag: &str, rig: ValidRig) -> biax::daemon::Daemon {
+pub(crate) async fn start_daemon(tag: &str, rig: ValidRig) -> biax::daemon::Daemon {
     let mut config = common::config(tag);
     // Each sample is 14 Modbus round trips here; 50 Hz keeps a debug build on a loaded
     // machine on time.
@@ -62,7 +65,7 @@ async fn start_daemon(tag: &str, rig: ValidRig) -> biax::daemon::Daemon {
     d
 }
 
-fn post_run(base: &str, protocol: &str) -> i64 {
+pub(crate) fn post_run(base: &str, protocol: &str) -> i64 {
     let (s, b) = call(
         "POST",
         &format!("{base}/api/v1/runs"),

@@ -7,6 +7,12 @@
 //! velocity command of the rig (bounded in time, so the limit checker can prove it safe) is sent
 //! as the position move that ends where the bounded run ends: the drive then stops by itself
 //! even if the link dies mid-run, which a drive left in velocity mode would not do.
+//!
+//! The drive runs on its own ([`Axis::runs_on_its_own`]), so a [`crate::composed::ComposedRig`]
+//! sends it every motion as bounded segments (moves to a point at most
+//! [`crate::segments::run_on_bound_m`] ahead). A speed that is zero, or below the profile
+//! velocity's resolution, is sent as a stop: drives refuse a profile velocity of 0
+//! (`IllegalDataValue`), and such a request asks for no motion anyway.
 
 use crate::clock::Clock;
 use crate::error::{Error, ErrorKind};
@@ -142,6 +148,18 @@ impl ModbusAxis {
         let words = encode(&reg, self.map.drive.word_order, value)
             .map_err(|e| self.err(ErrorKind::InvalidCommand, format!("{role} = {value}: {e}")))?;
         Ok((reg.address, words))
+    }
+
+    /// True when `speed_m_per_s` is no speed to the drive: zero once written to the profile
+    /// velocity register (a speed below its resolution).
+    fn is_no_speed(&self, speed_m_per_s: f64) -> Result<bool, Error> {
+        let (_, words) = self.encode("profile_velocity", speed_m_per_s.abs())?;
+        Ok(words.iter().all(|w| *w == 0))
+    }
+
+    async fn stop(&mut self) -> Result<(), Error> {
+        let stop = self.bit("enable") | self.bit("stop");
+        self.write_control(stop).await
     }
 
     /// Write target, profile velocity and acceleration (contiguous ones in one request), then
@@ -311,6 +329,9 @@ impl Axis for ModbusAxis {
                 velocity_m_per_s,
                 acceleration_m_per_s2,
             } => {
+                if self.is_no_speed(velocity_m_per_s)? {
+                    return self.stop().await;
+                }
                 self.start(position_m, velocity_m_per_s, acceleration_m_per_s2, false)
                     .await
             }
@@ -319,6 +340,9 @@ impl Axis for ModbusAxis {
                 acceleration_m_per_s2,
                 ..
             } => {
+                if self.is_no_speed(velocity_m_per_s)? {
+                    return self.stop().await;
+                }
                 let now = self.clock.now_s();
                 let s = match last {
                     Some(s) if now - s.time_s < 0.1 => s,
@@ -340,11 +364,12 @@ impl Axis for ModbusAxis {
                 )
                 .await
             }
-            AxisCommand::Stop => {
-                let stop = self.bit("enable") | self.bit("stop");
-                self.write_control(stop).await
-            }
+            AxisCommand::Stop => self.stop().await,
         }
+    }
+
+    fn runs_on_its_own(&self) -> bool {
+        true
     }
 
     async fn enable(&mut self, enabled: bool) -> Result<(), Error> {

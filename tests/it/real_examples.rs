@@ -1,0 +1,96 @@
+//! Every shipped protocol (protocols/examples/*.json) runs to done on the real backend with the
+//! shipped rig file (hardware/examples/real-sim-devices.toml) against the devices that
+//! `biax sim-devices` serves, over Modbus TCP. The runs take real time (2 to 5 minutes each),
+//! so they run side by side, each with its own devices and daemon.
+
+use std::path::{Path, PathBuf};
+
+use biax_hardware::ValidRig;
+use biax_hardware::description::Backend;
+
+use crate::common::{self, take_control, wait_for_run};
+use crate::real::{devices, post_run, serve};
+
+fn examples() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("protocols/examples");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no examples in {}", dir.display());
+    files
+}
+
+/// The shipped rig file, pointed at `addr` instead of 127.0.0.1:5020, with a generous Modbus
+/// timeout and sample gap: the test machines are loaded (four daemons side by side, and other
+/// tests), and a timeout or a late tick would fault a run for a reason this test is not about.
+fn shipped_rig(addr: std::net::SocketAddr) -> ValidRig {
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("hardware/examples/real-sim-devices.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    for shipped in [
+        "tcp = \"127.0.0.1:5020\"",
+        "[real]\n",
+        "max_sample_gap_s = 0.25",
+    ] {
+        assert!(
+            text.contains(shipped),
+            "{} has no {shipped}",
+            path.display()
+        );
+    }
+    let text = text
+        .replace("tcp = \"127.0.0.1:5020\"", &format!("tcp = \"{addr}\""))
+        .replace("[real]\n", "[real]\ntimeout_ms = 2000\n")
+        .replace("max_sample_gap_s = 0.25", "max_sample_gap_s = 2.0");
+    ValidRig::from_toml(&text, &path.display().to_string()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Run one example to its end; its final state and, unless done, why.
+async fn run_example(path: PathBuf) -> (String, String) {
+    let name = path.file_stem().unwrap().to_string_lossy().to_string();
+    let devices = devices();
+    let (addr, _) = serve(&devices).await;
+    let mut config = common::config(&format!("real-example-{name}"));
+    // As in real.rs: 14 Modbus round trips a sample; 50 Hz keeps a debug build on time.
+    config.control_rate_hz = Some(50.0);
+    let d = biax::daemon::start(config, shipped_rig(addr), Backend::Real)
+        .await
+        .unwrap_or_else(|e| panic!("{name}: {e:#}"));
+    let mut snap = d.control.snapshot.clone();
+    snap.wait_for(|s| s.sample.is_some()).await.unwrap();
+    let base = format!("http://{}", d.local_addr);
+    let protocol = std::fs::read_to_string(&path).unwrap();
+    let run = tokio::task::spawn_blocking(move || {
+        take_control(&base);
+        let id = post_run(&base, &protocol);
+        wait_for_run(&base, id, 900.0)
+    })
+    .await
+    .unwrap();
+    d.shutdown().await.unwrap();
+    let state = run["state"].as_str().unwrap_or("").to_string();
+    (state, run.to_string())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn every_shipped_example_runs_to_done_on_the_real_backend_against_the_sim_devices() {
+    let mut runs = tokio::task::JoinSet::new();
+    for path in examples() {
+        runs.spawn(async move {
+            let name = path.display().to_string();
+            (name, run_example(path).await)
+        });
+    }
+    let mut failed = Vec::new();
+    while let Some(r) = runs.join_next().await {
+        let (name, (state, run)) = r.unwrap();
+        eprintln!("{name}: {state}");
+        if state != "done" {
+            failed.push(format!("{name} ended {state}: {run}"));
+        }
+    }
+    assert!(failed.is_empty(), "{}", failed.join("\n\n"));
+}
