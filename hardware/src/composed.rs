@@ -357,9 +357,9 @@ impl<A: Axis, L: LoadCell> Rig for ComposedRig<A, L> {
             let i = c.plate.index();
             let (to_drive, feed) = self.to_drive(i, c.command, &accepted.trajectories[i], now);
             if let Err(e) = self.axes[i].command(to_drive).await {
-                // A stop goes to every plate even if one fails; any other command stops at
-                // the first failure.
-                // Whatever it was fed before, it is fed no more: it stops within the bound.
+                // Whatever the plate was fed before, it is fed no more: it stops within the
+                // bound. A stop goes to every plate even if one fails; any other command stops
+                // at the first failure.
                 self.stop_feeding(i, now);
                 if !all_stops {
                     return Err(e);

@@ -105,15 +105,27 @@ async fn a_refreshed_move_reaches_its_target_exactly() {
     .await
     .unwrap_or_else(|e| panic!("{e}"));
     let t0 = Instant::now();
+    // The slowest readback speed in the middle of the move, where the plate cruises: a figure
+    // of smoothness for people (a late refresh on a loaded machine would show as a dip), not
+    // asserted, as it depends on the machine's timing.
+    let mut slowest_cruise_m_per_s = f64::INFINITY;
     loop {
         let s = rig.sample().await.unwrap_or_else(|e| panic!("{e}"));
         let a = s.axis(PlateId::XPlus);
         if a.state == AxisState::Idle && (a.position_m - target_m).abs() < 1e-6 {
             break;
         }
+        let gone_m = home[1] - a.position_m;
+        if (0.5e-3..1.5e-3).contains(&gone_m) {
+            slowest_cruise_m_per_s = slowest_cruise_m_per_s.min(a.velocity_m_per_s.abs());
+        }
         assert!(t0.elapsed() < Duration::from_secs(60), "{a:?}");
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
+    eprintln!(
+        "slowest readback speed while cruising: {:.4} mm/s (commanded 2 mm/s)",
+        slowest_cruise_m_per_s * 1e3
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -15,7 +15,6 @@ mod cli;
 mod crash;
 mod modbus;
 mod real;
-mod real_examples;
 mod real_kill;
 mod runs;
 mod stream;

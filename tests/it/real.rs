@@ -46,13 +46,13 @@ pub(crate) async fn serve(devices: &SimDevices) -> (std::net::SocketAddr, FaultH
 
 /// The built-in description with a `[real]` section: `links` are `[real.links.*]` tables,
 /// plates on `plate_links` (PlateId::ALL order), the amplifiers on `cell_link`.
-pub(crate) fn real_rig(links: &str, plate_links: [&str; 4], cell_link: &str) -> ValidRig {
+fn real_rig(links: &str, plate_links: [&str; 4], cell_link: &str) -> ValidRig {
     // Generous timeouts: the test machines are loaded, and a timeout here would fault a run.
     let s = real_rig_toml(links, plate_links, cell_link, "generic_positioning", 2000);
     ValidRig::from_toml(&s, "test").unwrap_or_else(|e| panic!("{e}"))
 }
 
-pub(crate) async fn start_daemon(tag: &str, rig: ValidRig) -> biax::daemon::Daemon {
+async fn start_daemon(tag: &str, rig: ValidRig) -> biax::daemon::Daemon {
     let mut config = common::config(tag);
     // Each sample is 14 Modbus round trips here; 50 Hz keeps a debug build on a loaded
     // machine on time.

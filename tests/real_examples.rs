@@ -1,15 +1,54 @@
 //! Every shipped protocol (protocols/examples/*.json) runs to done on the real backend with the
 //! shipped rig file (hardware/examples/real-sim-devices.toml) against the devices that
 //! `biax sim-devices` serves, over Modbus TCP. The runs take real time (2 to 5 minutes each),
-//! so they run side by side, each with its own devices and daemon.
+//! so they run side by side, each with its own devices and daemon; and in a test binary of
+//! their own, so that their load does not make the other integration tests' control loops late
+//! (cargo runs test binaries one after another).
 
 use std::path::{Path, PathBuf};
 
+use biax_hardware::Clock;
 use biax_hardware::ValidRig;
 use biax_hardware::description::Backend;
+use biax_hardware::modbus::amplifier::AmplifierMap;
+use biax_hardware::modbus::map::DriveMap;
+use biax_hardware::modbus::sim_device::SimDevices;
+use biax_hardware::modbus::sim_server::{FaultHandle, serve_tcp_with_faults};
 
-use crate::common::{self, take_control, wait_for_run};
-use crate::real::{devices, post_run, serve};
+#[path = "it/common.rs"]
+mod common;
+
+use common::{OPERATOR, call, json, take_control, wait_for_run};
+
+/// The devices `biax sim-devices` serves by default, on a free loopback port.
+async fn sim_devices() -> std::net::SocketAddr {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("hardware");
+    let devices = SimDevices::for_rig(
+        &ValidRig::braunschweig(),
+        &DriveMap::from_file(&root.join("drives/generic_positioning.toml")).unwrap(),
+        &AmplifierMap::from_file(&root.join("amplifiers/generic_5ch.toml")).unwrap(),
+        &Clock::real(),
+    );
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(serve_tcp_with_faults(
+        listener,
+        devices,
+        FaultHandle::default(),
+    ));
+    addr
+}
+
+fn post_run(base: &str, protocol: &str) -> i64 {
+    let (s, b) = call(
+        "POST",
+        &format!("{base}/api/v1/runs"),
+        Some(OPERATOR),
+        Some(protocol),
+    );
+    assert_eq!(s, 201, "{b}");
+    json(&b)["id"].as_i64().unwrap()
+}
 
 fn examples() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("protocols/examples");
@@ -51,8 +90,7 @@ fn shipped_rig(addr: std::net::SocketAddr) -> ValidRig {
 /// Run one example to its end; its final state and, unless done, why.
 async fn run_example(path: PathBuf) -> (String, String) {
     let name = path.file_stem().unwrap().to_string_lossy().to_string();
-    let devices = devices();
-    let (addr, _) = serve(&devices).await;
+    let addr = sim_devices().await;
     let mut config = common::config(&format!("real-example-{name}"));
     // As in real.rs: 14 Modbus round trips a sample; 50 Hz keeps a debug build on time.
     config.control_rate_hz = Some(50.0);
