@@ -15,7 +15,7 @@ use crate::error::{Error, ErrorKind};
 use crate::geometry::BoxGeometry;
 use crate::limits::{self, Limits};
 use crate::motion::{self, Trajectory};
-use crate::segments::SegmentFeed;
+use crate::segments::{self, SegmentFeed};
 use crate::traits::{Axis, LoadCell, Rig};
 use crate::types::{
     AxisCommand, AxisSetpoint, AxisState, AxisStatus, LoadCellId, LoadCellReading, PlateCommand,
@@ -174,7 +174,14 @@ impl<A: Axis, L: LoadCell> ComposedRig<A, L> {
             let Some(feed) = self.feeds[i].as_mut() else {
                 continue;
             };
-            if let Some(segment) = feed.next(&self.planned[i], now)
+            // Where the plate is now, from its last readback: no segment ends further than the
+            // bound ahead of it, even when it has fallen behind its trajectory.
+            let plate_now_m = self.last_status.map(|s| {
+                let a = s[i];
+                a.position_m + a.velocity_m_per_s * (now - a.time_s).max(0.0)
+            });
+            let max_lead_m = segments::run_on_bound_m(&self.limits.plates[i]);
+            if let Some(segment) = feed.next(&self.planned[i], now, plate_now_m, max_lead_m)
                 && let Err(e) = self.axes[i].command(segment).await
             {
                 self.stop_feeding(i, now);

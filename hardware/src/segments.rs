@@ -120,17 +120,29 @@ impl SegmentFeed {
     }
 
     /// The next segment of `trajectory` at `now_s`, if its end moved; `None` when there is
-    /// nothing new to send.
-    pub fn next(&mut self, trajectory: &Trajectory, now_s: f64) -> Option<AxisCommand> {
+    /// nothing new to send. `plate_now_m`: where the plate is now (its readback, extrapolated),
+    /// if known; the end is then kept within `max_lead_m` of it, so a plate that has fallen
+    /// behind its trajectory (a late tick, a slow link, a blocked plate) is never sent a target
+    /// further ahead of it than the bound while the trajectory runs on.
+    pub fn next(
+        &mut self,
+        trajectory: &Trajectory,
+        now_s: f64,
+        plate_now_m: Option<f64>,
+        max_lead_m: f64,
+    ) -> Option<AxisCommand> {
         if self.complete {
             return None;
         }
-        let end_m = segment_end_m(
+        let mut end_m = segment_end_m(
             trajectory,
             now_s,
             SEGMENT_HORIZON_S,
             self.acceleration_m_per_s2,
         );
+        if let Some(p) = plate_now_m {
+            end_m = end_m.clamp(p - max_lead_m, p + max_lead_m);
+        }
         let final_m = trajectory.final_position_m();
         if (end_m - self.sent_end_m).abs() < RESEND_M && end_m != final_m {
             return None;
@@ -216,8 +228,9 @@ mod tests {
                 max_excess = max_excess.max(excess);
             }
             t += period_s;
+            let plate_now_m = Some(drive.state_at(t).0);
             if t <= stop_feeding_s
-                && let Some(c) = feed.next(checked, t)
+                && let Some(c) = feed.next(checked, t, plate_now_m, run_on_bound_m(&limits()))
             {
                 drive = plan(t, &drive, &c);
                 max_lead = max_lead.max(lead(t, &drive, &c));
@@ -284,6 +297,36 @@ mod tests {
         }
         assert!((run_on_bound_m(&limits()) - 0.3e-3).abs() < 1e-12);
         assert!((run_on_bound_s(&limits()) - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_plate_behind_its_trajectory_is_never_sent_a_target_beyond_the_bound_ahead_of_it() {
+        let cmd = AxisCommand::MoveTo {
+            position_m: 0.03,
+            velocity_m_per_s: V,
+            acceleration_m_per_s2: A,
+        };
+        let checked = plan_move(0.0, 0.0, 0.0, 0.03, V, A);
+        let (mut feed, _) = SegmentFeed::start(&cmd, &checked, 0.0).unwrap();
+        // The plate is stuck at 1 mm while the trajectory is at 4 mm.
+        let bound = run_on_bound_m(&limits());
+        let Some(AxisCommand::MoveTo { position_m, .. }) =
+            feed.next(&checked, 2.0, Some(1e-3), bound)
+        else {
+            panic!("no segment");
+        };
+        assert!((position_m - (1e-3 + bound)).abs() < 1e-12, "{position_m}");
+        // It catches up: the end is the trajectory's own again.
+        let (p, _) = checked.state_at(2.02);
+        let Some(AxisCommand::MoveTo { position_m, .. }) =
+            feed.next(&checked, 2.02, Some(p), bound)
+        else {
+            panic!("no segment");
+        };
+        assert_eq!(
+            position_m,
+            segment_end_m(&checked, 2.02, SEGMENT_HORIZON_S, A)
+        );
     }
 
     #[test]

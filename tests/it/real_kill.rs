@@ -167,32 +167,36 @@ async fn a_daemon_killed_during_a_move_leaves_every_plate_stopped_within_the_seg
         tokio::time::sleep(Duration::from_millis(5)).await;
     };
     child.0.kill().unwrap(); // SIGKILL
+    // Read once the kill is sent: every segment the daemon sent left it before this instant,
+    // when its plate was no further in than here, so the run-on from here is at most the bound
+    // however late this thread runs (no window of time to allow for).
+    let at_kill = devices.positions_m();
     let _ = child.0.wait();
     let after = positions_at_rest(&devices).await;
 
     // The bound of ARCHITECTURE.md: a plate at speed v with deceleration a runs on for at most
-    // v·h + v²/(2a) (h = 50 ms, the segment horizon). Tolerance: the plate moves on between
-    // the last position read here and the kill taking effect (a few ms at 2 mm/s).
+    // v·h + v²/(2a) (h = 50 ms, the segment horizon). Tolerance: the registers' resolution.
     let lim = biax_hardware::limits::Limits::from_rig(&rig);
     for p in PlateId::ALL {
         let i = p.index();
         let bound_m = biax_hardware::segments::run_on_bound_m(lim.plate(p));
-        let tolerance_m = 50e-6;
-        let travelled_m = (after[i] - before[i]).abs();
+        let tolerance_m = 1e-6;
+        let travelled_m = (after[i] - at_kill[i]).abs();
         eprintln!(
-            "plate {p}: {:.4} mm after the kill (bound {:.4} mm), {:.4} mm short of its target",
+            "plate {p}: {:.4} mm after the kill ({:.4} mm after the last read before it; bound {:.4} mm), {:.4} mm short of its target",
             travelled_m * 1e3,
+            (after[i] - before[i]).abs() * 1e3,
             bound_m * 1e3,
             (targets[i] - after[i]).abs() * 1e3
         );
         assert!(
             travelled_m <= bound_m + tolerance_m,
-            "plate {p} ran on {:.4} mm after the daemon was killed (bound {:.4} mm + {:.3} mm): at {:.5} m, before {:.5} m, target {:.5} m",
+            "plate {p} ran on {:.4} mm after the daemon was killed (bound {:.4} mm + {:.3} mm): at {:.5} m, at the kill {:.5} m, target {:.5} m",
             travelled_m * 1e3,
             bound_m * 1e3,
             tolerance_m * 1e3,
             after[i],
-            before[i],
+            at_kill[i],
             targets[i]
         );
         assert!(
