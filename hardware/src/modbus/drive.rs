@@ -157,8 +157,11 @@ impl ModbusAxis {
         Ok(words.iter().all(|w| *w == 0))
     }
 
+    /// Decelerate to rest. The enable bit stays as it was last written: a stop never switches
+    /// a power stage on (a drive the daemon could not enable yet stays disabled until a reset,
+    /// even when a supervisor's stop is the first request to reach it).
     async fn stop(&mut self) -> Result<(), Error> {
-        let stop = self.bit("enable") | self.bit("stop");
+        let stop = (self.control & self.bit("enable")) | self.bit("stop");
         self.write_control(stop).await
     }
 
