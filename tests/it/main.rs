@@ -19,6 +19,7 @@ mod modbus;
 mod protocol_limits;
 mod real;
 mod real_backend;
+mod real_kill;
 mod runs;
 mod stream;
 mod twin;
