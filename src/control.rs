@@ -143,6 +143,9 @@ pub struct Snapshot {
     pub ticks: u64,
     /// The last sampling error.
     pub last_error: Option<String>,
+    /// Why the next queued run does not start (the rig is tripped, e-stopped or not ready:
+    /// the queue waits for a reset).
+    pub queue_waiting: Option<String>,
 }
 
 /// Handles to the control task.
@@ -253,6 +256,7 @@ pub fn spawn<R: Rig + 'static>(
         queue: Vec::new(),
         ticks: 0,
         last_error: None,
+        queue_waiting: None,
     };
     let (snap_tx, snap_rx) = watch::channel(initial);
     let (req_tx, mut req_rx) = mpsc::channel::<Request>(256);
@@ -295,6 +299,8 @@ pub fn spawn<R: Rig + 'static>(
         let mut last_sample: Option<Arc<Sample>> = None;
         // When the e-stop being carried out was requested, until every plate reads at rest.
         let mut estop_rest_pending: Option<Instant> = None;
+        // The wait of the next queued run last announced, so it is said once.
+        let mut announced_wait: Option<String> = None;
         info!(message = "Control task started.", rate_hz, backend = %backend);
 
         // Close a run in the store off the loop (flushing may take a moment).
@@ -647,7 +653,20 @@ pub fn spawn<R: Rig + 'static>(
                         Err(oneshot::error::TryRecvError::Empty) => {}
                         Err(oneshot::error::TryRecvError::Closed) => starting = None,
                     }
+                } else if let Some(why) = queue_waits(rig.state(), &active, &queue) {
+                    // Said once per wait (the snapshot carries it all along).
+                    if announced_wait.as_deref() != Some(why.as_str()) {
+                        info!(message = "A queued run waits for the rig.", reason = %why);
+                        publish(StreamBody::Event(
+                            "run",
+                            Arc::new(
+                                json!({ "run_id": queue.front().map(|q| q.0.0), "state": "waiting", "reason": why }),
+                            ),
+                        ));
+                        announced_wait = Some(why);
+                    }
                 } else if let Some((id, plan)) = queue.pop_front() {
+                    announced_wait = None;
                     let (tx, rx) = oneshot::channel();
                     let st = store.clone();
                     let wc = writer_config.clone();
@@ -769,7 +788,34 @@ fn snap_publish<R: Rig>(
         queue: queue.iter().map(|(id, _)| id.0).collect(),
         ticks,
         last_error: last_error.clone(),
+        queue_waiting: queue_waits(rig.state(), active, queue),
     });
+}
+
+/// Why the next queued run may not start now: a run never starts on a rig that the supervisor
+/// stopped; it waits for the reset (or, when not ready, for plausible readbacks).
+fn queue_waits(
+    supervisor: &SupervisorState,
+    active: &Option<ActiveRun>,
+    queue: &VecDeque<(RunId, Box<Plan>)>,
+) -> Option<String> {
+    let (next, _) = queue.front()?;
+    if active.is_some() {
+        return None;
+    }
+    let why = match supervisor {
+        SupervisorState::Armed => return None,
+        SupervisorState::Tripped { reason } => {
+            format!("the safety supervisor stopped the rig ({reason}); reset it to start")
+        }
+        SupervisorState::EmergencyStopped => {
+            "the rig is emergency-stopped; reset it to start".to_string()
+        }
+        SupervisorState::NotReady { reason } => {
+            format!("the rig is not ready ({reason}); it starts once the readbacks are plausible")
+        }
+    };
+    Some(format!("run {} waits: {why}", next.0))
 }
 
 async fn handle_request<R: Rig>(

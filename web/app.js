@@ -310,8 +310,9 @@ async function poll() {
     if (sup === 'armed') $('#alarm').hidden = true;
     $('#holder').textContent = rig.control ? `${rig.control.holder} (${rig.control.expires_in_s} s left)` : 'nobody';
     const run = rig.run;
-    $('#runstate').textContent = run ? `run ${run.id}: ${run.state}` : (rig.queue.length ? `${rig.queue.length} queued` : 'no run');
-    $('#runstate').className = run ? 'pill ok' : 'pill';
+    $('#runstate').textContent = run ? `run ${run.id}: ${run.state}` : (rig.queue_waiting ? `${rig.queue.length} queued, waiting` : rig.queue.length ? `${rig.queue.length} queued` : 'no run');
+    $('#runstate').title = rig.queue_waiting || '';
+    $('#runstate').className = run ? 'pill ok' : rig.queue_waiting ? 'pill bad' : 'pill';
     $('#activerun').textContent = run ? `run ${run.id} — ${run.state}, step ${run.step ?? '—'} ${run.step_label ?? ''}, ${run.samples_recorded} samples` : 'none';
     $('#step').textContent = run && run.step_label ? run.step_label : '—';
     S.lastRun = run;

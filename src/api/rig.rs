@@ -95,6 +95,7 @@ pub async fn get_rig(
         "control": state.lease.current(),
         "run": snap.run,
         "queue": snap.queue,
+        "queue_waiting": snap.queue_waiting,
         "ticks": snap.ticks,
         "calibrations": calibrations,
         "provenance": provenance,

@@ -83,6 +83,24 @@ pub async fn create(
             why,
         ));
     }
+    // With nothing running, a run posted to a stopped rig would only wait for a reset the
+    // caller may not know is needed: refused, naming the trip. Behind a running run it is
+    // queued, and the queue waits, visibly, if that run ends in a trip.
+    if snap.run.is_none() && snap.queue.is_empty() {
+        use biax_hardware::supervisor::SupervisorState;
+        let why = match &snap.supervisor {
+            SupervisorState::Tripped { reason } => Some(format!(
+                "the safety supervisor has stopped the rig ({reason}): reset it (POST /api/v1/rig/reset) before starting a run"
+            )),
+            SupervisorState::EmergencyStopped => Some(
+                "the rig is emergency-stopped: reset it (POST /api/v1/rig/reset) before starting a run".to_string(),
+            ),
+            _ => None,
+        };
+        if let Some(why) = why {
+            return Err(ApiError::new(StatusCode::CONFLICT, "rig_stopped", why));
+        }
+    }
     let calibration_ids = match &snap.sample {
         Some(s) => s
             .load_cells

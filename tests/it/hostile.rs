@@ -463,3 +463,70 @@ fn the_estop_listener_stops_the_rig_and_serves_nothing_else() {
     assert!(b.contains("POST /api/v1/rig/estop"), "{b}");
     rt.block_on(d.shutdown()).unwrap();
 }
+
+/// A run never starts on a stopped rig: with nothing running it is refused naming the stop;
+/// queued behind a run that ends in an e-stop, it waits (visibly) for the reset, then runs.
+#[test]
+fn a_queued_run_waits_for_the_reset_and_none_starts_on_a_stopped_rig() {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let d = rt.block_on(common::start("hostile-queue-trip"));
+    let base = format!("http://{}", d.local_addr);
+    common::take_control(&base);
+    let (s, _) = call("POST", &format!("{base}/api/v1/rig/estop"), None, None);
+    assert_eq!(s, 200);
+    let (s, b) = call(
+        "POST",
+        &format!("{base}/api/v1/runs"),
+        Some(OPERATOR),
+        Some(&common::short_protocol(1.0)),
+    );
+    assert_eq!(s, 409, "{b}");
+    assert!(
+        b.contains("emergency-stopped") && b.contains("reset"),
+        "{b}"
+    );
+    let (s, _) = call(
+        "POST",
+        &format!("{base}/api/v1/rig/reset"),
+        Some(OPERATOR),
+        None,
+    );
+    assert_eq!(s, 200);
+
+    let first = post_run(&base, &common::short_protocol(60.0));
+    let second = post_run(&base, &common::short_protocol(1.0));
+    let mut snap = d.control.snapshot.clone();
+    rt.block_on(snap.wait_for(|s| s.run.as_ref().is_some_and(|r| r.id == first)))
+        .unwrap();
+    let (s, _) = call("POST", &format!("{base}/api/v1/rig/estop"), None, None);
+    assert_eq!(s, 200);
+    assert_eq!(common::wait_for_run(&base, first, 60.0)["state"], "faulted");
+    // The second waits, and says why, for as long as nobody resets.
+    rt.block_on(snap.wait_for(|s| s.queue_waiting.is_some()))
+        .unwrap();
+    let (_, r) = call("GET", &format!("{base}/api/v1/rig"), Some(VIEWER), None);
+    let r = json(&r);
+    assert_eq!(r["queue"], serde_json::json!([second]), "{r}");
+    assert!(r["run"].is_null(), "{r}");
+    let why = r["queue_waiting"].as_str().unwrap();
+    assert!(
+        why.contains(&format!("run {second} waits")) && why.contains("emergency-stopped"),
+        "{why}"
+    );
+    let (_, r) = call(
+        "GET",
+        &format!("{base}/api/v1/runs/{second}"),
+        Some(VIEWER),
+        None,
+    );
+    assert_eq!(json(&r)["state"], "queued", "{r}");
+    let (s, _) = call(
+        "POST",
+        &format!("{base}/api/v1/rig/reset"),
+        Some(OPERATOR),
+        None,
+    );
+    assert_eq!(s, 200);
+    assert_eq!(common::wait_for_run(&base, second, 120.0)["state"], "done");
+    rt.block_on(d.shutdown()).unwrap();
+}
