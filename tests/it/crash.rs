@@ -19,24 +19,35 @@ impl Drop for Proc {
 }
 
 pub(crate) fn spawn_daemon(dir: &std::path::Path) -> (Proc, String) {
+    spawn_daemon_with(dir, "", &[])
+}
+
+/// `biax serve` with the test tokens, `extra_config` (top-level TOML keys) and `args`; the
+/// process and its base URL once it listens.
+pub(crate) fn spawn_daemon_with(
+    dir: &std::path::Path,
+    extra_config: &str,
+    args: &[&str],
+) -> (Proc, String) {
     let cfg = dir.join("biax.toml");
     let mut text = format!(
-        "listen = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n",
+        "listen = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n{extra_config}",
         dir.join("data").display()
     );
     for t in common::tokens() {
         text += &format!(
-            "\n[[tokens]]\nname = \"{}\"\ntoken = \"{}\"\nrole = \"{:?}\"\n",
-            t.name, t.token, t.role
-        )
-        .replace("\"Viewer\"", "\"viewer\"")
-        .replace("\"Operator\"", "\"operator\"")
-        .replace("\"Admin\"", "\"admin\"");
+            "\n[[tokens]]\nname = \"{}\"\ntoken = \"{}\"\nrole = \"{}\"\n",
+            t.name,
+            t.token,
+            format!("{:?}", t.role).to_lowercase()
+        );
     }
     std::fs::write(&cfg, text).unwrap();
     let mut child = Proc(
         Command::new(env!("CARGO_BIN_EXE_biax"))
-            .args(["serve", "--config"])
+            .arg("serve")
+            .args(args)
+            .arg("--config")
             .arg(&cfg)
             .env("RUST_LOG", "warn")
             .stderr(Stdio::piped())
@@ -46,10 +57,10 @@ pub(crate) fn spawn_daemon(dir: &std::path::Path) -> (Proc, String) {
     );
     let stderr = child.0.stderr.take().unwrap();
     let mut lines = BufReader::new(stderr).lines();
-    let deadline = Instant::now() + Duration::from_secs(30);
+    let deadline = Instant::now() + Duration::from_secs(60);
     loop {
-        assert!(Instant::now() < deadline, "daemon did not start");
-        let line = lines.next().expect("daemon exited").unwrap();
+        assert!(Instant::now() < deadline, "the daemon did not start");
+        let line = lines.next().expect("the daemon exited").unwrap();
         if let Some(i) = line.find("on http://") {
             let rest = &line[i + "on http://".len()..];
             let addr = rest.split('/').next().unwrap().to_string();

@@ -13,7 +13,9 @@ use biax_hardware::{PlateId, ValidRig};
 use tokio::sync::broadcast;
 
 use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
-use crate::real_backend::{devices, post_run, real_rig, rig_json, serve, start_daemon};
+use crate::real_backend::{
+    devices, post_run, real_rig, rig_json, serve, start_compaction, start_daemon,
+};
 
 /// The real backend's rig with every device on one TCP link. The stalled-loop check is not
 /// what these tests are about, and a loaded machine can stall a debug build's loop for a
@@ -83,23 +85,7 @@ async fn a_drive_fault_after_an_accepted_command_trips_at_once_and_every_report_
     let home = rig.home_positions_m();
     let d = start_daemon("drive-fault", rig).await;
     let base = format!("http://{}", d.local_addr);
-    let b = base.clone();
-    let id = tokio::task::spawn_blocking(move || {
-        take_control(&b);
-        post_run(&b, &common::short_protocol(30.0))
-    })
-    .await
-    .unwrap();
-    // Wait (by position, not time) until x_plus is compacting: its command was accepted.
-    let mut moving = false;
-    for _ in 0..6000 {
-        if devices.positions_m()[PlateId::XPlus.index()] < home[1] - 2e-4 {
-            moving = true;
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    assert!(moving, "x_plus never started compacting");
+    let id = start_compaction(&base, &devices, home).await;
 
     let mut stream = d.control.stream.subscribe();
     devices.drive(PlateId::XPlus).inject_fault(0x0A01);

@@ -7,6 +7,19 @@ use std::time::{Duration, Instant};
 use crate::common::{self, ADMIN, OPERATOR, OPERATOR2, VIEWER, call, json};
 use crate::real_backend::post_run;
 
+/// The audit log (newest first), once everything queued is committed.
+fn audit_items(rt: &tokio::runtime::Runtime, d: &biax::daemon::Daemon) -> Vec<serde_json::Value> {
+    assert!(rt.block_on(d.state.audit.flush(Duration::from_secs(10))));
+    let (s, b) = call(
+        "GET",
+        &format!("http://{}/api/v1/audit?limit=1000", d.local_addr),
+        Some(ADMIN),
+        None,
+    );
+    assert_eq!(s, 200, "{b}");
+    json(&b)["items"].as_array().unwrap().clone()
+}
+
 fn metric(base: &str, name: &str) -> f64 {
     let (_, text) = call("GET", &format!("{base}/metrics"), None, None);
     text.lines()
@@ -53,21 +66,9 @@ fn an_anonymous_flood_is_counted_not_audited_and_the_run_completes() {
     assert!(run["sample_count"].as_u64().unwrap() > 50, "{run}");
 
     assert!(metric(&base, "biax_http_unauthenticated_total") >= (4 * PER_THREAD) as f64);
-    let (s, b) = call(
-        "GET",
-        &format!("{base}/api/v1/audit?limit=1000"),
-        Some(ADMIN),
-        None,
-    );
-    assert_eq!(s, 200, "{b}");
-    let audit = json(&b);
-    let anonymous = audit["items"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|r| r["who"] != "olga")
-        .count();
-    assert_eq!(anonymous, 0, "anonymous requests were audited: {audit}");
+    let audit = audit_items(&rt, &d);
+    let anonymous = audit.iter().filter(|r| r["who"] != "olga").count();
+    assert_eq!(anonymous, 0, "anonymous requests were audited: {audit:?}");
     rt.block_on(d.shutdown()).unwrap();
 }
 
@@ -100,12 +101,9 @@ fn a_token_in_the_query_is_refused_outside_the_stream() {
         None,
     );
     assert_eq!(s, 200);
-    assert!(rt.block_on(d.state.audit.flush(Duration::from_secs(10))));
-    let (_, b) = call("GET", &format!("{base}/api/v1/audit"), Some(ADMIN), None);
-    let audit = json(&b);
-    let items = audit["items"].as_array().unwrap();
-    assert_eq!(items.len(), 1, "{audit}");
-    assert_eq!(items[0]["who"], "olga", "{audit}");
+    let items = audit_items(&rt, &d);
+    assert_eq!(items.len(), 1, "{items:?}");
+    assert_eq!(items[0]["who"], "olga", "{items:?}");
     rt.block_on(d.shutdown()).unwrap();
 }
 
@@ -173,15 +171,12 @@ fn a_stop_by_another_operator_is_allowed_and_named() {
             || run.to_string().contains("stop pressed by otto"),
         "{run}"
     );
-    assert!(rt.block_on(d.state.audit.flush(Duration::from_secs(10))));
-    let (_, b) = call("GET", &format!("{base}/api/v1/audit"), Some(ADMIN), None);
+    let items = audit_items(&rt, &d);
     assert!(
-        json(&b)["items"]
-            .as_array()
-            .unwrap()
+        items
             .iter()
             .any(|r| r["who"] == "otto" && r["action"] == "POST /api/v1/rig/stop"),
-        "{b}"
+        "{items:?}"
     );
     rt.block_on(d.shutdown()).unwrap();
 }
@@ -458,9 +453,13 @@ fn the_estop_listener_stops_the_rig_and_serves_nothing_else() {
     assert_eq!(s, 200, "{b}");
     let (_, r) = call("GET", &format!("{base}/api/v1/rig"), Some(VIEWER), None);
     assert_eq!(json(&r)["estopped"], true, "{r}");
-    assert!(rt.block_on(d.state.audit.flush(Duration::from_secs(10))));
-    let (_, b) = call("GET", &format!("{base}/api/v1/audit"), Some(ADMIN), None);
-    assert!(b.contains("POST /api/v1/rig/estop"), "{b}");
+    let items = audit_items(&rt, &d);
+    assert!(
+        items
+            .iter()
+            .any(|r| r["action"] == "POST /api/v1/rig/estop"),
+        "{items:?}"
+    );
     rt.block_on(d.shutdown()).unwrap();
 }
 

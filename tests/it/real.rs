@@ -13,7 +13,9 @@ use biax_hardware::{PlateId, ValidRig};
 
 use crate::common::{self, ADMIN, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 use crate::pty::PtyPair;
-use crate::real_backend::{devices, post_run, real_rig, rig_json, serve, start_daemon};
+use crate::real_backend::{
+    devices, post_run, real_rig, rig_json, serve, start_compaction, start_daemon,
+};
 
 fn csv_rows(base: &str, id: i64) -> usize {
     let (s, text) = call(
@@ -132,23 +134,8 @@ async fn a_link_lost_mid_run_stops_the_other_plates_faults_the_run_and_keeps_its
     let home = rig.home_positions_m();
     let d = start_daemon("real-link-lost", rig).await;
     let base = format!("http://{}", d.local_addr);
-    let b = base.clone();
-    let id = tokio::task::spawn_blocking(move || {
-        take_control(&b);
-        post_run(&b, &common::short_protocol(30.0))
-    })
-    .await
-    .unwrap();
-    // Wait (by position, not time) until x_plus is compacting, then cut link b.
-    let mut moving = false;
-    for _ in 0..6000 {
-        if devices.positions_m()[PlateId::XPlus.index()] < home[1] - 2e-4 {
-            moving = true;
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
-    }
-    assert!(moving, "x_plus never started compacting");
+    let id = start_compaction(&base, &devices, home).await;
+    // Then cut link b.
     faults_b.set(WireFaults {
         link_down: true,
         ..WireFaults::default()

@@ -79,3 +79,26 @@ pub fn rig_json(base: &str) -> serde_json::Value {
     assert_eq!(s, 200, "{b}");
     json(&b)
 }
+
+/// Takes control, starts a 30 s compaction and waits (by position, not time) until x_plus is
+/// compacting, i.e. its command was accepted. Returns the run's id.
+pub async fn start_compaction(base: &str, devices: &SimDevices, home: [f64; 4]) -> i64 {
+    let b = base.to_string();
+    let id = tokio::task::spawn_blocking(move || {
+        common::take_control(&b);
+        post_run(&b, &common::short_protocol(30.0))
+    })
+    .await
+    .unwrap();
+    let x_plus = biax_hardware::PlateId::XPlus.index();
+    let mut moving = false;
+    for _ in 0..6000 {
+        if devices.positions_m()[x_plus] < home[x_plus] - 2e-4 {
+            moving = true;
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(10)).await;
+    }
+    assert!(moving, "x_plus never started compacting");
+    id
+}

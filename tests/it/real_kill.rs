@@ -3,25 +3,14 @@
 //! refreshes the drives' targets, and every plate must come to rest within the documented
 //! segment bound of where it was (ARCHITECTURE.md, "Motion is sent in bounded segments").
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use biax_hardware::{PlateId, ValidRig};
 
 use crate::common::{self, OPERATOR, VIEWER, call, json};
+use crate::crash::{Proc, spawn_daemon_with};
 use crate::real_backend::{devices, post_run, serve};
 use crate::rig_toml::real_rig_toml;
-
-/// The daemon process; killed and reaped when dropped, so a failing test leaves no process.
-struct Proc(std::process::Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 /// `biax serve` on the real backend described by `rig_toml`, at 50 Hz (a debug build on a
 /// loaded machine keeps that rate with 14 Modbus round trips a sample). Returns the process and
@@ -29,45 +18,14 @@ impl Drop for Proc {
 fn spawn_real_daemon(dir: &std::path::Path, rig_toml: &str) -> (Proc, String) {
     let rig_file = dir.join("rig.toml");
     std::fs::write(&rig_file, rig_toml).unwrap();
-    let cfg = dir.join("biax.toml");
-    let mut text = format!(
-        "listen = \"127.0.0.1:0\"\ndata_dir = \"{}\"\nrig_file = \"{}\"\ncontrol_rate_hz = 50.0\n",
-        dir.join("data").display(),
-        rig_file.display()
-    );
-    for t in common::tokens() {
-        text += &format!(
-            "\n[[tokens]]\nname = \"{}\"\ntoken = \"{}\"\nrole = \"{}\"\n",
-            t.name,
-            t.token,
-            format!("{:?}", t.role).to_lowercase()
-        );
-    }
-    std::fs::write(&cfg, text).unwrap();
-    let mut child = Proc(
-        Command::new(env!("CARGO_BIN_EXE_biax"))
-            .args(["serve", "--rig", "real", "--config"])
-            .arg(&cfg)
-            .env("RUST_LOG", "warn")
-            .stderr(Stdio::piped())
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let stderr = child.0.stderr.take().unwrap();
-    let mut lines = BufReader::new(stderr).lines();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        assert!(Instant::now() < deadline, "the daemon did not start");
-        let line = lines.next().expect("the daemon exited").unwrap();
-        if let Some(i) = line.find("on http://") {
-            let rest = &line[i + "on http://".len()..];
-            let addr = rest.split('/').next().unwrap().to_string();
-            // Keep draining stderr so the daemon never blocks on a full pipe.
-            std::thread::spawn(move || for _ in lines.by_ref() {});
-            return (child, format!("http://{addr}"));
-        }
-    }
+    spawn_daemon_with(
+        dir,
+        &format!(
+            "rig_file = \"{}\"\ncontrol_rate_hz = 50.0\n",
+            rig_file.display()
+        ),
+        &["--rig", "real"],
+    )
 }
 
 /// The plates' true positions once they have stopped changing (polled, not a fixed wait).
