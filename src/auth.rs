@@ -324,7 +324,7 @@ impl ControlLease {
             None => Err(ApiError::new(
                 StatusCode::CONFLICT,
                 "control_not_held",
-                "take control first: POST /api/v1/rig/control",
+                "nobody has control of the rig: take control first (the Take control button, or POST /api/v1/rig/control)",
             )),
         }
     }

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use biax_hardware::calibration::TareRecord;
 use biax_hardware::supervisor::{SupervisedRig, SupervisorState};
 use biax_hardware::{AxisCommand, LoadCellId, PlateCommand, PlateId, Rig, Sample, SpecimenMass};
-use biax_protocols::executor::{ExecEvent, ExecState, Executor, ExecutorConfig};
+use biax_protocols::executor::{ExecEvent, ExecState, Executor, ExecutorConfig, RigRequest};
 use biax_protocols::plan::{Plan, RigContext};
 use serde::Serialize;
 use serde_json::json;
@@ -52,8 +52,9 @@ type Reply<T> = oneshot::Sender<Result<T, ControlError>>;
 /// A request to the control task.
 #[derive(Debug)]
 pub enum Request {
-    /// Queue a validated run (already created in the store).
-    Enqueue(RunId, Box<Plan>, Reply<usize>),
+    /// Queue a validated run (already created in the store); `true` puts it first in line
+    /// (a new specimen goes before the runs waiting for it).
+    Enqueue(RunId, Box<Plan>, bool, Reply<usize>),
     /// Pause, resume or abort a run.
     Run(RunId, RunAction, String, Reply<()>),
     /// Move one plate at a velocity for a bounded time (no run may be active).
@@ -144,8 +145,168 @@ pub struct Snapshot {
     /// The last sampling error.
     pub last_error: Option<String>,
     /// Why the next queued run does not start (the rig is tripped, e-stopped or not ready:
-    /// the queue waits for a reset).
+    /// the queue waits for a reset; or not where the run's protocol must start: it waits for
+    /// a new specimen).
     pub queue_waiting: Option<String>,
+    /// The specimen in the box (None: an empty box, or on the real rig none recorded yet).
+    pub specimen: Option<SpecimenInBox>,
+    /// Stalls of the control loop.
+    pub loop_health: LoopHealth,
+}
+
+/// The specimen in the box, as the daemon knows it: what filled it and how many runs have
+/// compacted it since. An idle rig shows this, so a value that stays is explained.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SpecimenInBox {
+    /// What it is: the protocol it was made for, or the rig file's simulated powder.
+    pub name: String,
+    /// The protocol's `powder`.
+    pub powder: Option<String>,
+    /// The run that filled it (None: filled when the daemon started).
+    pub filled_by_run: Option<i64>,
+    /// Runs that compacted it since it was filled.
+    pub runs_since_filled: u32,
+    /// One line for operators.
+    pub summary: String,
+    /// Its mass and particle density where known (void ratio).
+    #[serde(skip)]
+    pub mass: Option<SpecimenMass>,
+}
+
+impl SpecimenInBox {
+    /// Filled by run `run` for protocol `plan`.
+    fn filled(run: RunId, plan: &Plan, mass: SpecimenMass) -> Self {
+        let p = &plan.protocol;
+        let mut s = SpecimenInBox {
+            name: p.metadata.name.clone(),
+            powder: Some(p.specimen.powder.clone()),
+            filled_by_run: Some(run.0),
+            runs_since_filled: 0,
+            summary: String::new(),
+            mass: Some(mass),
+        };
+        s.describe();
+        s
+    }
+
+    /// The rig file's simulated powder, in the box when a simulator starts.
+    pub fn at_start_up(name: &str) -> Self {
+        let mut s = SpecimenInBox {
+            name: name.to_string(),
+            powder: None,
+            filled_by_run: None,
+            runs_since_filled: 0,
+            summary: String::new(),
+            mass: None,
+        };
+        s.describe();
+        s
+    }
+
+    fn describe(&mut self) {
+        let by = match self.filled_by_run {
+            Some(r) => format!("filled by run {r}"),
+            None => "filled at start-up".to_string(),
+        };
+        let used = match self.runs_since_filled {
+            0 => "fresh (no run has compacted it)".to_string(),
+            n => format!("compacted by {n} run(s) since"),
+        };
+        let powder = self
+            .powder
+            .as_deref()
+            .map(|p| format!(" ({p})"))
+            .unwrap_or_default();
+        self.summary = format!("{}{powder}, {by}; {used}", self.name);
+    }
+
+    fn contents(specimen: &Option<SpecimenInBox>) -> biax_protocols::start::BoxContents {
+        use biax_protocols::start::BoxContents;
+        match specimen {
+            Some(s) if s.runs_since_filled == 0 => BoxContents::Fresh,
+            Some(s) => BoxContents::Used(s.runs_since_filled),
+            None => BoxContents::Unknown,
+        }
+    }
+
+    /// A run's start may replace it with the run's own specimen: nothing is in the box, or only
+    /// the start-up powder no run has touched (it stands for "whatever the protocol says").
+    fn replaceable(specimen: &Option<SpecimenInBox>) -> bool {
+        specimen
+            .as_ref()
+            .is_none_or(|s| s.filled_by_run.is_none() && s.runs_since_filled == 0)
+    }
+}
+
+/// How long the control loop went without a tick, against the supervisor's watchdog.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LoopHealth {
+    /// The supervisor's largest allowed gap between samples (s).
+    pub watchdog_s: f64,
+    /// Gaps longer than that since the daemon started.
+    pub stalls: u64,
+    /// The last such gap (s).
+    pub last_stall_s: Option<f64>,
+    /// How long ago it was (s).
+    pub last_stall_ago_s: Option<f64>,
+    /// For operators, while the last stall is recent (10 min): how long, and why it matters.
+    pub message: Option<String>,
+    #[serde(skip)]
+    last_stall_at: Option<Instant>,
+}
+
+/// A stall is shown to operators for this long after it happened.
+const STALL_SHOWN_FOR: Duration = Duration::from_secs(600);
+
+impl LoopHealth {
+    fn record_gap(&mut self, gap_s: f64, at: Instant) {
+        if self.watchdog_s > 0.0 && gap_s > self.watchdog_s {
+            self.stalls += 1;
+            self.last_stall_s = Some(gap_s);
+            self.last_stall_at = Some(at);
+        }
+    }
+
+    fn refresh(&mut self) {
+        let ago = self.last_stall_at.map(|t| t.elapsed());
+        self.last_stall_ago_s = ago.map(|d| d.as_secs_f64());
+        self.message = match (self.last_stall_s, ago) {
+            (Some(gap), Some(ago)) if ago < STALL_SHOWN_FOR => Some(format!(
+                "The control loop stalled for {gap:.2} s {:.0} s ago (the watchdog allows {:.2} s; {} stall(s) since start). For that long nothing watched the loads or corrected the plates: during a run the supervisor stops the rig. The machine is too busy for the control loop: run the release build (cargo run --release), stop other heavy work, or give the daemon real-time priority (CAP_SYS_NICE).",
+                ago.as_secs_f64(),
+                self.watchdog_s,
+                self.stalls
+            )),
+            _ => None,
+        };
+    }
+}
+
+/// What the loop keeps besides the rig and the runs, for the snapshot.
+#[derive(Debug, Default)]
+struct LoopStatus {
+    ticks: u64,
+    last_error: Option<String>,
+    specimen: Option<SpecimenInBox>,
+    health: LoopHealth,
+}
+
+/// How a backend fills the box: the preparation of each run's specimen, and what is in the
+/// box when the daemon starts.
+pub struct Filling {
+    /// Prepares a run's specimen (None: the real rig, filled by hand).
+    pub prepare: Option<RunPrepare>,
+    /// The specimen in the box at start-up.
+    pub initial: Option<SpecimenInBox>,
+}
+
+impl std::fmt::Debug for Filling {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Filling")
+            .field("prepare", &self.prepare.is_some())
+            .field("initial", &self.initial)
+            .finish()
+    }
 }
 
 /// Handles to the control task.
@@ -215,6 +376,12 @@ struct ActiveRun {
     recorded: u64,
     /// Who aborted it and how ("by olga", "stop pressed by otto"), for the stop record.
     abort_reason: Option<String>,
+    /// The prepared specimen a `new_specimen` step fills in when it asks.
+    fill: Option<PreparedRun>,
+    /// The mass the protocol states, for a box filled by hand.
+    stated_mass: SpecimenMass,
+    /// Whether a step other than `new_specimen` ran: the specimen was compacted.
+    used_specimen: bool,
 }
 
 impl ActiveRun {
@@ -242,8 +409,12 @@ pub fn spawn<R: Rig + 'static>(
     writer_config: WriterConfig,
     store: Store,
     metrics: Arc<Metrics>,
-    prepare: Option<RunPrepare>,
+    filling: Filling,
 ) -> (ControlHandle, std::thread::JoinHandle<()>) {
+    let Filling {
+        prepare,
+        initial: initial_specimen,
+    } = filling;
     let LoopSettings {
         rate_hz,
         stream_capacity,
@@ -257,6 +428,8 @@ pub fn spawn<R: Rig + 'static>(
         ticks: 0,
         last_error: None,
         queue_waiting: None,
+        specimen: initial_specimen.clone(),
+        loop_health: LoopHealth::default(),
     };
     let (snap_tx, snap_rx) = watch::channel(initial);
     let (req_tx, mut req_rx) = mpsc::channel::<Request>(256);
@@ -294,8 +467,20 @@ pub fn spawn<R: Rig + 'static>(
         // applied as soon as the executor exists.
         let mut pending: Option<(RunId, RunAction, String)> = None;
         let mut finishing: Vec<tokio::task::JoinHandle<()>> = Vec::new();
-        let mut ticks = 0u64;
-        let mut last_error: Option<String> = None;
+        let mut status = LoopStatus {
+            specimen: initial_specimen,
+            health: LoopHealth {
+                watchdog_s: rig
+                    .description()
+                    .description
+                    .control
+                    .supervisor
+                    .max_sample_gap_s,
+                ..LoopHealth::default()
+            },
+            ..LoopStatus::default()
+        };
+        let mut last_tick_at: Option<Instant> = None;
         let mut last_sample: Option<Arc<Sample>> = None;
         // When the e-stop being carried out was requested, until every plate reads at rest.
         let mut estop_rest_pending: Option<Instant> = None;
@@ -327,13 +512,16 @@ pub fn spawn<R: Rig + 'static>(
                         if let Err(e) = rig.apply(&stops).await {
                             warn!(message = "Stopping the plates at shutdown failed.", error = %e);
                         }
+                        let mut closed = None;
                         if let Some(run) = active.take() {
                             if let Some(s) = &last_sample {
                                 let _ = run.writer.push((**s).clone());
                             }
                             let _ = run.writer.push_event(RunEvent::now(s_time(&last_sample), "shutdown", "daemon shut down: motion stopped, run closed", serde_json::Value::Null));
+                            closed = Some(run.id.0);
                             finish(run, RunStop { state: RunState::Aborted, reason: "shutdown".into(), fault: None }, &mut finishing);
                         }
+                        let dequeued: Vec<i64> = queue.iter().map(|(id, _)| id.0).collect();
                         for (id, _) in queue.drain(..) {
                             let st = store.clone();
                             finishing.push(tokio::task::spawn_blocking(move || {
@@ -343,7 +531,10 @@ pub fn spawn<R: Rig + 'static>(
                         for h in finishing.drain(..) {
                             let _ = h.await;
                         }
-                        info!(message = "Control task stopped: motion halted, store flushed.");
+                        match closed {
+                            Some(run) => info!(message = "Control task stopped: motion halted, the running run closed as aborted (shutdown), store flushed.", run, queued_runs_closed = ?dequeued),
+                            None => info!(message = "Control task stopped: motion halted, no run was running, store flushed.", queued_runs_closed = ?dequeued),
+                        }
                         let _ = reply.send(Ok(()));
                         return;
                     }
@@ -351,7 +542,7 @@ pub fn spawn<R: Rig + 'static>(
                     handle_request(req, &mut rig, &mut queue, &mut active, &mut publish, &store, (starting_id, &mut pending)).await;
                     // What a request changed (a reset, a queued run) is in the snapshot before
                     // its answer is read, not a tick later.
-                    snap_publish(&snap_tx, &last_sample, &rig, &active, &queue, ticks, &last_error);
+                    snap_publish(&snap_tx, &last_sample, &rig, &active, &queue, &mut status, &ctx);
                     continue;
                 }
                 _ = tokio::time::sleep_until(tokio::time::Instant::from_std(next_tick.checked_sub(TIMER_GRAIN).unwrap_or(next_tick))) => {
@@ -395,8 +586,8 @@ pub fn spawn<R: Rig + 'static>(
                     &rig,
                     &active,
                     &queue,
-                    ticks,
-                    &last_error,
+                    &mut status,
+                    &ctx,
                 );
                 estop.done.fetch_add(1, Ordering::AcqRel);
                 estop.done_notify.notify_waiters();
@@ -419,20 +610,26 @@ pub fn spawn<R: Rig + 'static>(
                 metrics.ticks_late.fetch_add(1, Ordering::Relaxed);
             }
             metrics.ticks.fetch_add(1, Ordering::Relaxed);
-            ticks += 1;
+            status.ticks += 1;
+            let tick_at = Instant::now();
+            if let Some(prev) = last_tick_at.replace(tick_at) {
+                status
+                    .health
+                    .record_gap((tick_at - prev).as_secs_f64(), tick_at);
+            }
 
             let sample = match rig.sample().await {
                 Ok(s) => {
-                    last_error = None;
+                    status.last_error = None;
                     Arc::new(s)
                 }
                 Err(e) => {
                     metrics.sample_errors.fetch_add(1, Ordering::Relaxed);
                     let msg = format!("sampling the rig failed: {e}");
-                    if last_error.as_deref() != Some(msg.as_str()) {
+                    if status.last_error.as_deref() != Some(msg.as_str()) {
                         warn!(message = "Sampling failed.", error = %e);
                     }
-                    last_error = Some(msg.clone());
+                    status.last_error = Some(msg.clone());
                     // A run cannot go on without samples, and the executor only takes a fault
                     // with the next sample, which a lost link may never bring: close the run
                     // as faulted here, with the reason.
@@ -445,7 +642,7 @@ pub fn spawn<R: Rig + 'static>(
                             fault: Some(reason),
                         };
                         announce_end(run.id, &stop, &mut publish);
-                        rig.set_specimen(None);
+                        specimen_used(&mut status.specimen, &run, &mut publish);
                         finish(run, stop, &mut finishing);
                     }
                     snap_publish(
@@ -454,8 +651,8 @@ pub fn spawn<R: Rig + 'static>(
                         &rig,
                         &active,
                         &queue,
-                        ticks,
-                        &last_error,
+                        &mut status,
+                        &ctx,
                     );
                     continue;
                 }
@@ -516,6 +713,11 @@ pub fn spawn<R: Rig + 'static>(
                     }
                 }
                 for ev in &out.events {
+                    if let ExecEvent::StepStarted { index, .. } = ev
+                        && run.exec.plan().steps[*index].step.new_specimen.is_none()
+                    {
+                        run.used_specimen = true;
+                    }
                     let value = serde_json::to_value(ev).unwrap_or_default();
                     let (kind, message, t) = describe(ev);
                     let _ = run
@@ -525,6 +727,18 @@ pub fn spawn<R: Rig + 'static>(
                         "run",
                         Arc::new(json!({ "run_id": run.id.0, "event": value })),
                     ));
+                }
+                for request in &out.rig_requests {
+                    let answer = rig_request(
+                        *request,
+                        &mut rig,
+                        run,
+                        &mut status.specimen,
+                        &mut publish,
+                        s_time(&Some(sample.clone())),
+                    )
+                    .await;
+                    run.exec.rig_request_done(answer);
                 }
                 if out.emergency_stop {
                     let _ = rig.emergency_stop().await;
@@ -560,7 +774,7 @@ pub fn spawn<R: Rig + 'static>(
                             .then(|| run.exec.fault_reason().unwrap_or("fault").to_string()),
                     };
                     announce_end(run.id, &stop, &mut publish);
-                    rig.set_specimen(None);
+                    specimen_used(&mut status.specimen, &run, &mut publish);
                     finish(run, stop, &mut finishing);
                 }
             }
@@ -575,24 +789,54 @@ pub fn spawn<R: Rig + 'static>(
                                 match result {
                                     Ok((writer, prepared)) => {
                                         let specimen = &plan.protocol.specimen;
-                                        let mut mass = SpecimenMass {
+                                        let stated_mass = SpecimenMass {
                                             mass_kg: specimen.mass_kg,
                                             particle_density_kg_per_m3: specimen
                                                 .particle_density_kg_per_m3,
                                         };
-                                        if let Some(p) = prepared {
-                                            (p.install)();
-                                            if let Some(m) = p.mass {
-                                                mass = m;
+                                        let fills_itself = plan
+                                            .steps
+                                            .first()
+                                            .is_some_and(|s| s.step.new_specimen.is_some());
+                                        let t = s_time(&last_sample);
+                                        let mut fill = None;
+                                        match prepared {
+                                            // Its `new_specimen` step fills it when the plates are home.
+                                            Some(p) if fills_itself => fill = Some(p),
+                                            Some(p) => {
+                                                let mass = p.mass.unwrap_or(stated_mass);
+                                                install_specimen(
+                                                    p,
+                                                    (id, &plan),
+                                                    mass,
+                                                    &writer,
+                                                    t,
+                                                    &mut status.specimen,
+                                                    &mut publish,
+                                                );
+                                                rig.set_specimen(Some(mass));
                                             }
-                                            let t = s_time(&last_sample);
-                                            for (kind, message, value) in p.events {
+                                            None if fills_itself => {}
+                                            None => {
+                                                // The run goes on with what the box holds: its
+                                                // mass where known, else the protocol's.
+                                                let held = status.specimen.as_ref();
+                                                let mass = held
+                                                    .and_then(|s| s.mass)
+                                                    .unwrap_or(stated_mass);
+                                                rig.set_specimen(Some(mass));
+                                                let message = match held {
+                                                    Some(s) => format!("specimen: the run goes on with the specimen in the box: {}", s.summary),
+                                                    None => "specimen: the run goes on with whatever the box holds (no specimen recorded; a new_specimen step or the New specimen action records one)".to_string(),
+                                                };
                                                 let _ = writer.push_event(RunEvent::now(
-                                                    t, &kind, &message, value,
+                                                    t,
+                                                    "specimen",
+                                                    &message,
+                                                    serde_json::to_value(held).unwrap_or_default(),
                                                 ));
                                             }
                                         }
-                                        rig.set_specimen(Some(mass));
                                         let mut exec = Executor::new(
                                             *plan,
                                             ctx.clone(),
@@ -624,6 +868,9 @@ pub fn spawn<R: Rig + 'static>(
                                             writer,
                                             recorded: 0,
                                             abort_reason: pending_abort,
+                                            fill,
+                                            stated_mass,
+                                            used_specimen: false,
                                         });
                                     }
                                     Err(e) => {
@@ -653,7 +900,12 @@ pub fn spawn<R: Rig + 'static>(
                         Err(oneshot::error::TryRecvError::Empty) => {}
                         Err(oneshot::error::TryRecvError::Closed) => starting = None,
                     }
-                } else if let Some(why) = queue_waits(rig.state(), &active, &queue) {
+                } else if let Some(why) = queue_waits(
+                    rig.state(),
+                    &active,
+                    &queue,
+                    (Some(&*sample), &ctx, &status.specimen),
+                ) {
                     // Said once per wait (the snapshot carries it all along).
                     if announced_wait.as_deref() != Some(why.as_str()) {
                         info!(message = "A queued run waits for the rig.", reason = %why);
@@ -670,7 +922,16 @@ pub fn spawn<R: Rig + 'static>(
                     let (tx, rx) = oneshot::channel();
                     let st = store.clone();
                     let wc = writer_config.clone();
-                    let prep = prepare.clone();
+                    // A specimen is prepared when the run fills the box (its `new_specimen`
+                    // step) or finds it empty or holding only the start-up powder; otherwise
+                    // the run goes on with the specimen in the box, as on the real rig.
+                    let fills_itself = plan
+                        .steps
+                        .first()
+                        .is_some_and(|s| s.step.new_specimen.is_some());
+                    let prep = prepare
+                        .clone()
+                        .filter(|_| fills_itself || SpecimenInBox::replaceable(&status.specimen));
                     let plan_for_prep = plan.clone();
                     tokio::task::spawn_blocking(move || {
                         let started = RunWriter::start(&st, id, wc)
@@ -707,8 +968,8 @@ pub fn spawn<R: Rig + 'static>(
                 &rig,
                 &active,
                 &queue,
-                ticks,
-                &last_error,
+                &mut status,
+                &ctx,
             );
         }
     };
@@ -726,6 +987,127 @@ pub fn spawn<R: Rig + 'static>(
         })
         .unwrap_or_else(|e| panic!("cannot start the control thread: {e}"));
     (handle, task)
+}
+
+/// Swap a prepared specimen into the box: the run's record, the log and the stream say so.
+fn install_specimen(
+    p: PreparedRun,
+    (id, plan): (RunId, &Plan),
+    mass: SpecimenMass,
+    writer: &RunWriter,
+    t: f64,
+    specimen: &mut Option<SpecimenInBox>,
+    publish: &mut impl FnMut(StreamBody),
+) {
+    (p.install)();
+    for (kind, message, value) in p.events {
+        let _ = writer.push_event(RunEvent::now(t, &kind, &message, value));
+    }
+    announce_specimen(
+        SpecimenInBox::filled(id, plan, mass),
+        writer,
+        t,
+        specimen,
+        publish,
+    );
+}
+
+/// The box holds `now`: recorded in the run, logged, streamed, and kept for the snapshot.
+fn announce_specimen(
+    now: SpecimenInBox,
+    writer: &RunWriter,
+    t: f64,
+    specimen: &mut Option<SpecimenInBox>,
+    publish: &mut impl FnMut(StreamBody),
+) {
+    let message = format!("specimen: a fresh specimen is in the box: {}", now.summary);
+    let _ = writer.push_event(RunEvent::now(
+        t,
+        "specimen",
+        &message,
+        serde_json::to_value(&now).unwrap_or_default(),
+    ));
+    info!(message = "A fresh specimen is in the box.", specimen = %now.summary);
+    publish(StreamBody::Event(
+        "specimen",
+        Arc::new(json!({ "message": message, "specimen": now })),
+    ));
+    *specimen = Some(now);
+}
+
+/// A run that compacted the specimen ended: the box's specimen counts one more run.
+fn specimen_used(
+    specimen: &mut Option<SpecimenInBox>,
+    run: &ActiveRun,
+    publish: &mut impl FnMut(StreamBody),
+) {
+    let Some(s) = specimen.as_mut().filter(|_| run.used_specimen) else {
+        return;
+    };
+    s.runs_since_filled += 1;
+    s.describe();
+    publish(StreamBody::Event(
+        "specimen",
+        Arc::new(json!({
+            "message": format!("specimen: run {} compacted the specimen in the box: {}", run.id.0, s.summary),
+            "specimen": s,
+        })),
+    ));
+}
+
+/// Carry out a step's [`RigRequest`] (a new specimen's tare and fill).
+async fn rig_request<R: Rig>(
+    request: RigRequest,
+    rig: &mut SupervisedRig<R>,
+    run: &mut ActiveRun,
+    specimen: &mut Option<SpecimenInBox>,
+    publish: &mut impl FnMut(StreamBody),
+    t: f64,
+) -> Result<(), String> {
+    match request {
+        RigRequest::TareLoadCells => {
+            let records = rig
+                .tare(&LoadCellId::ALL)
+                .await
+                .map_err(|e| e.message().to_string())?;
+            let _ = run.writer.push_event(RunEvent::now(
+                t,
+                "tare",
+                "tared lc1, lc2, lc3 with the box empty (new specimen)",
+                serde_json::to_value(&records).unwrap_or_default(),
+            ));
+            Ok(())
+        }
+        RigRequest::FillSpecimen => {
+            if let Some(p) = run.fill.take() {
+                let mass = p.mass.unwrap_or(run.stated_mass);
+                install_specimen(
+                    p,
+                    (run.id, run.exec.plan()),
+                    mass,
+                    &run.writer,
+                    t,
+                    specimen,
+                    publish,
+                );
+                rig.set_specimen(Some(mass));
+                return Ok(());
+            }
+            // The real rig: the operator fills the box; the run waits for Resume.
+            let sp = &run.exec.plan().protocol.specimen;
+            let why = format!(
+                "fill the box with {} ({} kg) as the protocol's preparation says, then press Resume",
+                sp.powder, sp.mass_kg
+            );
+            let mut now = SpecimenInBox::filled(run.id, run.exec.plan(), run.stated_mass);
+            now.summary = format!("{} (filled by hand)", now.summary);
+            rig.set_specimen(Some(run.stated_mass));
+            announce_specimen(now, &run.writer, t, specimen, publish);
+            run.exec
+                .pause_for(format!("waiting for the operator: {why}"));
+            Ok(())
+        }
+    }
 }
 
 fn s_time(s: &Option<Arc<Sample>>) -> f64 {
@@ -769,9 +1151,10 @@ fn snap_publish<R: Rig>(
     rig: &SupervisedRig<R>,
     active: &Option<ActiveRun>,
     queue: &VecDeque<(RunId, Box<Plan>)>,
-    ticks: u64,
-    last_error: &Option<String>,
+    status: &mut LoopStatus,
+    ctx: &RigContext,
 ) {
+    status.health.refresh();
     tx.send_replace(Snapshot {
         sample: sample.clone(),
         supervisor: rig.state().clone(),
@@ -786,9 +1169,16 @@ fn snap_publish<R: Rig>(
             samples_recorded: r.recorded,
         }),
         queue: queue.iter().map(|(id, _)| id.0).collect(),
-        ticks,
-        last_error: last_error.clone(),
-        queue_waiting: queue_waits(rig.state(), active, queue),
+        ticks: status.ticks,
+        last_error: status.last_error.clone(),
+        queue_waiting: queue_waits(
+            rig.state(),
+            active,
+            queue,
+            (sample.as_deref(), ctx, &status.specimen),
+        ),
+        specimen: status.specimen.clone(),
+        loop_health: status.health.clone(),
     });
 }
 
@@ -798,13 +1188,21 @@ fn queue_waits(
     supervisor: &SupervisorState,
     active: &Option<ActiveRun>,
     queue: &VecDeque<(RunId, Box<Plan>)>,
+    (sample, ctx, specimen): (Option<&Sample>, &RigContext, &Option<SpecimenInBox>),
 ) -> Option<String> {
-    let (next, _) = queue.front()?;
+    let (next, plan) = queue.front()?;
     if active.is_some() {
         return None;
     }
     let why = match supervisor {
-        SupervisorState::Armed => return None,
+        SupervisorState::Armed => {
+            let unmet =
+                biax_protocols::start::unmet(plan, ctx, sample, SpecimenInBox::contents(specimen));
+            if unmet.is_empty() {
+                return None;
+            }
+            biax_protocols::start::describe(&unmet)
+        }
         SupervisorState::Tripped { reason } => {
             format!("the safety supervisor stopped the rig ({reason}); reset it to start")
         }
@@ -829,13 +1227,19 @@ async fn handle_request<R: Rig>(
 ) {
     let rig_err = |e: biax_hardware::Error| ControlError::Rig(e.message().to_string());
     match req {
-        Request::Enqueue(id, plan, reply) => {
-            queue.push_back((id, plan));
+        Request::Enqueue(id, plan, first, reply) => {
+            if first {
+                queue.push_front((id, plan));
+            } else {
+                queue.push_back((id, plan));
+            }
             publish(StreamBody::Event(
                 "run",
                 Arc::new(json!({ "run_id": id.0, "state": "queued" })),
             ));
-            let _ = reply.send(Ok(queue.len() - 1 + usize::from(active.is_some())));
+            // Runs ahead of it: the active one and those before it in the queue.
+            let ahead = if first { 0 } else { queue.len() - 1 };
+            let _ = reply.send(Ok(ahead + usize::from(active.is_some())));
         }
         Request::Run(id, action, who, reply) => {
             let r = match active.as_mut() {

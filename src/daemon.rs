@@ -149,14 +149,19 @@ pub async fn start(
             .then_some(config.control_realtime_priority),
     };
     // The simulated backends: the same rig type, each with its own way to fill the box.
-    let spawn_sim = |sim: biax_hardware::sim::KinematicRig, prepare: control::RunPrepare| {
+    let spawn_sim = |sim: biax_hardware::sim::KinematicRig,
+                     prepare: control::RunPrepare,
+                     initial: Option<control::SpecimenInBox>| {
         control::spawn(
             SupervisedRig::new(sim, supervisor_cfg),
             settings,
             writer_config.clone(),
             store.clone(),
             metrics.clone(),
-            Some(prepare),
+            control::Filling {
+                prepare: Some(prepare),
+                initial,
+            },
         )
     };
     // The real backend's Modbus links, for their health in the API and the metrics.
@@ -176,14 +181,24 @@ pub async fn start(
                     events: Vec::new(),
                 })
             });
-            spawn_sim(sim, prepare)
+            // The rig file's powder is in the box from the start (the first run replaces
+            // it with its own specimen).
+            spawn_sim(
+                sim,
+                prepare,
+                Some(control::SpecimenInBox::at_start_up(
+                    "the rig file's simulated powder",
+                )),
+            )
         }
         Backend::Twin => {
             let (sim, sim_handle) = biax_hardware::sim::twin::twin_rig(rig.clone(), Clock::real())
                 .context("starting the twin")?;
+            // The twin's box is empty until a run fills it.
             spawn_sim(
                 sim,
                 crate::twin::run_prepare(&rig, sim_handle, config.data_dir.clone()),
+                None,
             )
         }
         Backend::Real => {
@@ -205,7 +220,10 @@ pub async fn start(
                 writer_config,
                 store.clone(),
                 metrics.clone(),
-                None,
+                control::Filling {
+                    prepare: None,
+                    initial: None,
+                },
             )
         }
     };

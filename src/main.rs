@@ -94,7 +94,7 @@ fn serve(args: ServeArgs) -> anyhow::Result<()> {
         if let Some((name, token)) = &daemon.generated_token {
             eprintln!("biax: dashboard: http://{addr}/?token={token}");
             eprintln!(
-                "biax: no tokens configured; the admin token `{name}` is in {}/admin.token",
+                "biax: no tokens configured, so one admin token was generated (caller name \"{name}\" in the audit log); the token itself is in {}/admin.token",
                 data_dir.display()
             );
             eprintln!("      e.g. curl -H \"Authorization: Bearer $(cat {}/admin.token)\" http://{addr}/api/v1/rig", data_dir.display());

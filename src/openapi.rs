@@ -16,7 +16,7 @@ use crate::api;
     paths(
         api::rig::get_rig, api::rig::estop, api::rig::reset, api::rig::jog, api::rig::stop, api::rig::tare,
         api::rig::take_control, api::rig::release_control, api::rig::get_control,
-        api::runs::create, api::runs::list, api::runs::get_one, api::runs::pause, api::runs::resume,
+        api::runs::create, api::runs::new_specimen, api::runs::list, api::runs::get_one, api::runs::pause, api::runs::resume,
         api::runs::abort, api::runs::samples, api::runs::events, api::runs::delete,
         api::protocols::list, api::protocols::save, api::protocols::validate, api::protocols::dry_run,
         api::protocols::schema,

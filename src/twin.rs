@@ -26,7 +26,18 @@ pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunP
     let rig = rig.clone();
     Arc::new(move |id, plan| {
         let config = rig.description.twin.clone();
-        let recipe = twin_recipe_for(&rig, plan, handle.true_positions_m());
+        // A run with a `new_specimen` step fills the box at its filling size, after the plates
+        // went home; any other run fills it where the plates are now.
+        let fills_itself = plan
+            .steps
+            .first()
+            .is_some_and(|s| s.step.new_specimen.is_some());
+        let positions_m = if fills_itself {
+            rig.home_positions_m()
+        } else {
+            handle.true_positions_m()
+        };
+        let recipe = twin_recipe_for(&rig, plan, positions_m);
         let prepared = prepare_specimen(&config, &recipe)?;
         let path = slice_path(&data_dir, id.0);
         if let Some(dir) = path.parent() {

@@ -59,6 +59,9 @@ pub enum InterventionKind {
     FrozenLoadCell,
     /// Samples stopped arriving in time.
     LoopStalled,
+    /// Samples stopped arriving in time while every plate was at rest: nothing moved unwatched,
+    /// so the rig is not stopped; the stall is reported.
+    LoopStalledAtRest,
     /// A command was refused (limits, trip, e-stop).
     CommandRefused,
     /// Emergency stop.
@@ -131,10 +134,15 @@ pub struct SupervisedRig<R> {
     config: SupervisorConfig,
     state: SupervisorState,
     last_time_s: Option<f64>,
+    /// Whether every plate read at rest in the last sample.
+    last_at_rest: bool,
     last_raw: [Option<[f64; 5]>; 3],
     unchanged: [u32; 3],
     events: Vec<Intervention>,
 }
+
+/// A plate reading slower than this is at rest (m/s).
+const AT_REST_M_PER_S: f64 = 1e-6;
 
 impl<R: Rig> SupervisedRig<R> {
     /// Supervise a rig.
@@ -146,6 +154,7 @@ impl<R: Rig> SupervisedRig<R> {
             config,
             state: SupervisorState::Armed,
             last_time_s: None,
+            last_at_rest: false,
             last_raw: [None; 3],
             unchanged: [0; 3],
             events: Vec::new(),
@@ -257,16 +266,33 @@ impl<R: Rig> SupervisedRig<R> {
     }
 
     fn check(&mut self, s: &Sample) -> Option<(InterventionKind, String)> {
+        let at_rest = s
+            .axes
+            .iter()
+            .all(|a| a.velocity_m_per_s.abs() < AT_REST_M_PER_S);
+        let was_at_rest = std::mem::replace(&mut self.last_at_rest, at_rest);
         if let Some(prev) = self.last_time_s {
             let gap = s.time_s - prev;
             if self.config.max_sample_gap_s > 0.0 && gap > self.config.max_sample_gap_s {
-                return Some((
-                    InterventionKind::LoopStalled,
-                    format!(
-                        "control loop stalled: {:.3} s between samples (limit {:.3} s)",
-                        gap, self.config.max_sample_gap_s
-                    ),
-                ));
+                let limit = self.config.max_sample_gap_s;
+                if was_at_rest && at_rest {
+                    // Nothing moved while nobody watched: say so, but a stopped rig would
+                    // only make the next run wait for a reset.
+                    self.note(
+                        s.time_s,
+                        InterventionKind::LoopStalledAtRest,
+                        format!(
+                            "control loop stalled: {gap:.3} s between samples (limit {limit:.3} s) with every plate at rest; the rig was not stopped. The machine is too busy for the control loop"
+                        ),
+                    );
+                } else {
+                    return Some((
+                        InterventionKind::LoopStalled,
+                        format!(
+                            "control loop stalled: {gap:.3} s between samples (limit {limit:.3} s) while plates moved: for that long nothing watched the loads or corrected the plates, so the rig was stopped. The machine is too busy for the control loop: run the release build, stop other heavy work, or give the daemon real-time priority"
+                        ),
+                    ));
+                }
             }
         }
         let faults: Vec<String> = s

@@ -212,3 +212,41 @@ fn a_trip_while_not_ready_holds_until_a_reset() {
     tick(&mut rig, &clock);
     assert_eq!(state(&rig).0, "armed");
 }
+
+#[test]
+fn a_stall_with_every_plate_at_rest_is_reported_but_a_stall_in_motion_stops_the_rig() {
+    let (mut rig, _h, clock) = supervised();
+    tick(&mut rig, &clock);
+    tick(&mut rig, &clock);
+    rig.take_events();
+    // Idle: half a second without a sample (the watchdog allows 0.25 s).
+    clock.advance(0.5);
+    block(rig.sample()).unwrap();
+    let events = rig.take_events();
+    assert_eq!(
+        state(&rig).0,
+        "armed",
+        "an idle stall must not stop the rig"
+    );
+    assert_eq!(events.len(), 1, "{events:?}");
+    assert_eq!(kind(&events[0]), "loop_stalled_at_rest");
+    assert!(
+        events[0].reason.contains("0.500 s between samples"),
+        "{}",
+        events[0].reason
+    );
+    // Moving: the same stall stops the rig, and says why it matters.
+    block(rig.apply(&[move_to(PlateId::XMinus, -0.06)])).unwrap();
+    for _ in 0..20 {
+        tick(&mut rig, &clock);
+    }
+    clock.advance(0.5);
+    block(rig.sample()).unwrap();
+    let events = rig.take_events();
+    let (st, reason) = state(&rig);
+    assert_eq!(st, "tripped", "{events:?}");
+    assert!(
+        reason.contains("while plates moved") && reason.contains("too busy"),
+        "{reason}"
+    );
+}

@@ -28,13 +28,13 @@ def protocol_for(target_pa, speed_m_per_s):
     p["metadata"]["name"] = f"campaign: uniaxial to {target_pa / 1000:g} kPa"
     p["metadata"]["tags"] = ["campaign"]
     p["steps"] = [
+        # A fresh specimen for each target: plates to the filling position, tare, fill.
+        {"label": "new specimen", "new_specimen": {}},
         {"label": "approach", "approach": {"plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.002, "contact_force_n": 2.0}},
         {"label": f"compact to {target_pa:g} Pa", "sample_rate_hz": 20.0,
          "compact": {"axis": "x", "drive": {"mode": "velocity", "speed_m_per_s": speed_m_per_s}},
          "until": {"stress_pa": target_pa}},
         {"label": "unload", "unload": {"axis": "x", "rate_pa_per_s": 20000.0, "to_stress_pa": 0.0}},
-        # Open the box again, so the next specimen is filled at the same size.
-        {"label": "open the box", "move": {"positions_m": {"x_minus": -0.065, "x_plus": 0.065}, "speed_m_per_s": 0.002}},
     ]
     return p
 

@@ -13,10 +13,10 @@ use biax_hardware::sim::twin::{
 };
 use biax_hardware::sim::{SimHandle, kinematic_rig};
 use biax_hardware::supervisor::SupervisedRig;
-use biax_hardware::{Clock, Rig, Sample, SpecimenMass, ValidRig};
+use biax_hardware::{Clock, LoadCellId, Rig, Sample, SpecimenMass, ValidRig};
 use serde::Serialize;
 
-use crate::executor::{ExecEvent, ExecState, Executor, ExecutorConfig};
+use crate::executor::{ExecEvent, ExecState, Executor, ExecutorConfig, RigRequest};
 use crate::plan::{Plan, RigContext};
 use crate::spec::PrecompactionZ;
 
@@ -244,6 +244,17 @@ pub fn drive<R: Rig>(
             }
         }
         on_tick(&sample, &out);
+        for request in &out.rig_requests {
+            // The simulator was filled with the plan's specimen when it was made, at home,
+            // where a `new_specimen` step leaves the plates: filling is done already.
+            let answer = match request {
+                RigRequest::TareLoadCells => ready(rig.tare(&LoadCellId::ALL))
+                    .map(|_| ())
+                    .map_err(|e| e.message().to_string()),
+                RigRequest::FillSpecimen => Ok(()),
+            };
+            exec.rig_request_done(answer);
+        }
         if out.emergency_stop {
             ready(rig.emergency_stop())?;
         }

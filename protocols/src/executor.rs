@@ -105,6 +105,20 @@ pub struct TickOutput {
     pub emergency_stop: bool,
     /// Events since the last tick.
     pub events: Vec<ExecEvent>,
+    /// What the executor needs the control loop to do on the rig besides motion (a
+    /// `new_specimen` step's tare and fill); answered with [`Executor::rig_request_done`].
+    pub rig_requests: Vec<RigRequest>,
+}
+
+/// Work on the rig that is not plate motion, asked of the control loop by a step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RigRequest {
+    /// Tare every load cell (the box is empty).
+    TareLoadCells,
+    /// Fill the box with the protocol's specimen (a simulated backend does it at once; on the
+    /// real rig the loop pauses the run until the operator has filled it).
+    FillSpecimen,
 }
 
 /// Tuning of the executor.
@@ -212,6 +226,18 @@ enum Phase {
     Settle {
         in_band_since: Option<f64>,
     },
+    /// A new specimen: which part of it is under way.
+    NewSpecimen(NewSpecimenStage),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum NewSpecimenStage {
+    /// The plates on their way to the filling position.
+    Homing,
+    /// Waiting for the tare's answer.
+    Taring,
+    /// Waiting for the box to be filled.
+    Filling,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -261,12 +287,15 @@ pub struct Executor {
     watch: MoveWatch,
     fault_reason: Option<String>,
     requested: Option<Request>,
+    rig_requests: Vec<RigRequest>,
+    /// The control loop's answer to the last rig request, until the step takes it.
+    rig_answer: Option<Result<(), String>>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 enum Request {
     Start,
-    Pause,
+    Pause(String),
     Resume,
     Abort(String),
     Halt(String),
@@ -307,6 +336,8 @@ impl Executor {
             },
             fault_reason: None,
             requested: None,
+            rig_requests: Vec::new(),
+            rig_answer: None,
         }
     }
 
@@ -337,12 +368,23 @@ impl Executor {
 
     /// Pause at the next tick.
     pub fn pause(&mut self) {
-        self.requested = Some(Request::Pause);
+        self.requested = Some(Request::Pause("paused by operator".into()));
+    }
+
+    /// Pause at the next tick, saying why (the run waits for the operator, e.g. to fill the
+    /// box); resumed like an operator's pause.
+    pub fn pause_for(&mut self, reason: impl Into<String>) {
+        self.requested = Some(Request::Pause(reason.into()));
     }
 
     /// Resume at the next tick.
     pub fn resume(&mut self) {
         self.requested = Some(Request::Resume);
+    }
+
+    /// The control loop's answer to the step's last [`RigRequest`]: an error faults the run.
+    pub fn rig_request_done(&mut self, result: Result<(), String>) {
+        self.rig_answer = Some(result);
     }
 
     /// Stop motion and end the run as aborted (data kept).
@@ -464,6 +506,7 @@ impl Executor {
             record,
             emergency_stop: std::mem::take(&mut self.estop_pending),
             events: std::mem::take(&mut self.events),
+            rig_requests: std::mem::take(&mut self.rig_requests),
         }
     }
 
@@ -502,11 +545,11 @@ impl Executor {
                     self.set_state(o.t, ExecState::Running, "started");
                 }
             }
-            Request::Pause => {
+            Request::Pause(reason) => {
                 if matches!(self.state, ExecState::Running | ExecState::Holding) {
                     self.resume_to = self.state;
                     self.paused_since = Some(o.t);
-                    self.set_state(o.t, ExecState::Paused, "paused by operator");
+                    self.set_state(o.t, ExecState::Paused, reason);
                 }
             }
             Request::Resume => {
@@ -609,6 +652,7 @@ impl Executor {
             _ if ps.step.unload.is_some() => Phase::Settle {
                 in_band_since: None,
             },
+            _ if ps.step.new_specimen.is_some() => Phase::NewSpecimen(NewSpecimenStage::Homing),
             _ => Phase::None,
         };
         let to = if ps.step.hold.is_some() {
@@ -716,9 +760,24 @@ impl Executor {
 
     /// The step's wishes for this tick: per-axis control, one-shot moves, and whether it ended.
     fn step_logic(&mut self, rt: &mut StepRt, o: &Obs) -> StepTick {
+        let first = !rt.entered;
+        if let Some(n) = self.plan.steps[rt.index].step.new_specimen {
+            rt.entered = true;
+            let mut moves = Vec::new();
+            let done = self.new_specimen_tick(rt, o, n, first, &mut moves);
+            if done.is_some() {
+                // Strains count from the freshly filled box, not from where the run began.
+                self.run_l0 = Some(o.l);
+            }
+            return StepTick {
+                ctl: [AxisCtl::Keep, AxisCtl::Keep],
+                moves,
+                done,
+                warnings: Vec::new(),
+            };
+        }
         let step: &Step = &self.plan.steps[rt.index].step;
         let elapsed = o.t - rt.started_s - rt.paused_s;
-        let first = !rt.entered;
         rt.entered = true;
         let mut ctl = [AxisCtl::Position, AxisCtl::Position];
         let mut moves = Vec::new();
@@ -733,6 +792,7 @@ impl Executor {
         for i in 0..2 {
             rt.peak[i] = rt.peak[i].max(o.sigma[i]);
         }
+        let direction = self.loading_direction(step, rt);
 
         if let Some(a) = &step.approach {
             let mut axes_moving = [false; 2];
@@ -968,13 +1028,92 @@ impl Executor {
         }
 
         if done.is_none() {
-            done = self.until_met(rt, o, elapsed, main_axis, &step.until);
+            done = self.until_met(rt, o, elapsed, (main_axis, direction), &step.until);
         }
         StepTick {
             ctl,
             moves,
             done,
             warnings,
+        }
+    }
+
+    /// A `new_specimen` step: plates home, then a tare and a fill asked of the control loop,
+    /// each answered before the next. Returns the reason when it is done.
+    fn new_specimen_tick(
+        &mut self,
+        rt: &mut StepRt,
+        o: &Obs,
+        n: crate::spec::NewSpecimen,
+        first: bool,
+        moves: &mut Vec<PlateCommand>,
+    ) -> Option<String> {
+        let Phase::NewSpecimen(stage) = rt.phase else {
+            return None;
+        };
+        let tol = self.cfg.position_tolerance_m;
+        let home = self.rig.home_positions_m;
+        match stage {
+            NewSpecimenStage::Homing => {
+                let at_home = PlateId::ALL
+                    .iter()
+                    .all(|p| (o.pos[p.index()] - home[p.index()]).abs() <= tol);
+                if first && !at_home {
+                    let speed = n
+                        .speed_m_per_s
+                        .unwrap_or_else(|| crate::plan::new_specimen_speed(&self.rig));
+                    for p in PlateId::ALL {
+                        moves.push(PlateCommand {
+                            plate: p,
+                            command: AxisCommand::MoveTo {
+                                position_m: home[p.index()],
+                                velocity_m_per_s: speed,
+                                acceleration_m_per_s2: self.rig.limits.plates[p.index()]
+                                    .max_acceleration_m_per_s2,
+                            },
+                        });
+                    }
+                }
+                let at_rest = PlateId::ALL.iter().all(|p| o.vel[p.index()] == 0.0);
+                if at_home && (first || at_rest) {
+                    let next = if n.tare {
+                        self.rig_requests.push(RigRequest::TareLoadCells);
+                        NewSpecimenStage::Taring
+                    } else {
+                        self.rig_requests.push(RigRequest::FillSpecimen);
+                        NewSpecimenStage::Filling
+                    };
+                    self.rig_answer = None;
+                    rt.phase = Phase::NewSpecimen(next);
+                }
+                None
+            }
+            NewSpecimenStage::Taring | NewSpecimenStage::Filling => {
+                match self.rig_answer.take()? {
+                    Err(e) => {
+                        let what = if stage == NewSpecimenStage::Taring {
+                            "taring the load cells"
+                        } else {
+                            "filling the box"
+                        };
+                        self.fault(format!("new specimen: {what} failed: {e}"));
+                        None
+                    }
+                    Ok(()) if stage == NewSpecimenStage::Taring => {
+                        self.rig_requests.push(RigRequest::FillSpecimen);
+                        rt.phase = Phase::NewSpecimen(NewSpecimenStage::Filling);
+                        None
+                    }
+                    Ok(()) => Some(format!(
+                        "fresh specimen in the box (plates at the filling position{})",
+                        if n.tare {
+                            ", load cells tared empty"
+                        } else {
+                            ""
+                        }
+                    )),
+                }
+            }
         }
     }
 
@@ -990,29 +1129,77 @@ impl Executor {
         false
     }
 
+    /// +1 when the step loads its axis (stress and strain rise, void ratio falls), −1 when it
+    /// unloads, None when it has no direction (holds, paths, stress steps, moves).
+    fn loading_direction(&self, step: &Step, rt: &StepRt) -> Option<(BoxAxis, f64)> {
+        if let Some(c) = &step.compact {
+            let k = ai(c.axis);
+            return match &c.drive {
+                Drive::Velocity { .. } | Drive::StrainRate { .. } => Some((c.axis, 1.0)),
+                Drive::StressRamp {
+                    target_stress_pa, ..
+                } => Some((c.axis, (target_stress_pa - rt.start.sigma[k]).signum())),
+                Drive::StressSteps { .. } => None,
+            };
+        }
+        if let Some(u) = &step.unload {
+            return Some((u.axis, -1.0));
+        }
+        if let Some(a) = &step.approach
+            && a.positions_m.is_none()
+            && let Some(p) = a.plates.first()
+        {
+            return Some((p.axis(), 1.0));
+        }
+        None
+    }
+
     fn until_met(
         &self,
         rt: &StepRt,
         o: &Obs,
         elapsed: f64,
-        main_axis: Option<BoxAxis>,
+        (main_axis, direction): (Option<BoxAxis>, Option<(BoxAxis, f64)>),
         u: &crate::spec::StopConditions,
     ) -> Option<String> {
         let axis = u.axis.or(main_axis).unwrap_or(BoxAxis::X);
         let k = ai(axis);
         let name = axis_name(axis);
+        // The step's direction on this axis: a value already beyond the target that way is met
+        // (a run that starts above its `until` stress stops at once instead of compacting on).
+        let dir = direction
+            .filter(|(a, d)| *a == axis && *d != 0.0)
+            .map(|(_, d)| d);
+        let met = |start: f64, now: f64, target: f64, sign: f64| match dir {
+            Some(d) => d * sign * (now - target) >= 0.0,
+            None => crossed(start, now, target),
+        };
+        let already = |start: f64, target: f64, sign: f64| {
+            dir.is_some_and(|d| d * sign * (start - target) >= 0.0)
+        };
         if let Some(t) = u.time_s
             && elapsed >= t
         {
             return Some(format!("time {t} s elapsed"));
         }
         if let Some(s) = u.stress_pa
-            && crossed(rt.start.sigma[k], o.sigma[k], s)
+            && met(rt.start.sigma[k], o.sigma[k], s, 1.0)
         {
-            return Some(format!("σ{name} reached {s} Pa ({:.0} Pa)", o.sigma[k]));
+            let note = if already(rt.start.sigma[k], s, 1.0) {
+                format!(
+                    " (already {:.0} Pa when the step started)",
+                    rt.start.sigma[k]
+                )
+            } else {
+                String::new()
+            };
+            return Some(format!(
+                "σ{name} reached {s} Pa ({:.0} Pa){note}",
+                o.sigma[k]
+            ));
         }
         if let Some(e) = u.strain
-            && crossed(rt.start.eps[k], o.eps[k], e)
+            && met(rt.start.eps[k], o.eps[k], e, 1.0)
         {
             return Some(format!("ε{name} reached {e} ({:.5})", o.eps[k]));
         }
@@ -1024,7 +1211,7 @@ impl Executor {
         }
         if let Some(e) = u.void_ratio
             && o.void_ratio.is_finite()
-            && crossed(rt.start.void_ratio, o.void_ratio, e)
+            && met(rt.start.void_ratio, o.void_ratio, e, -1.0)
         {
             return Some(format!("void ratio reached {e} ({:.4})", o.void_ratio));
         }

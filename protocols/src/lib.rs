@@ -9,6 +9,7 @@
 //!   repeats expanded;
 //! - [`reach`]: where the plates may be at each step, for the box checks (`plan::box_checks`);
 //! - [`run_time`]: the longest a step and a run may last (`plan::time_checks`);
+//! - [`start`]: whether the rig is where a protocol needs it to start;
 //! - [`executor`]: `tick(sample) -> commands` at the control rate; pause, resume, abort, halt;
 //! - [`control`]: PID stress control and stop conditions;
 //! - [`dry_run`]: a protocol run against the kinematic simulator on a stepped clock.
@@ -22,3 +23,4 @@ pub mod plan;
 pub mod reach;
 pub mod run_time;
 pub mod spec;
+pub mod start;

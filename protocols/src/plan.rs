@@ -108,7 +108,7 @@ impl RigContext {
     }
 
     /// Fastest a single plate may move (m/s).
-    fn max_plate_speed(&self, plate: PlateId) -> f64 {
+    pub fn max_plate_speed(&self, plate: PlateId) -> f64 {
         self.limits.plate(plate).max_speed_m_per_s
     }
 
@@ -331,6 +331,7 @@ impl Checker<'_> {
     /// returns the step's longest duration (s).
     fn step(&mut self, path: &str, s: &Step, solid_volume_m3: f64, depth: usize) -> f64 {
         let kinds = [
+            ("new_specimen", s.new_specimen.is_some()),
             ("approach", s.approach.is_some()),
             ("move", s.move_to.is_some()),
             ("compact", s.compact.is_some()),
@@ -344,7 +345,7 @@ impl Checker<'_> {
             self.err(
                 path,
                 format!(
-                    "must have exactly one of approach, move, compact, hold, unload, path, repeat; found {}",
+                    "must have exactly one of new_specimen, approach, move, compact, hold, unload, path, repeat; found {}",
                     if set.is_empty() { "none".to_string() } else { set.join(", ") }
                 ),
             );
@@ -366,7 +367,9 @@ impl Checker<'_> {
             return self.repeat(path, r, solid_volume_m3, depth);
         }
         self.until_position_in_box(path, s);
-        let natural = if let Some(a) = &s.approach {
+        let natural = if let Some(n) = &s.new_specimen {
+            self.new_specimen(path, n)
+        } else if let Some(a) = &s.approach {
             self.approach(&format!("{path}.approach"), a)
         } else if let Some(m) = &s.move_to {
             self.move_to(&format!("{path}.move"), m)
@@ -547,6 +550,45 @@ impl Checker<'_> {
                 None => self.plates.close(p),
             }
         }
+        t
+    }
+
+    /// A fresh specimen: first step only (it empties and refills the box, which makes no sense
+    /// in the middle of a test); the plates end exactly at home, from wherever they were.
+    fn new_specimen(&mut self, path: &str, n: &crate::spec::NewSpecimen) -> f64 {
+        if path != "steps[0]" {
+            self.err(
+                format!("{path}.new_specimen"),
+                "is only allowed as the protocol's first step (steps[0]): a fresh specimen starts a test",
+            );
+        }
+        let speed = match n.speed_m_per_s {
+            Some(v) => {
+                let field = format!("{path}.new_specimen.speed_m_per_s");
+                let max = new_specimen_speed(self.rig);
+                if self.positive(&field, v, "m/s") && v > max * (1.0 + 1e-9) {
+                    self.err(
+                        field,
+                        format!("= {v} m/s exceeds the slowest plate's speed limit {max} m/s: all four plates move home at this speed"),
+                    );
+                }
+                v
+            }
+            None => new_specimen_speed(self.rig),
+        };
+        // From anywhere in the travel: the longest way home.
+        let mut t: f64 = 0.0;
+        if speed.is_finite() && speed > 0.0 {
+            for p in PlateId::ALL {
+                let lim = self.rig.limits.plate(p);
+                let home = self.rig.home_positions_m[p.index()];
+                let far = (home - lim.travel_min_m)
+                    .abs()
+                    .max((lim.travel_max_m - home).abs());
+                t = t.max(far / speed);
+            }
+        }
+        self.plates = Plates::home(self.rig);
         t
     }
 
@@ -768,6 +810,15 @@ pub fn other(axis: BoxAxis) -> BoxAxis {
     }
 }
 
+/// The default speed of a `new_specimen` step back to the filling position: the slowest
+/// plate's largest speed, so all four move alike.
+pub fn new_specimen_speed(rig: &RigContext) -> f64 {
+    PlateId::ALL
+        .iter()
+        .map(|&p| rig.max_plate_speed(p))
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// `x` or `y`.
 pub fn axis_name(axis: BoxAxis) -> &'static str {
     match axis {
@@ -787,6 +838,7 @@ fn default_label(s: &Step) -> String {
         return format!("unload {}", axis_name(u.axis));
     }
     for (name, set) in [
+        ("new specimen", s.new_specimen.is_some()),
         ("approach", s.approach.is_some()),
         ("move", s.move_to.is_some()),
         ("hold", s.hold.is_some()),
@@ -920,6 +972,9 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
     }
     if protocol.steps.is_empty() {
         c.err("steps", "is empty: a protocol needs at least one step");
+    }
+    if let Some(s) = protocol.start.stresses_below_pa {
+        c.positive("start.stresses_below_pa", s, "Pa");
     }
     // The expanded size is known before anything is expanded (and before the steps are
     // checked, so it is the first thing a report of a protocol too big says).

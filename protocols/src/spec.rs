@@ -20,6 +20,72 @@ pub struct Protocol {
     pub specimen: Specimen,
     /// What the rig does, in order.
     pub steps: Vec<Step>,
+    /// The state the rig must be in for the run to start (box size, stresses, a fresh
+    /// specimen). A run whose rig is not there is refused, or waits in the queue, saying why.
+    /// A protocol whose first step is `new_specimen` makes its own start and skips the check.
+    #[serde(default, skip_serializing_if = "StartRequirements::is_empty")]
+    pub start: StartRequirements,
+}
+
+/// Where a protocol needs the rig to be when it starts. Validation plans every step from the
+/// box at its filling size (the plates at home), so a protocol that depends on that says so.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
+#[serde(deny_unknown_fields)]
+pub struct StartRequirements {
+    /// Every side plate within 0.5 mm of its filling (home) position.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub box_at_filling_size: bool,
+    /// σx, σy and σz all below this (Pa).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stresses_below_pa: Option<f64>,
+    /// The specimen in the box not yet compacted by an earlier run (filled by a `new_specimen`
+    /// step or action since the last run).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub fresh_specimen: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+impl StartRequirements {
+    /// True when the protocol needs nothing of the rig at its start.
+    pub fn is_empty(&self) -> bool {
+        !self.box_at_filling_size && self.stresses_below_pa.is_none() && !self.fresh_specimen
+    }
+}
+
+/// A fresh specimen: every plate back to its filling (home) position, the load cells tared
+/// with the box empty, then the box filled with the protocol's specimen as its preparation
+/// says. The simulated backends fill it themselves; on the real rig the run pauses until the
+/// operator has filled the box and presses Resume. Only as a protocol's first step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewSpecimen {
+    /// Plate speed back to the filling position (m/s; default: the slowest plate's largest).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_m_per_s: Option<f64>,
+    /// Tare the load cells before filling (default true).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub tare: bool,
+}
+
+impl NewSpecimen {
+    /// At the default speed, with a tare.
+    pub fn default_tared() -> Self {
+        NewSpecimen {
+            speed_m_per_s: None,
+            tare: true,
+        }
+    }
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// Who, what, why.
@@ -102,8 +168,8 @@ pub enum PrecompactionZ {
     },
 }
 
-/// One step: exactly one action (`approach`, `move`, `compact`, `hold`, `unload`, `path`,
-/// `repeat`), optional stop conditions, a recording rate and a label.
+/// One step: exactly one action (`new_specimen`, `approach`, `move`, `compact`, `hold`,
+/// `unload`, `path`, `repeat`), optional stop conditions, a recording rate and a label.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]
 pub struct Step {
@@ -116,6 +182,9 @@ pub struct Step {
     /// The step ends when any of these is met (and always on a safety limit).
     #[serde(default, skip_serializing_if = "StopConditions::is_empty")]
     pub until: StopConditions,
+    /// A fresh specimen in the box (first step only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub new_specimen: Option<NewSpecimen>,
     /// Move plates until contact is felt, or to positions.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub approach: Option<Approach>,
@@ -139,7 +208,10 @@ pub struct Step {
     pub repeat: Option<Repeat>,
 }
 
-/// Stop conditions: the step ends when any one is met. "Reached" means crossed in the
+/// Stop conditions: the step ends when any one is met. Where the step has a direction on the
+/// condition's axis (`compact` loads, `unload` unloads, a stress ramp goes towards its target),
+/// a stress, strain or void ratio is met once it is at or beyond the value in that direction,
+/// even if it already was at the step's start. Otherwise "reached" means crossed in the
 /// direction from the value at the step's start towards the given value.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema, Default)]
 #[serde(deny_unknown_fields)]

@@ -146,6 +146,7 @@ pub fn app(state: AppState) -> Router {
         .route("/rig/jog", post(rig::jog))
         .route("/rig/stop", post(rig::stop))
         .route("/rig/tare", post(rig::tare))
+        .route("/rig/specimen", post(runs::new_specimen))
         .route(
             "/rig/control",
             post(rig::take_control)

@@ -96,6 +96,9 @@ pub async fn get_rig(
         "run": snap.run,
         "queue": snap.queue,
         "queue_waiting": snap.queue_waiting,
+        // What is in the box (an idle rig's loads come from it), and the loop's stalls.
+        "specimen": snap.specimen,
+        "loop_health": snap.loop_health,
         "ticks": snap.ticks,
         "calibrations": calibrations,
         "provenance": provenance,

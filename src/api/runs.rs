@@ -73,34 +73,72 @@ pub async fn create(
     state.lease.require(&caller)?;
     let text = body_text(req, state.config.max_body_bytes).await?;
     let plan = validate_protocol(&state, text).await?;
-    let snap = state.control.snapshot.borrow().clone();
+    queue_plan(&state, &caller, plan, false).await
+}
+
+/// Refuse a run the rig cannot start now, when nothing runs or waits (behind a running run it
+/// is queued, and the queue waits, visibly, saying why).
+fn refuse_on_this_rig(
+    state: &AppState,
+    snap: &crate::control::Snapshot,
+    plan: &biax_protocols::plan::Plan,
+) -> Result<(), ApiError> {
     // Refused before it exists: a run on readbacks that cannot be true would fail at its
     // first command.
-    if let Some(why) = super::rig::not_ready_reason(&snap) {
+    if let Some(why) = super::rig::not_ready_reason(snap) {
         return Err(ApiError::new(
             StatusCode::SERVICE_UNAVAILABLE,
             "rig_not_ready",
             why,
         ));
     }
-    // With nothing running, a run posted to a stopped rig would only wait for a reset the
-    // caller may not know is needed: refused, naming the trip. Behind a running run it is
-    // queued, and the queue waits, visibly, if that run ends in a trip.
-    if snap.run.is_none() && snap.queue.is_empty() {
-        use biax_hardware::supervisor::SupervisorState;
-        let why = match &snap.supervisor {
-            SupervisorState::Tripped { reason } => Some(format!(
-                "the safety supervisor has stopped the rig ({reason}): reset it (POST /api/v1/rig/reset) before starting a run"
-            )),
-            SupervisorState::EmergencyStopped => Some(
-                "the rig is emergency-stopped: reset it (POST /api/v1/rig/reset) before starting a run".to_string(),
-            ),
-            _ => None,
-        };
-        if let Some(why) = why {
-            return Err(ApiError::new(StatusCode::CONFLICT, "rig_stopped", why));
-        }
+    if snap.run.is_some() || !snap.queue.is_empty() {
+        return Ok(());
     }
+    // A run posted to a stopped rig would only wait for a reset the caller may not know is
+    // needed: refused, naming the trip.
+    use biax_hardware::supervisor::SupervisorState;
+    let why = match &snap.supervisor {
+        SupervisorState::Tripped { reason } => Some(format!(
+            "the safety supervisor has stopped the rig ({reason}): reset it (the Reset button, or POST /api/v1/rig/reset) before starting a run"
+        )),
+        SupervisorState::EmergencyStopped => Some(
+            "the rig is emergency-stopped: reset it (the Reset button, or POST /api/v1/rig/reset) before starting a run".to_string(),
+        ),
+        _ => None,
+    };
+    if let Some(why) = why {
+        return Err(ApiError::new(StatusCode::CONFLICT, "rig_stopped", why));
+    }
+    // Nor a run whose protocol needs a start the rig is not at (a closed box, a used
+    // specimen): it would wait for a new specimen nobody asked for.
+    let contents = match &snap.specimen {
+        Some(s) if s.runs_since_filled == 0 => biax_protocols::start::BoxContents::Fresh,
+        Some(s) => biax_protocols::start::BoxContents::Used(s.runs_since_filled),
+        None => biax_protocols::start::BoxContents::Unknown,
+    };
+    let unmet = biax_protocols::start::unmet(plan, &state.ctx, snap.sample.as_deref(), contents);
+    if !unmet.is_empty() {
+        return Err(ApiError::new(
+            StatusCode::CONFLICT,
+            "rig_not_at_start",
+            biax_protocols::start::describe(&unmet),
+        )
+        .field("start")
+        .details(json!(unmet)));
+    }
+    Ok(())
+}
+
+/// Store a validated plan as a new run and queue it (`first`: ahead of the waiting runs).
+async fn queue_plan(
+    state: &AppState,
+    caller: &crate::auth::Caller,
+    plan: biax_protocols::plan::Plan,
+    first: bool,
+) -> Result<Response, ApiError> {
+    let snap = state.control.snapshot.borrow().clone();
+    refuse_on_this_rig(state, &snap, &plan)?;
     let calibration_ids = match &snap.sample {
         Some(s) => s
             .load_cells
@@ -134,7 +172,7 @@ pub async fn create(
     let id = blocking(move || store.create_run(&start)).await?;
     let position = state
         .control
-        .ask(|r| ControlRequest::Enqueue(id, Box::new(plan), r))
+        .ask(|r| ControlRequest::Enqueue(id, Box::new(plan), first, r))
         .await?;
     Ok((
         StatusCode::CREATED,
@@ -148,6 +186,75 @@ pub async fn create(
         ),
     )
         .into_response())
+}
+
+/// The protocol of the newest run, for a new specimen asked for without one.
+async fn last_protocol(state: &AppState) -> Result<biax_protocols::spec::Protocol, ApiError> {
+    let store = state.store.clone();
+    let newest = blocking(move || {
+        store.list_runs(&RunFilter {
+            limit: 1,
+            ..RunFilter::default()
+        })
+    })
+    .await?;
+    let Some(run) = newest.items.first() else {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "no_specimen_known",
+            "no run yet to take the specimen from: send the protocol whose specimen to fill (the body of POST /api/v1/rig/specimen)",
+        ));
+    };
+    let id = run.id;
+    let store = state.store.clone();
+    let record = blocking(move || store.get_run(id)).await?;
+    serde_json::from_value(record.start.protocol).map_err(|e| {
+        ApiError::internal(format!(
+            "the stored protocol of run {} cannot be read: {e}",
+            id.0
+        ))
+    })
+}
+
+/// `POST /rig/specimen`: a fresh specimen, ahead of the waiting runs. The body is optional: a
+/// protocol whose specimen and preparation are used (default: the newest run's). A short run
+/// named "New specimen: …" takes the plates to the filling position, tares the load cells
+/// with the box empty and fills the box (the simulated backends make the protocol's specimen;
+/// on the real rig the run pauses until the operator has filled the box and presses Resume).
+#[utoipa::path(post, path = "/api/v1/rig/specimen", tag = "rig", responses((status = 201, description = "The new-specimen run, queued first", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, the rig stopped", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "The protocol is invalid, or there is no protocol to take the specimen from", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "Optional: a protocol (JSON) whose specimen to fill", content_type = "application/json"))]
+pub async fn new_specimen(
+    State(state): State<AppState>,
+    Operator(caller): Operator,
+    req: Request,
+) -> Result<Response, ApiError> {
+    state.lease.require(&caller)?;
+    let text = body_text(req, state.config.max_body_bytes).await?;
+    let source = if text.trim().is_empty() {
+        last_protocol(&state).await?
+    } else {
+        // Checked whole (the rig's limits too): a specimen from a protocol that cannot run is
+        // most likely not the one meant.
+        validate_protocol(&state, text).await?.protocol
+    };
+    let fill = biax_protocols::spec::Protocol {
+        metadata: biax_protocols::spec::Metadata {
+            name: format!("New specimen: {}", source.metadata.name),
+            operator: source.metadata.operator.clone(),
+            notes: "plates to the filling position, load cells tared with the box empty, box filled as the specimen's preparation says".into(),
+            tags: vec!["new_specimen".into()],
+        },
+        specimen: source.specimen,
+        steps: vec![biax_protocols::spec::Step {
+            label: Some("new specimen".into()),
+            new_specimen: Some(biax_protocols::spec::NewSpecimen::default_tared()),
+            ..Default::default()
+        }],
+        start: Default::default(),
+    };
+    let text = serde_json::to_string(&fill)
+        .map_err(|e| ApiError::internal(format!("new specimen protocol: {e}")))?;
+    let plan = validate_protocol(&state, text).await?;
+    queue_plan(&state, &caller, plan, true).await
 }
 
 /// Query of `GET /runs`.
@@ -480,12 +587,26 @@ pub async fn events(
 ) -> Result<Json<serde_json::Value>, ApiError> {
     let id = run_id(&id)?;
     let store = state.store.clone();
-    let events = blocking(move || {
+    let (events, time_zero_s) = blocking(move || {
         store.get_run(id)?;
-        store.events(id)
+        Ok((store.events(id)?, store.run_time_zero(id)?))
     })
     .await?;
-    Ok(Json(json!({ "id": id.0, "events": events })))
+    // Time into the run beside the rig clock: from the first sample (or, before one is
+    // stored, the first event).
+    let t0 = time_zero_s.or(events.first().map(|e| e.time_s));
+    let events: Vec<serde_json::Value> = events
+        .into_iter()
+        .map(|e| {
+            let t_run_s = t0.map(|t0| e.time_s - t0);
+            let mut v = serde_json::to_value(e).unwrap_or_default();
+            v["t_run_s"] = json!(t_run_s);
+            v
+        })
+        .collect();
+    Ok(Json(
+        json!({ "id": id.0, "time_zero_s": t0, "events": events }),
+    ))
 }
 
 /// Query of `DELETE /runs/{id}`.

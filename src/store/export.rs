@@ -16,7 +16,12 @@ use super::model::{RunId, SampleRange};
 
 /// The CSV header: one column per field, the unit in its name.
 pub fn csv_header() -> Vec<String> {
-    let mut columns = vec!["time_s".to_owned(), "sequence".to_owned()];
+    // `time_s` is the rig's clock (the daemon's uptime); `t_run_s` the time into the run.
+    let mut columns = vec![
+        "time_s".to_owned(),
+        "t_run_s".to_owned(),
+        "sequence".to_owned(),
+    ];
     for plate in PlateId::ALL {
         let p = plate.key();
         for field in [
@@ -91,12 +96,14 @@ impl Store {
                 StoreError::Csv { run, source: e }
             }
         };
+        let time_zero_s = self.run_time_zero(run)?;
         csv.write_record(csv_header()).map_err(csv_err)?;
         let mut record = csv::ByteRecord::new();
         let mut text = String::new();
         let rows = self.for_each_sample(run, range, every, |sample| {
             record.clear();
-            sample_fields(sample, &mut text, &mut record);
+            let t0 = time_zero_s.unwrap_or(sample.time_s);
+            sample_fields(sample, t0, &mut text, &mut record);
             csv.write_byte_record(&record).map_err(csv_err)
         })?;
         csv.flush()
@@ -208,14 +215,21 @@ fn unreachable_kind(run: RunId) -> StoreError {
     }
 }
 
-/// Appends the CSV fields of `sample` to `record`, in [`csv_header`] order. `text` is scratch.
-fn sample_fields(sample: &Sample, text: &mut String, record: &mut csv::ByteRecord) {
+/// Appends the CSV fields of `sample` to `record`, in [`csv_header`] order; `time_zero_s` is
+/// the run's first sample time. `text` is scratch.
+fn sample_fields(
+    sample: &Sample,
+    time_zero_s: f64,
+    text: &mut String,
+    record: &mut csv::ByteRecord,
+) {
     let mut number = |record: &mut csv::ByteRecord, v: f64| {
         text.clear();
         write_f64(text, v);
         record.push_field(text.as_bytes());
     };
     number(record, sample.time_s);
+    number(record, sample.time_s - time_zero_s);
     record.push_field(sample.sequence.to_string().as_bytes());
     for axis in &sample.axes {
         number(record, axis.position_m);
@@ -376,7 +390,7 @@ mod tests {
     #[test]
     fn header_names_every_field_once_with_units() {
         let header = csv_header();
-        assert_eq!(header.len(), 2 + 4 * 5 + 4 * 2 + 3 * 13 + 9);
+        assert_eq!(header.len(), 3 + 4 * 5 + 4 * 2 + 3 * 13 + 9);
         let mut unique = header.clone();
         unique.sort();
         unique.dedup();

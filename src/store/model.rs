@@ -217,10 +217,14 @@ pub struct RunSummary {
     pub specimen_powder: Option<String>,
     /// The rig backend.
     pub backend: String,
+    /// The rig's name, from its description.
+    pub rig: Option<String>,
     /// When it was created (RFC 3339, UTC).
     pub created_at: String,
     /// When acquisition started.
     pub started_at: Option<String>,
+    /// From the start of acquisition to the stop (s); None while it runs.
+    pub duration_s: Option<f64>,
     /// When it stopped.
     pub stopped_at: Option<String>,
     /// Why it stopped.

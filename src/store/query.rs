@@ -60,7 +60,8 @@ impl Store {
                 "SELECT id, name, operator, state, \
                  (SELECT json_group_array(tag) FROM run_tags WHERE run_id = runs.id), \
                  json_extract(start_doc, '$.specimen.powder'), backend, created_at, started_at, \
-                 stopped_at, stop_reason, sample_count, deleted_at IS NOT NULL \
+                 stopped_at, stop_reason, sample_count, deleted_at IS NOT NULL, \
+                 json_extract(start_doc, '$.rig_description.rig.name') \
                  FROM runs {where_clause} ORDER BY id DESC LIMIT {limit} OFFSET {offset}"
             );
             let mut stmt = conn.prepare(&sql).map_err(&err)?;
@@ -87,7 +88,17 @@ impl Store {
                     Some(Value::Blob(_)) => None,
                 };
                 let count: i64 = row.get(11).map_err(&err)?;
+                let started_at: Option<String> = row.get(8).map_err(&err)?;
+                let stopped_at: Option<String> = row.get(9).map_err(&err)?;
+                let rig = match row.get_ref(13).map_err(&err)? {
+                    rusqlite::types::ValueRef::Text(t) => {
+                        Some(String::from_utf8_lossy(t).into_owned())
+                    }
+                    _ => None,
+                };
                 items.push(RunSummary {
+                    duration_s: duration_s(started_at.as_deref(), stopped_at.as_deref()),
+                    rig,
                     id,
                     name: row.get(1).map_err(&err)?,
                     operator: row.get(2).map_err(&err)?,
@@ -96,8 +107,8 @@ impl Store {
                     specimen_powder,
                     backend: row.get(6).map_err(&err)?,
                     created_at: row.get(7).map_err(&err)?,
-                    started_at: row.get(8).map_err(&err)?,
-                    stopped_at: row.get(9).map_err(&err)?,
+                    started_at,
+                    stopped_at,
                     stop_reason: row.get(10).map_err(&err)?,
                     sample_count: count.max(0) as u64,
                     deleted: row.get(12).map_err(&err)?,
@@ -112,6 +123,13 @@ impl Store {
             })
         })
     }
+}
+
+/// Seconds from the start of acquisition to the stop (None while running or never started).
+fn duration_s(started: Option<&str>, stopped: Option<&str>) -> Option<f64> {
+    let parse = |t: &str| chrono::DateTime::parse_from_rfc3339(t).ok();
+    let (a, b) = (parse(started?)?, parse(stopped?)?);
+    Some((b - a).num_milliseconds() as f64 / 1000.0)
 }
 
 /// Escapes `%`, `_` and `\` so a user's text matches literally inside a LIKE pattern.

@@ -22,6 +22,20 @@ use super::model::{RunId, SampleRange};
 use super::runs::read_state;
 
 impl Store {
+    /// The rig-clock time of the run's first stored sample (s): time zero of "time into the
+    /// run". None while nothing is stored yet.
+    pub fn run_time_zero(&self, run: RunId) -> Result<Option<f64>> {
+        self.with_read(|conn| {
+            let err = self.sqlite_err(format!("finding the first sample time of run {run}"));
+            conn.query_row(
+                "SELECT min(first_time_s) FROM sample_batches WHERE run_id = ?1",
+                [run.0],
+                |row| row.get(0),
+            )
+            .map_err(&err)
+        })
+    }
+
     /// A streaming reader over the run's samples in `range`, keeping every `every`-th of them
     /// (1 keeps all; counted from the first sample in the range). Fails with `NotFound` for
     /// an unknown run.

@@ -11,22 +11,19 @@ fn protocol(precompaction_pa: Option<f64>, compact: bool) -> String {
     let mut p: serde_json::Value =
         serde_json::from_str(include_str!("../../protocols/examples/uniaxial_x.json")).unwrap();
     p["metadata"]["name"] = "analysis test".into();
+    p.as_object_mut().unwrap().remove("start");
     if let Some(stress_pa) = precompaction_pa {
         p["specimen"]["preparation"]["precompaction_z"] =
             serde_json::json!({ "kind": "stress", "stress_pa": stress_pa, "duration_s": 1.0 });
     }
-    let mut steps = if compact {
-        vec![
+    // Each run gets a fresh specimen of its own history (plates home, tare, fill).
+    let mut steps = vec![serde_json::json!({ "label": "new specimen", "new_specimen": {} })];
+    if compact {
+        steps.extend([
             serde_json::json!({ "label": "approach", "approach": { "plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.002, "contact_force_n": 2.0 } }),
             serde_json::json!({ "label": "compact", "compact": { "axis": "x", "drive": { "mode": "velocity", "speed_m_per_s": 0.004 } }, "until": { "stress_pa": 40000.0, "time_s": 20.0 } }),
-        ]
-    } else {
-        // No compaction: the plates go home. The simulator fills a fresh specimen at the
-        // plates' positions when a run starts, so the next run starts from the home box.
-        vec![
-            serde_json::json!({ "label": "home", "move": { "positions_m": { "x_minus": -0.065, "x_plus": 0.065 }, "speed_m_per_s": 0.002 } }),
-        ]
-    };
+        ]);
+    }
     steps.push(serde_json::json!({ "label": "hold", "hold": { "duration_s": 0.3 } }));
     p["steps"] = serde_json::Value::Array(steps);
     p.to_string()

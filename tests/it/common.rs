@@ -120,6 +120,8 @@ pub fn short_protocol(compact_s: f64) -> String {
     let mut p: serde_json::Value =
         serde_json::from_str(include_str!("../../protocols/examples/uniaxial_x.json")).unwrap();
     p["metadata"]["name"] = "short test".into();
+    // Runs of these tests follow each other on one rig: none needs the filling size.
+    p.as_object_mut().unwrap().remove("start");
     p["metadata"]["tags"] = serde_json::json!(["test"]);
     p["steps"] = serde_json::json!([
         { "label": "approach", "approach": { "plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.002, "contact_force_n": 2.0 } },

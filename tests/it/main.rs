@@ -21,5 +21,6 @@ mod real;
 mod real_backend;
 mod real_kill;
 mod runs;
+mod specimen;
 mod stream;
 mod twin;

@@ -29,19 +29,20 @@ fn protocol_for(precompaction_pa: Option<f64>, median_diameter_m: f64, until_pa:
     let mut p: serde_json::Value =
         serde_json::from_str(include_str!("../../protocols/examples/uniaxial_x.json")).unwrap();
     p["metadata"]["name"] = "twin: uniaxial compaction in x".into();
+    p.as_object_mut().unwrap().remove("start");
     p["specimen"]["median_diameter_m"] = median_diameter_m.into();
     if let Some(s) = precompaction_pa {
         p["specimen"]["preparation"]["precompaction_z"] =
             serde_json::json!({ "kind": "stress", "stress_pa": s, "duration_s": 60.0 });
     }
     p["steps"] = serde_json::json!([
+        // Each run gets a fresh slice of its own history.
+        { "label": "new specimen", "new_specimen": {} },
         { "label": "approach", "approach": { "plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.002, "contact_force_n": 2.0 } },
         { "label": "compact", "sample_rate_hz": 20.0,
           "compact": { "axis": "x", "drive": { "mode": "velocity", "speed_m_per_s": 0.002 } },
           "until": { "stress_pa": until_pa } },
-        { "label": "hold", "hold": { "duration_s": 1.0 } },
-        // Open the box again: the next run fills a fresh specimen at the plates' positions.
-        { "label": "open the box", "move": { "positions_m": { "x_minus": -0.065, "x_plus": 0.065 }, "speed_m_per_s": 0.002 } }
+        { "label": "hold", "hold": { "duration_s": 1.0 } }
     ]);
     p.to_string()
 }
