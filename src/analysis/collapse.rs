@@ -44,6 +44,18 @@ pub enum Verdict {
     Inconclusive,
 }
 
+impl Verdict {
+    /// The verdict as an operator reads it in a figure ("not collapsed"), where the enum's
+    /// Debug name ("NotCollapsed") would read as code.
+    pub fn words(self) -> &'static str {
+        match self {
+            Verdict::Collapsed => "collapsed",
+            Verdict::NotCollapsed => "not collapsed",
+            Verdict::Inconclusive => "inconclusive",
+        }
+    }
+}
+
 /// The score of a set of curves.
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct CollapseScore {

@@ -14,15 +14,40 @@
 //! SVG instead keeps one drawing for both formats. No font is bundled or downloaded: the
 //! system's are loaded at run time (Debian: `fonts-dejavu-core`), and with none the PNG fails
 //! with a message saying so (the SVGs are still written).
+//!
+//! **Text a physicist reads.** Log axes are labelled 10³, 2×10³ (no `1e3`), linear ones with
+//! the decimals their step needs; the legend sits below the plotting area, so it never covers
+//! a curve, and the figure widens rather than clip a long entry; verdicts are in words.
 
 use std::path::{Path, PathBuf};
 
+use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::error::AnalysisError;
-use super::{AnalysisReport, PressureScale};
+use super::{AnalysisReport, CollapseScore, PressureScale, Verdict};
 
+/// The chart's size without its legend (px); the legend goes below it and the figure grows.
 const SIZE: (u32, u32) = (760, 560);
+
+/// Text sizes in plotters' unit (the SVG's px are these / 1.24).
+const TITLE_FONT: f64 = 18.0;
+const AXIS_FONT: f64 = 15.0;
+const TICK_FONT: f64 = 14.0;
+const LEGEND_FONT: f64 = 14.0;
+
+/// Legend geometry (px): a row per entry, the marker's width, the gap between columns.
+const LEGEND_ROW_PX: i32 = 20;
+const LEGEND_MARKER_PX: i32 = 26;
+const LEGEND_GAP_PX: i32 = 24;
+const LEGEND_PAD_PX: i32 = 8;
+
+/// The radius of a data point (px); the legend's markers use another, so the two can be told
+/// apart in the SVG.
+const POINT_RADIUS_PX: i32 = 2;
+const LEGEND_POINT_RADIUS_PX: i32 = 3;
 
 /// The families tried, in order, for the figures' sans-serif text.
 const SANS_FAMILIES: [&str; 4] = ["DejaVu Sans", "Liberation Sans", "Noto Sans", "FreeSans"];
@@ -63,6 +88,191 @@ fn lin_range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     })
 }
 
+/// An integer as Unicode superscript digits, with the superscript minus: 10⁻² reads as a
+/// physicist writes it, where plotters' `{:e}` gives "1e-2".
+fn superscript(n: i32) -> String {
+    n.to_string()
+        .chars()
+        .map(|c| match c {
+            '-' => '⁻',
+            '0' => '⁰',
+            '1' => '¹',
+            '2' => '²',
+            '3' => '³',
+            '4' => '⁴',
+            '5' => '⁵',
+            '6' => '⁶',
+            '7' => '⁷',
+            '8' => '⁸',
+            '9' => '⁹',
+            other => other,
+        })
+        .collect()
+}
+
+/// m × 10ⁿ with `digits` significant digits ("1.92×10⁻⁷"), for the numbers in legends.
+fn scientific(v: f64, digits: usize) -> String {
+    if !v.is_finite() {
+        return "n/a".to_string();
+    }
+    let text = format!("{:.*e}", digits.saturating_sub(1), v);
+    let (mantissa, exponent) = text.split_once('e').unwrap_or((&text, "0"));
+    let mantissa = mantissa.replace('-', "−");
+    match exponent.parse::<i32>().unwrap_or(0) {
+        0 => mantissa,
+        n => format!("{mantissa}×10{}", superscript(n)),
+    }
+}
+
+/// One axis's ticks: the labelled values (`bold`), the lighter grid lines (`light`), and the
+/// text at each bold value. Computed here rather than by plotters so every label is known
+/// before drawing (plotters' log axis repeats a decade and labels nothing below one decade).
+#[derive(Debug, Clone, PartialEq)]
+struct Ticks {
+    bold: Vec<f64>,
+    light: Vec<f64>,
+    labels: Vec<String>,
+}
+
+impl Ticks {
+    /// The label of a bold value (plotters hands back exactly the values it was given).
+    fn label_at(&self, v: f64) -> String {
+        self.bold
+            .iter()
+            .zip(&self.labels)
+            .min_by(|a, b| (a.0 - v).abs().total_cmp(&(b.0 - v).abs()))
+            .map(|(_, l)| l.clone())
+            .unwrap_or_default()
+    }
+}
+
+/// The label of (tenths/10) × 10ᵉ on a log axis: "10³" at a decade, "2×10³" or "1.5×10³"
+/// between.
+fn log_label(tenths: u32, e: i32) -> String {
+    let power = format!("10{}", superscript(e));
+    match (tenths / 10, tenths % 10) {
+        (1, 0) => power,
+        (m, 0) => format!("{m}×{power}"),
+        (m, t) => format!("{m}.{t}×{power}"),
+    }
+}
+
+/// Log-axis ticks over [lo, hi] (lo > 0): decades, every k-th one when there are more than
+/// eight; below three decades 1, 2 and 5 × 10ᵉ instead, then all of 1–9, then 1.0–9.9 (each
+/// step only while the one before labels fewer than three), so a short range is still
+/// labelled. The light lines are 1–9 × 10ᵉ.
+fn log_ticks(lo: f64, hi: f64) -> Ticks {
+    let e_lo = lo.log10().floor() as i32;
+    let e_hi = hi.log10().ceil() as i32;
+    // Mantissas in tenths, so 1.5 × 10³ is exact integers until the one multiplication.
+    let points = |tenths: &mut dyn Iterator<Item = u32>| -> Vec<(f64, u32, i32)> {
+        let tenths: Vec<u32> = tenths.collect();
+        (e_lo..=e_hi)
+            .flat_map(|e| {
+                tenths
+                    .iter()
+                    .map(move |&t| (f64::from(t) / 10.0 * 10f64.powi(e), t, e))
+            })
+            .filter(|p| p.0 >= lo && p.0 <= hi)
+            .collect()
+    };
+    let decades = points(&mut std::iter::once(10));
+    let labelled = if decades.len() >= 3 {
+        // Every k-th decade, k chosen so at most eight are labelled, on multiples of k.
+        let k = decades.len().div_ceil(8) as i32;
+        decades
+            .into_iter()
+            .filter(|p| p.2.rem_euclid(k) == 0)
+            .collect()
+    } else {
+        let finer: [&mut dyn Iterator<Item = u32>; 3] = [
+            &mut [10, 20, 50].into_iter(),
+            &mut (10..=90).step_by(10),
+            &mut (10..=99),
+        ];
+        let mut chosen = Vec::new();
+        for tenths in finer {
+            chosen = points(tenths);
+            if chosen.len() >= 3 {
+                break;
+            }
+        }
+        chosen
+    };
+    Ticks {
+        bold: labelled.iter().map(|p| p.0).collect(),
+        light: points(&mut (10..=90).step_by(10))
+            .iter()
+            .map(|p| p.0)
+            .collect(),
+        labels: labelled.iter().map(|p| log_label(p.1, p.2)).collect(),
+    }
+}
+
+/// Linear-axis ticks over [lo, hi]: about eight at multiples of a step of 1, 2 or 5 × 10ᵖ,
+/// each label with the decimals the step needs (0.63, 0.64: no 0.30000000004, and two
+/// neighbours never read the same).
+fn lin_ticks(lo: f64, hi: f64) -> Ticks {
+    let raw_step = ((hi - lo) / 8.0).max(f64::MIN_POSITIVE);
+    let mut p = raw_step.log10().floor() as i32;
+    let mut nice = [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .find(|n| n * 10f64.powi(p) >= raw_step)
+        .unwrap_or(10.0);
+    if nice >= 10.0 {
+        nice = 1.0;
+        p += 1;
+    }
+    let step = nice * 10f64.powi(p);
+    let decimals = usize::try_from(-p).unwrap_or(0);
+    let (k_lo, k_hi) = ((lo / step).ceil() as i64, (hi / step).floor() as i64);
+    // k · step from an integer k: positions exact to rounding, labels from the fixed decimals.
+    let bold: Vec<f64> = (k_lo..=k_hi).map(|k| k as f64 * step).collect();
+    let labels = bold
+        .iter()
+        .map(|&v| {
+            let v = if v.abs() < step / 2.0 { 0.0 } else { v };
+            format!("{v:.decimals$}").replace('-', "−")
+        })
+        .collect();
+    Ticks {
+        light: (k_lo * 5..=k_hi * 5)
+            .map(|k| k as f64 * step / 5.0)
+            .filter(|v| *v >= lo && *v <= hi)
+            .collect(),
+        bold,
+        labels,
+    }
+}
+
+/// A linear axis with the given ticks. plotters' own f64 axis cannot take them:
+/// `with_key_points` on it loses the formatter the mesh needs (its `NoDefaultFormatting`).
+struct LinearAxis {
+    inner: RangedCoordf64,
+    ticks: Ticks,
+}
+
+impl Ranged for LinearAxis {
+    type FormatOption = DefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, value: &f64, limit: (i32, i32)) -> i32 {
+        self.inner.map(value, limit)
+    }
+
+    fn key_points<Hint: KeyPointHint>(&self, hint: Hint) -> Vec<f64> {
+        if hint.weight().allow_light_points() {
+            self.ticks.light.clone()
+        } else {
+            self.ticks.bold.clone()
+        }
+    }
+
+    fn range(&self) -> std::ops::Range<f64> {
+        self.inner.range()
+    }
+}
+
 /// One series of points or a line, in a chart with a log x axis.
 struct Series {
     label: String,
@@ -76,6 +286,85 @@ fn color(k: usize) -> RGBColor {
     RGBColor(c.0, c.1, c.2)
 }
 
+/// A pixel rectangle: x from `x0` to `x1`, y from `y0` (top) to `y1`, ends included.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PixelRect {
+    x0: i32,
+    y0: i32,
+    x1: i32,
+    y1: i32,
+}
+
+#[cfg_attr(not(test), allow(dead_code))] // used by the placement tests
+impl PixelRect {
+    fn contains(&self, (x, y): (i32, i32)) -> bool {
+        (self.x0..=self.x1).contains(&x) && (self.y0..=self.y1).contains(&y)
+    }
+
+    fn overlaps(&self, o: &PixelRect) -> bool {
+        self.x0 <= o.x1 && o.x0 <= self.x1 && self.y0 <= o.y1 && o.y0 <= self.y1
+    }
+}
+
+/// Where a figure's parts are, in pixels: what the legend's placement is checked against.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(not(test), allow(dead_code))] // read by the placement tests
+struct Layout {
+    size_px: (u32, u32),
+    /// The plotting area: every data mark lies in it (the ranges cover all points; the bands
+    /// are cut at them).
+    plot: PixelRect,
+    /// The legend, below the chart: outside the plotting area, so it can cover no data.
+    legend: PixelRect,
+}
+
+/// A generous estimate of a text's width (px) at `font` (plotters' unit): DejaVu Sans
+/// averages under 0.6 em a glyph in such text (digits 0.64, lower case about 0.56, spaces
+/// 0.32). Over-estimating only widens a column or the figure; the column gap and the margin
+/// take what an under-estimate leaves over.
+fn text_px(text: &str, font: f64) -> i32 {
+    let em_px = font / 1.24;
+    (text.chars().count() as f64 * 0.62 * em_px).ceil() as i32
+}
+
+/// The legend's grid below the chart: equal columns as wide as the longest entry, as many
+/// as fit, filled row by row (so a curve and its smooth share a row), the figure widened
+/// when one entry is longer than the chart is wide (never clipped).
+struct LegendGrid {
+    columns: usize,
+    column_px: i32,
+    height_px: i32,
+    width_px: u32,
+}
+
+fn legend_grid(series: &[Series], left_px: i32) -> LegendGrid {
+    let longest = series
+        .iter()
+        .map(|s| text_px(&s.label, LEGEND_FONT))
+        .max()
+        .unwrap_or(0);
+    let column_px = LEGEND_MARKER_PX + longest + LEGEND_GAP_PX;
+    let width_px = SIZE.0.max((left_px + column_px + LEGEND_PAD_PX) as u32);
+    let usable = width_px as i32 - left_px - LEGEND_PAD_PX;
+    let columns = usize::try_from(usable / column_px)
+        .unwrap_or(1)
+        .clamp(1, series.len().max(1));
+    let rows = series.len().div_ceil(columns) as i32;
+    LegendGrid {
+        columns,
+        column_px,
+        height_px: rows * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX,
+        width_px,
+    }
+}
+
+/// One chart: SVG text and where its parts went.
+struct Chart {
+    svg: String,
+    #[cfg_attr(not(test), allow(dead_code))] // read by the placement tests
+    layout: Layout,
+}
+
 fn chart_svg(
     name: &str,
     title: &str,
@@ -84,22 +373,37 @@ fn chart_svg(
     series: &[Series],
     bands: &[(RGBColor, Vec<(f64, f64)>)],
     log_y: bool,
-) -> Result<String, AnalysisError> {
+) -> Result<Chart, AnalysisError> {
     let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
     let (x0, x1) = log_range(xs).ok_or_else(|| figure_err(name, "no positive abscissa to plot"))?;
     let ys = series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
     let (y0, y1) = if log_y { log_range(ys) } else { lin_range(ys) }
         .ok_or_else(|| figure_err(name, "no value to plot"))?;
+    let x_ticks = log_ticks(x0, x1);
+    let y_ticks = if log_y {
+        log_ticks(y0, y1)
+    } else {
+        lin_ticks(y0, y1)
+    };
+    const MARGIN_PX: i32 = 12;
+    const Y_LABEL_AREA_PX: i32 = 84;
+    let legend_left_px = MARGIN_PX + Y_LABEL_AREA_PX;
+    let grid = legend_grid(series, legend_left_px);
+    // Wide enough for the title too: a long verdict must not run off the edge.
+    let title_px = (text_px(title, TITLE_FONT) + 2 * MARGIN_PX) as u32;
+    let size_px = (grid.width_px.max(title_px), SIZE.1 + grid.height_px as u32);
     let mut svg = String::new();
+    let plot;
     {
-        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, size_px).into_drawing_area();
         root.fill(&WHITE).map_err(|e| figure_err(name, e))?;
-        let mut builder = ChartBuilder::on(&root);
+        let (upper, _) = root.split_vertically(SIZE.1);
+        let mut builder = ChartBuilder::on(&upper);
         builder
-            .caption(title, ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(48)
-            .y_label_area_size(78);
+            .caption(title, ("sans-serif", TITLE_FONT))
+            .margin(MARGIN_PX)
+            .x_label_area_size(52)
+            .y_label_area_size(Y_LABEL_AREA_PX);
         macro_rules! draw {
             ($chart:expr) => {{
                 let mut chart = $chart;
@@ -107,20 +411,19 @@ fn chart_svg(
                     .configure_mesh()
                     .x_desc(x_label)
                     .y_desc(y_label)
-                    .x_label_formatter(&|v| format!("{v:.0e}"))
-                    .y_label_formatter(&|v| {
-                        if log_y {
-                            format!("{v:.0e}")
-                        } else {
-                            format!("{v:.3}")
-                        }
-                    })
+                    .label_style(("sans-serif", TICK_FONT))
+                    .axis_desc_style(("sans-serif", AXIS_FONT))
+                    .x_label_formatter(&|v| x_ticks.label_at(*v))
+                    .y_label_formatter(&|v| y_ticks.label_at(*v))
                     .draw()
                     .map_err(|e| figure_err(name, e))?;
                 for (c, polygon) in bands {
+                    // Cut at the axes: plotters does not clip, and a band that widened the
+                    // range would squeeze the curves.
+                    let inside = polygon.iter().map(|&(x, y)| (x, y.clamp(y0, y1)));
                     chart
                         .draw_series(std::iter::once(Polygon::new(
-                            polygon.clone(),
+                            inside.collect::<Vec<_>>(),
                             c.mix(0.18).filled(),
                         )))
                         .map_err(|e| figure_err(name, e))?;
@@ -130,49 +433,130 @@ fn chart_svg(
                     if s.line {
                         chart
                             .draw_series(LineSeries::new(s.points.iter().copied(), style))
-                            .map_err(|e| figure_err(name, e))?
-                            .label(s.label.clone())
-                            .legend(move |(x, y)| {
-                                PathElement::new(vec![(x, y), (x + 18, y)], style)
-                            });
+                            .map_err(|e| figure_err(name, e))?;
                     } else {
                         let c = s.color;
                         chart
-                            .draw_series(s.points.iter().map(|&p| Circle::new(p, 2, c.filled())))
-                            .map_err(|e| figure_err(name, e))?
-                            .label(s.label.clone())
-                            .legend(move |(x, y)| Circle::new((x + 9, y), 3, c.filled()));
+                            .draw_series(
+                                s.points
+                                    .iter()
+                                    .map(|&p| Circle::new(p, POINT_RADIUS_PX, c.filled())),
+                            )
+                            .map_err(|e| figure_err(name, e))?;
                     }
                 }
-                chart
-                    .configure_series_labels()
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 12))
-                    .draw()
-                    .map_err(|e| figure_err(name, e))?;
+                let (xr, yr) = chart.plotting_area().get_pixel_range();
+                PixelRect {
+                    x0: xr.start,
+                    y0: yr.start,
+                    x1: xr.end - 1,
+                    y1: yr.end - 1,
+                }
             }};
         }
-        if log_y {
+        let x_axis = (x0..x1)
+            .log_scale()
+            .with_key_points(x_ticks.bold.clone())
+            .with_light_points(x_ticks.light.clone());
+        plot = if log_y {
             draw!(
                 builder
-                    .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+                    .build_cartesian_2d(
+                        x_axis,
+                        (y0..y1)
+                            .log_scale()
+                            .with_key_points(y_ticks.bold.clone())
+                            .with_light_points(y_ticks.light.clone())
+                    )
                     .map_err(|e| figure_err(name, e))?
-            );
+            )
         } else {
             draw!(
                 builder
-                    .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
+                    .build_cartesian_2d(
+                        x_axis,
+                        LinearAxis {
+                            inner: (y0..y1).into(),
+                            ticks: y_ticks.clone(),
+                        }
+                    )
                     .map_err(|e| figure_err(name, e))?
-            );
+            )
+        };
+        // The legend is drawn by hand below the chart (plotters' own box sits inside the
+        // plotting area, over the curves).
+        let top = SIZE.1 as i32 + LEGEND_PAD_PX;
+        let font = ("sans-serif", LEGEND_FONT)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Left, VPos::Center));
+        for (k, s) in series.iter().enumerate() {
+            let x = legend_left_px + (k % grid.columns) as i32 * grid.column_px;
+            let y = top + (k / grid.columns) as i32 * LEGEND_ROW_PX + LEGEND_ROW_PX / 2;
+            if s.line {
+                root.draw(&PathElement::new(
+                    vec![(x, y), (x + 18, y)],
+                    s.color.stroke_width(2),
+                ))
+            } else {
+                root.draw(&Circle::new(
+                    (x + 9, y),
+                    LEGEND_POINT_RADIUS_PX,
+                    s.color.filled(),
+                ))
+            }
+            .map_err(|e| figure_err(name, e))?;
+            root.draw(&Text::new(
+                s.label.clone(),
+                (x + LEGEND_MARKER_PX, y),
+                font.clone(),
+            ))
+            .map_err(|e| figure_err(name, e))?;
         }
         root.present().map_err(|e| figure_err(name, e))?;
     }
-    Ok(svg)
+    let columns_used = grid.columns.min(series.len()) as i32;
+    let legend = PixelRect {
+        x0: legend_left_px,
+        y0: SIZE.1 as i32,
+        x1: legend_left_px + columns_used * grid.column_px - LEGEND_GAP_PX,
+        y1: SIZE.1 as i32 + grid.height_px - 1,
+    };
+    Ok(Chart {
+        svg,
+        layout: Layout {
+            size_px,
+            plot,
+            legend,
+        },
+    })
+}
+
+/// The collapse verdict for a title, in words with the comparison it rests on (" — not
+/// collapsed (score 0.430 ≥ 0.10)"), not the enum's Debug name.
+fn collapse_words(c: &CollapseScore) -> String {
+    let because = match c.verdict {
+        // Noise alone reaches the threshold: that, not the score, decides.
+        Verdict::Inconclusive => format!(
+            "noise floor {:.3} ≥ {:.2}, score {:.3}",
+            c.noise_floor, c.threshold, c.score
+        ),
+        Verdict::Collapsed => format!("score {:.3} < {:.2}", c.score, c.threshold),
+        Verdict::NotCollapsed => format!("score {:.3} ≥ {:.2}", c.score, c.threshold),
+    };
+    format!(" — {} ({because})", c.verdict.words())
 }
 
 /// The four figures as SVG text, by file stem.
 pub fn figures_svg(report: &AnalysisReport) -> Result<Vec<(&'static str, String)>, AnalysisError> {
+    Ok(figures(report)?
+        .into_iter()
+        .map(|(stem, chart)| (stem, chart.svg))
+        .collect())
+}
+
+/// The four charts, by file stem.
+fn figures(report: &AnalysisReport) -> Result<Vec<(&'static str, Chart)>, AnalysisError> {
     let d = report.options.dimension;
     let mut fig4_left = Vec::new();
     let mut fig4_right = Vec::new();
@@ -281,31 +665,41 @@ pub fn figures_svg(report: &AnalysisReport) -> Result<Vec<(&'static str, String)
             .unwrap_or_default();
         fig5_right.push(Series {
             label: format!(
-                "fit ({}): λ = {:.3e} m, σ_l = {:.3e} Pa{a}",
+                "fit ({}): λ = {} m, σₗ = {} Pa{a}",
                 fit.family.key(),
-                fit.lambda_m.value,
-                fit.sigma_l_pa.value
+                scientific(fit.lambda_m.value, 3),
+                scientific(fit.sigma_l_pa.value, 3)
             ),
             points,
             line: true,
             color: BLACK,
         });
     }
-    let (x5, y5) = match report.options.pressure_scale {
-        PressureScale::None => ("σ (Pa)", "r · (−dE/dσ) (m/Pa)"),
-        PressureScale::Fixed { .. } => ("σ/σ*", "r · (−dE/dσ) (m/Pa)"),
-        PressureScale::Sigma0 => ("σ/σ0", "−σ0 · dE/dσ"),
-    };
     let axis = report.options.axis.key();
+    // r^(d−1) as written: r² in 3D, r in 2D (not r¹).
+    let r_power = match i32::from(d) - 1 {
+        1 => "r".to_string(),
+        n => format!("r{}", superscript(n)),
+    };
+    // The rescaled abscissa and ordinate: σ/σ*, σ/σ₀ and −σ₀·dE/dσ are dimensionless, so
+    // they carry no unit; σ* is printed, as the axis cannot be read without it.
+    let (x5, y5) = match report.options.pressure_scale {
+        PressureScale::None => (format!("σ{axis} (Pa)"), "r · (−dE/dσ) (m/Pa)"),
+        PressureScale::Fixed { stress_pa } => (
+            format!("σ{axis}/σ* (σ* = {} Pa)", scientific(stress_pa, 3)),
+            "r · (−dE/dσ) (m/Pa)",
+        ),
+        PressureScale::Sigma0 => (format!("σ{axis}/σ₀ (σ₀ = Fc/{r_power})"), "−σ₀ · dE/dσ"),
+    };
     let x4 = if with_force {
-        format!("F_C/(σ r^{})", d - 1)
+        format!("Fc/(σ{axis} {r_power})")
     } else {
-        format!("1/(σ r^{}) (1/N; F_C unknown)", d - 1)
+        format!("1/(σ{axis} {r_power}) (1/N; cohesion force Fc not given)")
     };
     let score = report
         .collapse
         .as_ref()
-        .map(|c| format!(" — collapse score {:.3} ({:?})", c.score, c.verdict))
+        .map(collapse_words)
         .unwrap_or_default();
     let mut out = vec![
         (
@@ -337,7 +731,7 @@ pub fn figures_svg(report: &AnalysisReport) -> Result<Vec<(&'static str, String)
             chart_svg(
                 "fig5-right",
                 &format!("Differentiated and rescaled{score}"),
-                x5,
+                &x5,
                 y5,
                 &fig5_right,
                 &bands,
@@ -472,5 +866,355 @@ mod tests {
             "a PNG with content, {} bytes",
             png.len()
         );
+    }
+
+    /// Reports over the cases the figures must handle: two sizes over three decades with
+    /// long legend entries; a range under a decade (plotters labelled nothing there); σ/σ*
+    /// with a known F_C; a history that keeps the curves apart.
+    fn reports() -> Vec<AnalysisReport> {
+        let powder = Powder::default();
+        let twice = Powder {
+            radius_m: 2e-6,
+            ..powder
+        };
+        let mut long = synthetic_curve(&powder, 1, "run 12").unwrap();
+        long.preparation = Some("precompacted in z by 50000 Pa".into());
+        let mut apart = synthetic_curve(
+            &Powder {
+                history: Some(crate::analysis::synthetic::History {
+                    offset: 0.05,
+                    constant_above_pa: 2e4,
+                    excess: 0.01,
+                }),
+                ..twice
+            },
+            2,
+            "run 13",
+        )
+        .unwrap();
+        apart.preparation = Some("not precompacted".into());
+        let short = |p: Powder| Powder {
+            min_stress_pa: 2e4,
+            max_stress_pa: 9e4,
+            points: 120,
+            ..p
+        };
+        let defaults = AnalysisOptions::default();
+        vec![
+            analyze_curves(vec![long, apart], &defaults).unwrap(),
+            analyze_curves(
+                vec![
+                    synthetic_curve(&short(powder), 3, "short r").unwrap(),
+                    synthetic_curve(&short(twice), 4, "short 2r").unwrap(),
+                ],
+                &defaults,
+            )
+            .unwrap(),
+            analyze_curves(
+                vec![
+                    synthetic_curve(&powder, 5, "r").unwrap(),
+                    synthetic_curve(&twice, 6, "2r").unwrap(),
+                ],
+                &AnalysisOptions {
+                    pressure_scale: PressureScale::Fixed { stress_pa: 2e4 },
+                    cohesion_force_n: Some(1e-7),
+                    ..AnalysisOptions::default()
+                },
+            )
+            .unwrap(),
+        ]
+    }
+
+    /// A `<text>` of plotters' SVG: where, how anchored, whether turned, what it says.
+    #[derive(Debug)]
+    struct SvgText {
+        x: i32,
+        y: i32,
+        anchor: String,
+        rotated: bool,
+        text: String,
+    }
+
+    fn attribute<'a>(tag: &'a str, name: &str) -> Option<&'a str> {
+        // `tag` is what follows the element's name: its first attribute has no space before.
+        let key = format!("{name}=\"");
+        let at = if tag.starts_with(&key) {
+            0
+        } else {
+            tag.find(&format!(" {key}"))? + 1
+        };
+        tag[at + key.len()..].split('"').next()
+    }
+
+    fn number(tag: &str, name: &str) -> i32 {
+        attribute(tag, name)
+            .unwrap()
+            .parse::<f64>()
+            .unwrap()
+            .round() as i32
+    }
+
+    fn svg_texts(svg: &str) -> Vec<SvgText> {
+        svg.split("<text ")
+            .skip(1)
+            .map(|rest| {
+                let (tag, body) = rest.split_once('>').unwrap();
+                SvgText {
+                    x: number(tag, "x"),
+                    y: number(tag, "y"),
+                    anchor: attribute(tag, "text-anchor").unwrap().to_string(),
+                    rotated: tag.contains("rotate("),
+                    text: body.split("</text>").next().unwrap().trim().to_string(),
+                }
+            })
+            .collect()
+    }
+
+    /// The tick labels of each axis, in drawing order: the y axis's are right-aligned; the
+    /// x axis's are the centred, unturned texts that share one baseline.
+    fn tick_labels(svg: &str) -> (Vec<String>, Vec<String>) {
+        let texts = svg_texts(svg);
+        let centred: Vec<_> = texts
+            .iter()
+            .filter(|t| t.anchor == "middle" && !t.rotated)
+            .collect();
+        let x = centred
+            .iter()
+            .filter(|t| centred.iter().filter(|u| u.y == t.y).count() > 1)
+            .map(|t| t.text.clone())
+            .collect();
+        let y = texts
+            .iter()
+            .filter(|t| t.anchor == "end")
+            .map(|t| t.text.clone())
+            .collect();
+        (x, y)
+    }
+
+    /// "1e3", "2.5e-2": a digit, an `e`, an optional sign, a digit.
+    fn has_e_notation(text: &str) -> bool {
+        let c: Vec<char> = text.chars().collect();
+        (1..c.len()).any(|i| {
+            let digit_after = |j: usize| c.get(j).is_some_and(|d| d.is_ascii_digit());
+            c[i] == 'e'
+                && c[i - 1].is_ascii_digit()
+                && (digit_after(i + 1)
+                    || (matches!(c.get(i + 1), Some('-' | '+')) && digit_after(i + 2)))
+        })
+    }
+
+    /// "10³", "2×10⁻¹²", "1.5×10⁴": what a log axis may print.
+    fn is_power_of_ten(label: &str) -> bool {
+        let sup = |s: &str| !s.is_empty() && s.chars().all(|c| "⁻⁰¹²³⁴⁵⁶⁷⁸⁹".contains(c));
+        match label.split_once("10") {
+            Some(("", e)) => sup(e),
+            Some((m, e)) => {
+                let mantissa = |m: &str| {
+                    let (units, tenths) = m.split_once('.').unwrap_or((m, "0"));
+                    [units, tenths]
+                        .iter()
+                        .all(|d| d.len() == 1 && d.chars().all(|c| c.is_ascii_digit()))
+                };
+                m.strip_suffix('×').is_some_and(mantissa) && sup(e)
+            }
+            None => false,
+        }
+    }
+
+    fn assert_no_repeats(labels: &[String], what: &str) {
+        for pair in labels.windows(2) {
+            assert_ne!(
+                pair[0], pair[1],
+                "{what}: two neighbouring ticks read the same"
+            );
+        }
+    }
+
+    #[test]
+    fn tick_labels_are_powers_of_ten_on_log_axes_and_plain_numbers_on_linear_ones() {
+        for report in reports() {
+            for (stem, chart) in figures(&report).unwrap() {
+                for t in svg_texts(&chart.svg) {
+                    assert!(!has_e_notation(&t.text), "{stem}: {:?}", t.text);
+                }
+                let (x, y) = tick_labels(&chart.svg);
+                assert!(x.len() >= 2, "{stem}: x ticks {x:?}");
+                assert!(y.len() >= 2, "{stem}: y ticks {y:?}");
+                assert!(x.iter().all(|l| is_power_of_ten(l)), "{stem}: {x:?}");
+                assert!(
+                    x.iter().any(|l| l.starts_with("10")),
+                    "{stem}: a decade {x:?}"
+                );
+                if stem == "fig5-right" {
+                    assert!(y.iter().all(|l| is_power_of_ten(l)), "{stem}: {y:?}");
+                } else {
+                    for l in &y {
+                        // Plain numbers with the step's decimals: "0.64", never "0.6400000001".
+                        assert!(l.parse::<f64>().is_ok() && l.len() <= 5, "{stem}: {l:?}");
+                    }
+                }
+                assert_no_repeats(&x, stem);
+                assert_no_repeats(&y, stem);
+            }
+        }
+    }
+
+    #[test]
+    fn ticks_over_any_range_are_distinct_and_exactly_printed() {
+        assert_eq!(log_ticks(0.9e3, 1.1e6).labels, ["10³", "10⁴", "10⁵", "10⁶"]);
+        assert_eq!(log_ticks(0.9e-12, 2e-11).labels[0], "10⁻¹²");
+        assert_eq!(
+            log_ticks(1.5e4, 3e5).labels,
+            ["2×10⁴", "5×10⁴", "10⁵", "2×10⁵"]
+        );
+        assert_eq!(log_ticks(1.5e4, 4.5e4).labels, ["2×10⁴", "3×10⁴", "4×10⁴"]);
+        assert_eq!(lin_ticks(0.1, 0.45).labels[..3], ["0.10", "0.15", "0.20"]);
+        assert_eq!(lin_ticks(-0.25, 0.05).labels[4..6], ["−0.05", "0.00"]);
+        for k in 0..200 {
+            let lo = 10f64.powf(-14.0 + 0.1 * f64::from(k));
+            // log_range pads by 1.15 each way: no axis spans less than 1.32.
+            for span in [1.32, 1.9, 3.0, 12.0, 1e3, 1e12] {
+                let t = log_ticks(lo, lo * span);
+                assert!(t.labels.len() >= 2, "{lo:e}×{span}: {:?}", t.labels);
+                assert!(
+                    t.labels.iter().all(|l| is_power_of_ten(l)),
+                    "{:?}",
+                    t.labels
+                );
+                assert_no_repeats(&t.labels, "log");
+                assert!(t.bold.iter().all(|v| (lo..=lo * span).contains(v)));
+            }
+            let lo = -5.0 + 0.0731 * f64::from(k);
+            for span in [1e-3, 0.0123, 0.3, 1.0, 7.7] {
+                let t = lin_ticks(lo, lo + span);
+                assert!(t.labels.len() >= 4, "{lo}+{span}: {:?}", t.labels);
+                assert_no_repeats(&t.labels, "linear");
+                for (v, l) in t.bold.iter().zip(&t.labels) {
+                    let read: f64 = l.replace('−', "-").parse().unwrap();
+                    assert!((read - v).abs() < 1e-9, "{v} printed {l}");
+                    assert!(l.chars().count() <= 8, "{l}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn figure_text_has_words_not_enum_names() {
+        const DEBUG_NAMES: [&str; 9] = [
+            "NotCollapsed",
+            "Collapsed",
+            "Inconclusive",
+            "Inverse",
+            "Rational",
+            "Exponential",
+            "Sigma0",
+            "Fixed",
+            "Some(",
+        ];
+        for report in reports() {
+            for (stem, svg) in figures_svg(&report).unwrap() {
+                for t in svg_texts(&svg) {
+                    for name in DEBUG_NAMES {
+                        assert!(!t.text.contains(name), "{stem}: {:?}", t.text);
+                    }
+                }
+            }
+        }
+        let score = |verdict| CollapseScore {
+            score: 0.04,
+            threshold: 0.1,
+            noise_floor: 0.12,
+            verdict,
+            range: (1e3, 1e6),
+            grid_points: 40,
+            curves: 2,
+        };
+        assert_eq!(
+            collapse_words(&score(Verdict::Collapsed)),
+            " — collapsed (score 0.040 < 0.10)"
+        );
+        assert_eq!(
+            collapse_words(&score(Verdict::NotCollapsed)),
+            " — not collapsed (score 0.040 ≥ 0.10)"
+        );
+        assert_eq!(
+            collapse_words(&score(Verdict::Inconclusive)),
+            " — inconclusive (noise floor 0.120 ≥ 0.10, score 0.040)"
+        );
+    }
+
+    #[test]
+    fn legends_cover_no_data_and_are_not_clipped() {
+        for report in reports() {
+            for (stem, chart) in figures(&report).unwrap() {
+                let Layout {
+                    size_px,
+                    plot,
+                    legend,
+                } = chart.layout;
+                assert!(!plot.overlaps(&legend), "{stem}: {plot:?} {legend:?}");
+                assert!(
+                    legend.x1 < size_px.0 as i32 && legend.y1 < size_px.1 as i32,
+                    "{stem}: the legend {legend:?} fits the figure {size_px:?}"
+                );
+                // Every data mark lies in the plotting area, so none is under the legend.
+                let svg = &chart.svg;
+                let mut points = 0;
+                for tag in svg.split("<circle ").skip(1) {
+                    let centre = (number(tag, "cx"), number(tag, "cy"));
+                    if number(tag, "r") == POINT_RADIUS_PX {
+                        points += 1;
+                        assert!(plot.contains(centre), "{stem}: point {centre:?}");
+                    } else {
+                        assert!(legend.contains(centre), "{stem}: marker {centre:?}");
+                    }
+                }
+                let vertices = |tag: &str| -> Vec<(i32, i32)> {
+                    attribute(tag, "points")
+                        .unwrap()
+                        .split_whitespace()
+                        .map(|p| {
+                            let (x, y) = p.split_once(',').unwrap();
+                            (x.parse().unwrap(), y.parse().unwrap())
+                        })
+                        .collect()
+                };
+                for tag in svg.split("<polygon ").skip(1) {
+                    for v in vertices(tag) {
+                        assert!(plot.contains(v), "{stem}: band vertex {v:?}");
+                    }
+                }
+                // Curves are 2 px wide; a legend's line marker is too, but lies in the legend.
+                for tag in svg.split("<polyline ").skip(1) {
+                    if attribute(tag, "stroke-width") == Some("2") {
+                        let v = vertices(tag);
+                        assert!(
+                            v.iter().all(|&p| plot.contains(p))
+                                || v.iter().all(|&p| legend.contains(p)),
+                            "{stem}: {v:?}"
+                        );
+                    }
+                }
+                if stem != "fig5-right" {
+                    assert!(points > 0, "{stem}: the points were checked");
+                }
+                // Each entry's text in the legend, and within the figure by the estimate the
+                // layout was made with; the title too.
+                let texts = svg_texts(svg);
+                let entries: Vec<_> = texts.iter().filter(|t| t.anchor == "start").collect();
+                assert!(!entries.is_empty(), "{stem}: a legend");
+                for t in entries {
+                    assert!(legend.contains((t.x, t.y)), "{stem}: {t:?} in {legend:?}");
+                    let right = t.x + text_px(&t.text, LEGEND_FONT);
+                    assert!(right <= size_px.0 as i32, "{stem}: {t:?} clipped");
+                }
+                let title = &texts[0];
+                let half = text_px(&title.text, TITLE_FONT) / 2;
+                assert!(
+                    title.x - half >= 0 && title.x + half <= size_px.0 as i32,
+                    "{stem}: {title:?} clipped in {size_px:?}"
+                );
+            }
+        }
     }
 }

@@ -275,7 +275,7 @@ fn analyze_reads_a_dem_sweep_as_curves_of_porosity_against_the_cohesion_ratio() 
     );
     let fig = std::fs::read_to_string(dir.path().join("figures/fig4-right.svg")).unwrap();
     assert!(
-        fig.contains("F_C/(σ r^1)"),
+        fig.contains("Fc/(σx r)"),
         "Fig. 4's abscissa with the 2D exponent"
     );
 }
