@@ -1,5 +1,5 @@
 //! biax-dem: contact dynamics (Moreau–Jean, non-smooth DEM) for cohesive rigid discs, the physics
-//! core of the biax digital twin. The specification is `shared/docs/DEM.md`.
+//! core of the biax digital twin. The specification is `docs/DEM.md`.
 //!
 //! * [`World`] holds the state (discs as a structure of arrays, axis-aligned [`Wall`]s, optional
 //!   x periodicity, parameters, warm-start impulses); [`World::step`] runs one implicit step:

@@ -3,7 +3,7 @@
 //! DEM units throughout: lengths in units of the disc radius scale `r`, forces in units of the
 //! cohesion-force scale, masses in units of the disc mass. A 2D "stress" `σ` is a force per
 //! length. Dimensionless quantities say so in their docs. Every default below is tagged
-//! **[A]** (our interpretation, see `shared/docs/DEM.md`) unless the spec fixes it.
+//! **[A]** (our interpretation, see `docs/DEM.md`) unless the spec fixes it.
 
 use serde::{Deserialize, Serialize};
 

@@ -169,8 +169,13 @@ pub fn table(report: &AnalysisReport) -> String {
     let _ = writeln!(out);
     let score_line = |name: &str, s: &crate::analysis::CollapseScore| {
         format!(
-            "{name}: score {:.4} (threshold {:.2}, noise floor {:.4}) → {:?} over {:.3e}–{:.3e}\n",
-            s.score, s.threshold, s.noise_floor, s.verdict, s.range.0, s.range.1
+            "{name}: score {:.4} (threshold {:.2}, noise floor {:.4}) → {} over {:.3e}–{:.3e} Pa\n",
+            s.score,
+            s.threshold,
+            s.noise_floor,
+            s.verdict.words(),
+            s.range.0,
+            s.range.1
         )
     };
     if let Some(s) = &report.raw_collapse {

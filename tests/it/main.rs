@@ -20,6 +20,7 @@ mod protocol_limits;
 mod real;
 mod real_backend;
 mod real_kill;
+mod real_specimen;
 mod runs;
 mod specimen;
 mod stream;
