@@ -104,23 +104,29 @@ def main():
     ap.add_argument("--token", required=True)
     ap.add_argument("--cycles", type=int, default=1)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument(
+        "--protocols",
+        default=",".join(PAPER),
+        help="comma-separated files of protocols/examples, run in this order (default: the paper's two)",
+    )
     ap.add_argument("--timeout-s", type=float, default=1800.0, help="longest wait for one run")
     a = ap.parse_args()
     rig = Rig(a.url, a.token, a.timeout_s)
     rig.post("/api/v1/rig/control")
-    protocols = [protocol(n, a.quick) for n in PAPER]
+    names = [n.strip() for n in a.protocols.split(",") if n.strip()]
+    protocols = [protocol(n, a.quick) for n in names]
     done = 0
     times = []
     for cycle in range(1, a.cycles + 1):
         print(f"cycle {cycle}/{a.cycles}")
-        for name, p in zip(PAPER, protocols):
+        for name, p in zip(names, protocols):
             # A fresh specimen made from this protocol's preparation, then the protocol.
             times.append(run_one(rig, f"new specimen for {name}", "/api/v1/rig/specimen", p))
             times.append(run_one(rig, name, "/api/v1/runs", p))
             done += 1
     health = rig.get("/api/v1/rig")["loop_health"]
     print(
-        f"operator-day: {done}/{2 * a.cycles} paper runs done ({a.cycles} cycle(s), "
+        f"operator-day: {done}/{len(names) * a.cycles} runs of {', '.join(names)} done ({a.cycles} cycle(s), "
         f"{'quick' if a.quick else 'shipped'} protocols), {sum(times):.0f} s in all; "
         f"control-loop stalls over the watchdog ({health['watchdog_s']} s): {health['stalls']}"
         + (f", the last {health['last_stall_s']:.3f} s" if health.get("last_stall_s") else "")

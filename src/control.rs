@@ -177,8 +177,11 @@ impl SpecimenInBox {
     /// Filled by run `run` for protocol `plan`.
     fn filled(run: RunId, plan: &Plan, mass: SpecimenMass) -> Self {
         let p = &plan.protocol;
+        // A new-specimen run is named after the protocol it made the specimen for.
+        let name = &p.metadata.name;
+        let name = name.strip_prefix(NEW_SPECIMEN_PREFIX).unwrap_or(name);
         let mut s = SpecimenInBox {
-            name: p.metadata.name.clone(),
+            name: name.to_string(),
             powder: Some(p.specimen.powder.clone()),
             filled_by_run: Some(run.0),
             runs_since_filled: 0,
@@ -237,6 +240,9 @@ impl SpecimenInBox {
             .is_none_or(|s| s.filled_by_run.is_none() && s.runs_since_filled == 0)
     }
 }
+
+/// The name of a new-specimen run (`POST /rig/specimen`) starts with this.
+pub const NEW_SPECIMEN_PREFIX: &str = "New specimen: ";
 
 /// How long the control loop went without a tick, against the supervisor's watchdog.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -1352,5 +1358,60 @@ async fn handle_request<R: Rig>(
         Request::Shutdown(reply) => {
             let _ = reply.send(Ok(()));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_gap_over_the_watchdog_is_counted_and_explained_while_recent() {
+        let mut h = LoopHealth {
+            watchdog_s: 0.25,
+            ..LoopHealth::default()
+        };
+        h.record_gap(0.01, Instant::now());
+        h.refresh();
+        assert_eq!((h.stalls, h.message.as_deref()), (0, None));
+        h.record_gap(0.517, Instant::now());
+        h.refresh();
+        assert_eq!(h.stalls, 1);
+        assert_eq!(h.last_stall_s, Some(0.517));
+        let m = h.message.clone().unwrap();
+        assert!(
+            m.contains("stalled for 0.52 s") && m.contains("watchdog allows 0.25 s"),
+            "{m}"
+        );
+        assert!(m.contains("release build"), "says what to do: {m}");
+        // An old stall is counted but no longer shown.
+        h.last_stall_at = Instant::now().checked_sub(STALL_SHOWN_FOR + Duration::from_secs(1));
+        h.refresh();
+        assert_eq!((h.stalls, h.message.as_deref()), (1, None));
+    }
+
+    #[test]
+    fn the_specimen_in_the_box_says_what_filled_it_and_how_often_it_was_compacted() {
+        let mut s = SpecimenInBox::at_start_up("the rig file's simulated powder");
+        assert!(SpecimenInBox::replaceable(&Some(s.clone())));
+        assert!(
+            s.summary.contains("filled at start-up; fresh"),
+            "{}",
+            s.summary
+        );
+        s.filled_by_run = Some(4);
+        s.runs_since_filled = 2;
+        s.describe();
+        assert!(!SpecimenInBox::replaceable(&Some(s.clone())));
+        assert!(
+            s.summary
+                .contains("filled by run 4; compacted by 2 run(s) since"),
+            "{}",
+            s.summary
+        );
+        assert!(
+            SpecimenInBox::replaceable(&None),
+            "an empty box is filled by the next run"
+        );
     }
 }

@@ -238,7 +238,11 @@ pub async fn new_specimen(
     };
     let fill = biax_protocols::spec::Protocol {
         metadata: biax_protocols::spec::Metadata {
-            name: format!("New specimen: {}", source.metadata.name),
+            name: format!(
+                "{}{}",
+                crate::control::NEW_SPECIMEN_PREFIX,
+                source.metadata.name
+            ),
             operator: source.metadata.operator.clone(),
             notes: "plates to the filling position, load cells tared with the box empty, box filled as the specimen's preparation says".into(),
             tags: vec!["new_specimen".into()],
