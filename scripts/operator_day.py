@@ -86,6 +86,9 @@ class Rig:
 
 def run_one(rig, label, post_path, body):
     t0 = time.time()
+    # The control lease runs out (10 min by default): renewed before each request, as any
+    # script that runs longer than that must.
+    rig.post("/api/v1/rig/control")
     made = rig.post(post_path, body)
     run = rig.wait(made["id"])
     took = time.time() - t0
