@@ -548,7 +548,7 @@ pub fn spawn<R: Rig + 'static>(
                     handle_request(req, &mut rig, &mut queue, &mut active, &mut publish, &store, (starting_id, &mut pending)).await;
                     // What a request changed (a reset, a queued run) is in the snapshot before
                     // its answer is read, not a tick later.
-                    snap_publish(&snap_tx, &last_sample, &rig, &active, &queue, &mut status, &ctx);
+                    snap_publish(&snap_tx, &last_sample, &rig, &active, (&queue, starting.as_ref().map(|s| s.0)), &mut status, &ctx);
                     continue;
                 }
                 _ = tokio::time::sleep_until(tokio::time::Instant::from_std(next_tick.checked_sub(TIMER_GRAIN).unwrap_or(next_tick))) => {
@@ -591,7 +591,7 @@ pub fn spawn<R: Rig + 'static>(
                     &last_sample,
                     &rig,
                     &active,
-                    &queue,
+                    (&queue, starting.as_ref().map(|s| s.0)),
                     &mut status,
                     &ctx,
                 );
@@ -656,7 +656,7 @@ pub fn spawn<R: Rig + 'static>(
                         &last_sample,
                         &rig,
                         &active,
-                        &queue,
+                        (&queue, starting.as_ref().map(|s| s.0)),
                         &mut status,
                         &ctx,
                     );
@@ -973,7 +973,7 @@ pub fn spawn<R: Rig + 'static>(
                 &last_sample,
                 &rig,
                 &active,
-                &queue,
+                (&queue, starting.as_ref().map(|s| s.0)),
                 &mut status,
                 &ctx,
             );
@@ -1156,7 +1156,7 @@ fn snap_publish<R: Rig>(
     sample: &Option<Arc<Sample>>,
     rig: &SupervisedRig<R>,
     active: &Option<ActiveRun>,
-    queue: &VecDeque<(RunId, Box<Plan>)>,
+    (queue, starting): (&VecDeque<(RunId, Box<Plan>)>, Option<RunId>),
     status: &mut LoopStatus,
     ctx: &RigContext,
 ) {
@@ -1174,15 +1174,26 @@ fn snap_publish<R: Rig>(
                 .map(|i| r.exec.plan().steps[i].label.clone()),
             samples_recorded: r.recorded,
         }),
-        queue: queue.iter().map(|(id, _)| id.0).collect(),
+        // A run whose writer and specimen are being prepared is still waiting: it leads the
+        // queue, so nothing reads the rig as idle in between.
+        queue: starting
+            .iter()
+            .map(|id| id.0)
+            .chain(queue.iter().map(|(id, _)| id.0))
+            .collect(),
         ticks: status.ticks,
         last_error: status.last_error.clone(),
-        queue_waiting: queue_waits(
-            rig.state(),
-            active,
-            queue,
-            (sample.as_deref(), ctx, &status.specimen),
-        ),
+        queue_waiting: starting
+            .is_none()
+            .then(|| {
+                queue_waits(
+                    rig.state(),
+                    active,
+                    queue,
+                    (sample.as_deref(), ctx, &status.specimen),
+                )
+            })
+            .flatten(),
         specimen: status.specimen.clone(),
         loop_health: status.health.clone(),
     });
@@ -1218,6 +1229,9 @@ fn queue_waits(
         SupervisorState::NotReady { reason } => {
             format!("the rig is not ready ({reason}); it starts once the readbacks are plausible")
         }
+        SupervisorState::Overloaded { reason } => {
+            format!("the rig is overloaded ({reason}); it starts once the load is off")
+        }
     };
     Some(format!("run {} waits: {why}", next.0))
 }
@@ -1245,7 +1259,9 @@ async fn handle_request<R: Rig>(
             ));
             // Runs ahead of it: the active one and those before it in the queue.
             let ahead = if first { 0 } else { queue.len() - 1 };
-            let _ = reply.send(Ok(ahead + usize::from(active.is_some())));
+            let _ = reply.send(Ok(
+                ahead + usize::from(active.is_some() || starting_id.is_some())
+            ));
         }
         Request::Run(id, action, who, reply) => {
             let r = match active.as_mut() {

@@ -76,6 +76,8 @@ pub enum InterventionKind {
     ImplausibleReadback,
     /// The readbacks make a plausible box again: the rig is ready.
     ReadbackPlausible,
+    /// Every load cell reads within its range again after a reset left one over it: armed.
+    OverloadRelieved,
 }
 
 impl InterventionKind {
@@ -124,6 +126,13 @@ pub enum SupervisorState {
         /// Why: the plate pair, the measured distance and the limits.
         reason: String,
     },
+    /// Reset while a load cell still reads beyond its range (the plates hold the load that
+    /// tripped the rig): stops and moves that open the box are allowed, so the operator can
+    /// take the load off; armed again once every cell reads within range.
+    Overloaded {
+        /// Which cell, how far over.
+        reason: String,
+    },
 }
 
 /// A rig under supervision.
@@ -136,6 +145,10 @@ pub struct SupervisedRig<R> {
     last_time_s: Option<f64>,
     /// Whether every plate read at rest in the last sample.
     last_at_rest: bool,
+    /// The force limit the last sample broke, if it did.
+    force_over: Option<String>,
+    /// The plates' readback in the last sample (m).
+    last_positions_m: Option<[f64; 4]>,
     last_raw: [Option<[f64; 5]>; 3],
     unchanged: [u32; 3],
     events: Vec<Intervention>,
@@ -155,6 +168,8 @@ impl<R: Rig> SupervisedRig<R> {
             state: SupervisorState::Armed,
             last_time_s: None,
             last_at_rest: false,
+            force_over: None,
+            last_positions_m: None,
             last_raw: [None; 3],
             unchanged: [0; 3],
             events: Vec::new(),
@@ -265,7 +280,40 @@ impl<R: Rig> SupervisedRig<R> {
         }
     }
 
+    fn overloaded(force_problem: &str) -> SupervisorState {
+        SupervisorState::Overloaded {
+            reason: format!(
+                "{force_problem}: only stops and moves that open the box (plates outward) are allowed until every load cell reads within its range"
+            ),
+        }
+    }
+
+    /// Whether every command stops a plate or moves it outward (opening the box).
+    fn all_open_the_box(&self, commands: &[PlateCommand]) -> bool {
+        let Some(at) = self.last_positions_m else {
+            return false;
+        };
+        commands.iter().all(|c| {
+            let out = c.plate.outward_sign();
+            match c.command {
+                AxisCommand::Stop => true,
+                AxisCommand::Velocity {
+                    velocity_m_per_s, ..
+                } => velocity_m_per_s * out > 0.0,
+                AxisCommand::MoveTo { position_m, .. } => {
+                    (position_m - at[c.plate.index()]) * out > 0.0
+                }
+            }
+        })
+    }
+
     fn check(&mut self, s: &Sample) -> Option<(InterventionKind, String)> {
+        self.force_over = self
+            .limits
+            .check_forces(s)
+            .err()
+            .map(|e| e.message().to_string());
+        self.last_positions_m = Some(s.positions_m());
         let at_rest = s
             .axes
             .iter()
@@ -310,8 +358,12 @@ impl<R: Rig> SupervisedRig<R> {
         if !faults.is_empty() {
             return Some((InterventionKind::DriveFault, faults.join("; ")));
         }
-        if let Err(e) = self.limits.check_forces(s) {
-            return Some((InterventionKind::ForceLimit, e.message().to_string()));
+        // Over range after a reset is what the Overloaded state is for: the load comes off
+        // as the operator opens the box.
+        if let Some(m) = &self.force_over
+            && !matches!(self.state, SupervisorState::Overloaded { .. })
+        {
+            return Some((InterventionKind::ForceLimit, m.clone()));
         }
         if self.config.frozen_cell_samples > 0 {
             for cell in LoadCellId::ALL {
@@ -360,9 +412,23 @@ impl<R: Rig> Rig for SupervisedRig<R> {
         let problem = self.check(&s);
         self.last_time_s = Some(s.time_s);
         match (problem, &self.state) {
-            (Some((kind, reason)), SupervisorState::Armed | SupervisorState::NotReady { .. }) => {
-                self.trip(s.time_s, kind, reason).await
-            }
+            (
+                Some((kind, reason)),
+                SupervisorState::Armed
+                | SupervisorState::NotReady { .. }
+                | SupervisorState::Overloaded { .. },
+            ) => self.trip(s.time_s, kind, reason).await,
+            (None, SupervisorState::Overloaded { .. }) => match self.force_over.clone() {
+                Some(m) => self.state = Self::overloaded(&m),
+                None => {
+                    self.state = SupervisorState::Armed;
+                    self.note(
+                        s.time_s,
+                        InterventionKind::OverloadRelieved,
+                        "every load cell reads within its range again: the rig is armed".into(),
+                    );
+                }
+            },
             _ => self.follow_readbacks(&s).await,
         }
         Ok(s)
@@ -375,6 +441,11 @@ impl<R: Rig> Rig for SupervisedRig<R> {
         let refusal = match &self.state {
             SupervisorState::Armed => None,
             _ if all_stops => None,
+            SupervisorState::Overloaded { .. } if self.all_open_the_box(commands) => None,
+            SupervisorState::Overloaded { reason } => Some(Error::new(
+                ErrorKind::LimitViolated,
+                format!("{reason}; this command would not open the box"),
+            )),
             SupervisorState::Tripped { reason } => Some(Error::new(
                 ErrorKind::LimitViolated,
                 format!(
@@ -430,11 +501,22 @@ impl<R: Rig> Rig for SupervisedRig<R> {
             SupervisorState::Tripped { reason } => format!("tripped ({reason})"),
             SupervisorState::EmergencyStopped => "emergency stop".to_string(),
             SupervisorState::NotReady { reason } => format!("not ready ({reason})"),
+            SupervisorState::Overloaded { reason } => format!("overloaded ({reason})"),
         };
-        self.state = SupervisorState::Armed;
+        // A cell still over its range holds the load that tripped the rig: only taking it
+        // off is allowed until it reads within range (else the next sample trips again and
+        // the plates could never be backed off).
+        self.state = match &self.force_over {
+            Some(m) => Self::overloaded(m),
+            None => SupervisorState::Armed,
+        };
         self.unchanged = [0; 3];
         self.last_time_s = None;
-        self.note(t, InterventionKind::Reset, format!("reset from {from}"));
+        let to = match &self.state {
+            SupervisorState::Overloaded { reason } => format!("; {reason}"),
+            _ => String::new(),
+        };
+        self.note(t, InterventionKind::Reset, format!("reset from {from}{to}"));
         Ok(())
     }
 

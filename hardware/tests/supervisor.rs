@@ -250,3 +250,53 @@ fn a_stall_with_every_plate_at_rest_is_reported_but_a_stall_in_motion_stops_the_
         "{reason}"
     );
 }
+
+#[test]
+fn a_reset_with_a_cell_still_over_range_allows_only_opening_the_box_until_the_load_is_off() {
+    let (mut rig, h, clock) = supervised();
+    tick(&mut rig, &clock);
+    // x_plus closes in 10 mm first (at home it is at the end of its travel).
+    block(rig.apply(&[move_to(PlateId::XPlus, 0.055)])).unwrap();
+    for _ in 0..700 {
+        tick(&mut rig, &clock);
+    }
+    // The plates hold a load beyond lc2's range (as a compaction of a compacted specimen did).
+    h.update_faults(|f| f.force_spike_n[1] = 5000.0);
+    tick(&mut rig, &clock);
+    assert_eq!(state(&rig).0, "tripped");
+    rig.take_events();
+    block(rig.reset()).unwrap();
+    tick(&mut rig, &clock);
+    let (st, reason) = state(&rig);
+    assert_eq!(
+        st, "overloaded",
+        "the reset must not leave the rig locked in a trip: {reason}"
+    );
+    assert!(
+        reason.contains("lc2") && reason.contains("open the box"),
+        "{reason}"
+    );
+    // Closing is refused, naming why; opening (x_plus outward) is allowed.
+    let x_plus = PlateId::XPlus;
+    let at = tick(&mut rig, &clock).axes[x_plus.index()].position_m;
+    let e = block(rig.apply(&[move_to(x_plus, at - 0.002)])).unwrap_err();
+    assert!(
+        e.message().contains("would not open the box"),
+        "{}",
+        e.message()
+    );
+    block(rig.apply(&[move_to(x_plus, at + 0.002)])).unwrap();
+    for _ in 0..10 {
+        tick(&mut rig, &clock);
+    }
+    assert_eq!(state(&rig).0, "overloaded", "still over range");
+    // The load comes off: armed again, with an event that says so.
+    h.update_faults(|f| f.force_spike_n[1] = 0.0);
+    tick(&mut rig, &clock);
+    assert_eq!(state(&rig).0, "armed");
+    let events = rig.take_events();
+    assert!(
+        events.iter().any(|e| kind(e) == "overload_relieved"),
+        "{events:?}"
+    );
+}

@@ -105,6 +105,9 @@ fn refuse_on_this_rig(
         SupervisorState::EmergencyStopped => Some(
             "the rig is emergency-stopped: reset it (the Reset button, or POST /api/v1/rig/reset) before starting a run".to_string(),
         ),
+        SupervisorState::Overloaded { reason } => Some(format!(
+            "a load cell is over its range ({reason}): jog the plates outward to take the load off, then start"
+        )),
         _ => None,
     };
     if let Some(why) = why {
