@@ -18,7 +18,11 @@ const S = {
   es: null,
   rate: 10,
   frozen: false,
-  live: { t: [], sx: [], sy: [], sz: [], p: [[], [], [], []], e: [], sxe: [] },
+  live: { t: [], sx: [], sy: [], sz: [], p: [[], [], [], []], e: [], sxe: [], cls: [] },
+  // The run the live samples belong to: its protocol and current step (for the phase colours).
+  liveRun: { id: null, protocol: null, step: null, label: null, path: null, lastSx: null },
+  showAll: false,
+  runPoints: null,
   charts: {},
   last: null,
   lastRun: null,
@@ -35,6 +39,7 @@ class ApiError extends Error {
     this.status = status;
     this.code = e && e.code;
     this.field = e && e.field;
+    this.details = e && e.details;
   }
 }
 
@@ -54,6 +59,181 @@ async function api(method, path, body, raw = false) {
 function say(el, text, bad = false) {
   el.textContent = text;
   el.classList.toggle('err', bad);
+}
+
+// ---------- Buttons: busy, answers and refusals where the operator clicked ----------
+// Every button that asks the daemon for something goes through `act`: the button is disabled
+// while the request runs (a dry run takes seconds), and what came back is written in a note
+// right beside it — a refusal in the operator's words, with the button that fixes it.
+
+// A refusal found here, before asking the daemon (no active run, a JSON that does not parse).
+class Refusal extends Error {}
+
+// The note that belongs to a button: one per row of buttons, right after the row (the latest
+// answer of the row replaces the one before, so notes never stack out of order); in the
+// header, a small pop-under, since the header has no room for a line of text.
+function noteFor(btn) {
+  const row = btn.closest('header') ? btn.closest('.status') : btn.closest('.buttons, .toolbar');
+  let note = row ? document.querySelector(`.note[data-row="${rowKey(row)}"]`) : null;
+  if (!note) {
+    note = document.createElement('div');
+    note.className = 'note';
+    note.dataset.row = rowKey(row || btn);
+    note.setAttribute('role', 'status');
+    note.setAttribute('aria-live', 'polite');
+    note.hidden = true;
+    if (btn.closest('header')) {
+      note.classList.add('pop');
+      row.append(note);
+    } else {
+      (row || btn).after(note);
+    }
+  }
+  note.dataset.for = btn.id || btn.dataset.note;
+  return note;
+}
+
+// A stable name for a row of buttons (its first button's id).
+function rowKey(row) {
+  if (!row.dataset.row) row.dataset.row = (row.querySelector('button[id]') || row).id || `row${Math.random().toString(36).slice(2, 8)}`;
+  return row.dataset.row;
+}
+
+// Write into a note: a line of text, an optional list, optional fix buttons.
+function showNote(note, { text, kind = 'ok', list = [], fixes = [] }) {
+  note.hidden = false;
+  note.className = `note ${kind}${note.classList.contains('pop') ? ' pop' : ''}`;
+  // A pop-under that only says "done" goes away by itself; a refusal stays until dismissed.
+  clearTimeout(note.fade);
+  if (kind === 'ok' && note.classList.contains('pop')) note.fade = setTimeout(() => { note.hidden = true; }, 8000);
+  const p = document.createElement('span');
+  p.className = 'what';
+  p.textContent = text;
+  const parts = [p];
+  if (list.length) {
+    const ul = document.createElement('ul');
+    for (const item of list) {
+      const li = document.createElement('li');
+      li.textContent = item;
+      ul.append(li);
+    }
+    parts.push(ul);
+  }
+  for (const f of fixes) {
+    const b = document.createElement('button');
+    b.type = 'button';
+    b.className = 'fix';
+    b.dataset.note = `${note.dataset.for}-fix`;
+    b.textContent = f.label;
+    b.addEventListener('click', () => f.run(b, note));
+    parts.push(b);
+  }
+  if (kind !== 'busy') {
+    const x = document.createElement('button');
+    x.type = 'button';
+    x.className = 'dismiss';
+    x.title = 'Dismiss';
+    x.setAttribute('aria-label', 'dismiss');
+    x.textContent = '×';
+    x.addEventListener('click', () => { note.hidden = true; });
+    parts.push(x);
+  }
+  note.replaceChildren(...parts);
+}
+
+// Control is leased: a refused "take control" names who has it.
+async function takeControl() {
+  return api('POST', '/api/v1/rig/control', { ttl_s: 3600 });
+}
+
+// Why the rig is stopped: the refusal's own words first (they are of the moment), then the
+// latest rig summary.
+function stopReason(e) {
+  const m = /stopped the rig \((.+)\):/.exec(e.message);
+  if (m) return `safety supervisor tripped: ${m[1]}`;
+  if (/emergency/i.test(e.message) || (S.rig && S.rig.estopped)) return 'emergency stop';
+  const sup = S.rig && S.rig.supervisor;
+  return sup && sup.reason ? `safety supervisor tripped: ${sup.reason}` : e.message;
+}
+
+// A problem of a protocol (validation details) as one line.
+function problemLine(d) {
+  if (typeof d === 'string') return d;
+  const where = d.path || d.field || '';
+  const what = d.message || d.problem || JSON.stringify(d);
+  // The daemon's messages continue the path ("= 5 m/s exceeds …") or stand alone.
+  return !where ? what : /^[=<>≤≥]/.test(what) ? `${where} ${what}` : `${where}: ${what}`;
+}
+
+// Is the rig stopped (e-stop or supervisor trip), as of the latest rig summary?
+function rigStopped() {
+  return !!S.rig && (S.rig.estopped || ['tripped', 'emergency_stopped', 'estopped'].includes(S.rig.supervisor.state));
+}
+
+// A refusal in the operator's words. `retry` repeats the refused request after a fix, and
+// `done` describes its answer.
+function describeRefusal(e, retry, done) {
+  // Commands other than "start a run" refuse a stopped rig with a generic code: the rig's
+  // state says why.
+  const stopped = e.code === 'rig_stopped' || (['rig_refused', 'conflict'].includes(e.code)
+    && (/stopped the rig|emergency/i.test(e.message) || rigStopped()));
+  if (e.code === 'control_not_held') {
+    return {
+      text: "You don't have control of the rig.",
+      fixes: [{ label: 'Take control', run: (b, note) => act(b, async () => { await takeControl(); return retry(); }, { note, busy: 'taking control…', done: (r) => `Control taken. ${done(r)}` }) }],
+    };
+  }
+  if (e.code === 'control_held') {
+    // The refusal names the holder as of now; the rig summary may be a second old.
+    const c = S.rig && S.rig.control;
+    const m = /held by ([^\s;,]+)(?: for another (\d+) s)?/.exec(e.message);
+    const who = m ? m[1] : c ? c.holder : 'someone else';
+    const left = m && m[2] != null ? m[2] : c && c.holder === who ? c.expires_in_s : null;
+    return { text: `${who} has control of the rig${left != null ? ` for another ${fmtDuration(Number(left))}` : ''}. Ask them to release it, or wait.` };
+  }
+  if (stopped) {
+    return {
+      text: `The rig is stopped (${stopReason(e)}).`,
+      // Reset, but do not repeat the command by itself: the operator looks at the rig first.
+      fixes: [{ label: 'Reset', run: (b, note) => act(b, () => api('POST', '/api/v1/rig/reset'), { note, busy: 'resetting…', done: () => 'Reset: the rig is armed again. Press the button again to go on.' }) }],
+    };
+  }
+  if (e.code === 'rig_not_ready' || e.status === 503 && /not ready|no sample|devices/.test(e.message)) {
+    return { text: `The rig's devices don't answer yet (${e.message}). Wait until they are powered and connected, then try again.` };
+  }
+  if (Array.isArray(e.details) && e.details.length) {
+    const n = e.details.length;
+    return { text: `The protocol has ${n} problem${n > 1 ? 's' : ''}:`, list: e.details.map(problemLine) };
+  }
+  if (e.code === 'busy') return { text: 'The daemon is busy with other checks. Try again in a moment.', fixes: [{ label: 'Try again', run: (b, note) => act(b, retry, { note, done }) }] };
+  if (e.code === 'forbidden') return { text: `Your token may not do this (${e.message}).` };
+  if (e.code === 'unauthenticated') return { text: 'The daemon no longer knows your token: log in again.' };
+  return { text: e.field ? `${e.message} (field ${e.field})` : e.message };
+}
+
+// Run `request` for `btn`: busy while it runs, then the answer (`done(result)`) or the refusal
+// beside the button. Returns the result, or undefined when refused.
+async function act(btn, request, { busy = 'working…', done = () => 'Done.', after, note = noteFor(btn) } = {}) {
+  const wasDisabled = btn.disabled;
+  btn.disabled = true;
+  btn.setAttribute('aria-busy', 'true');
+  showNote(note, { text: busy, kind: 'busy' });
+  try {
+    const r = await request();
+    showNote(note, { text: done(r) || 'Done.', kind: 'ok' });
+    if (after) after(r);
+    poll();
+    return r;
+  } catch (e) {
+    const why = e instanceof ApiError ? describeRefusal(e, request, done)
+      : e instanceof Refusal ? { text: e.message }
+        : { text: `The daemon did not answer (${e.message}). Is it running? Use the hardware e-stop if the rig must stop.` };
+    showNote(note, { ...why, kind: 'bad' });
+    return undefined;
+  } finally {
+    btn.disabled = wasDisabled;
+    btn.removeAttribute('aria-busy');
+  }
 }
 
 // ---------- Log in ----------
@@ -136,7 +316,10 @@ function connect() {
   es.addEventListener('error', () => { $('#conn').textContent = 'reconnecting'; $('#conn').className = 'pill bad'; });
   es.addEventListener('sample', (m) => onSample(JSON.parse(m.data)));
   es.addEventListener('run', (m) => onRun(JSON.parse(m.data).data));
-  es.addEventListener('alarm', (m) => showAlarm(`ALARM: ${JSON.parse(m.data).data.message}`));
+  es.addEventListener('alarm', (m) => { const a = JSON.parse(m.data).data; showAlarm(`ALARM: ${a.message}`); addLiveEvent('alarm', a.message, true); });
+  es.addEventListener('supervisor', (m) => { const v = JSON.parse(m.data).data; addLiveEvent('supervisor', v.reason || v.kind || JSON.stringify(v)); });
+  // A fresh specimen filled (or the box emptied): the message says which, for the log.
+  es.addEventListener('specimen', (m) => { const v = JSON.parse(m.data).data || {}; addLiveEvent('specimen', v.message || 'specimen changed'); });
   es.addEventListener('dropped', (m) => { $('#conn').textContent = `live (${JSON.parse(m.data).dropped} dropped)`; });
 }
 
@@ -157,6 +340,7 @@ function onSample(msg) {
   push(L.sz, d.stress_z_pa / 1e3);
   s.axes.forEach((a, i) => push(L.p[i], a.position_m * 1e3));
   if (d.void_ratio != null && d.stress_x_pa > 1) {
+    push(L.cls, livePhase(msg.run_id, d.stress_x_pa));
     push(L.sxe, d.stress_x_pa / 1e3);
     push(L.e, d.void_ratio);
   }
@@ -175,8 +359,50 @@ function onSample(msg) {
 function onRun(data) {
   if (data.state) {
     $('#runstate').textContent = `run ${data.run_id}: ${data.state}`;
+    addLiveEvent('run', `run ${data.run_id ?? '—'}: ${data.state}${data.reason ? ` (${data.reason})` : ''}`, ['faulted', 'waiting'].includes(data.state));
     if (['done', 'aborted', 'faulted'].includes(data.state)) refreshRuns();
   }
+  const ev = data.event;
+  if (ev) {
+    addLiveEvent(ev.kind || 'run', `run ${data.run_id}: ${ev.message || ev.reason || ev.kind}`);
+    if (ev.kind === 'step_started' && data.run_id === S.liveRun.id) Object.assign(S.liveRun, { path: ev.path, label: ev.label });
+  }
+}
+
+// The live events list: newest first, the last hundred.
+function addLiveEvent(kind, text, bad = false) {
+  const ol = $('#liveevents');
+  if (!ol) return;
+  const li = document.createElement('li');
+  li.className = `ev-${kind}${bad ? ' err' : ''}`;
+  const at = document.createElement('time');
+  at.textContent = new Date().toLocaleTimeString([], { hour12: false });
+  const k = document.createElement('b');
+  k.textContent = kind;
+  li.append(at, ' ', k, ' ', text);
+  ol.prepend(li);
+  while (ol.children.length > 100) ol.lastChild.remove();
+}
+
+// The phase of a live sample: the active run's current step (from the stream's step_started
+// events, or the rig summary's step label), else "other" (no run: jogs, opening).
+function livePhase(runId, sx) {
+  const R = S.liveRun;
+  const dir = direction(R.lastSx, sx);
+  R.lastSx = sx;
+  if (runId == null) return 'other';
+  if (R.id !== runId) loadLiveRun(runId);
+  const step = (R.path && stepAt(R.protocol, R.path)) || stepByLabel(R.protocol && R.protocol.steps, R.label);
+  return phaseOf(step, dir);
+}
+
+async function loadLiveRun(id) {
+  const R = S.liveRun;
+  Object.assign(R, { id, protocol: null, path: null, label: null });
+  try {
+    const rec = await api('GET', `/api/v1/runs/${id}`);
+    if (R.id === id) R.protocol = rec.start.protocol;
+  } catch { /* phases by direction until it loads */ }
 }
 
 function drawBox(s) {
@@ -242,46 +468,238 @@ function wheelPanPlugin() {
   };
 }
 
-function chartOpts(el, title, series, xlog = false, points = false) {
+// ---------- Axis labels ----------
+// uPlot's default labels round to 3 decimals and group thousands: a void ratio between
+// 1.8440 and 1.8445 read "1.844" on every tick, and a log axis over 800–5000 kPa had one
+// label. Here linear axes get as many decimals as their tick spacing needs (more until
+// neighbours differ), and log axes get decades, 1-2-5 or plain steps, whatever gives 3+ labels.
+
+function adjacentDistinct(labels) {
+  return labels.every((l, i) => i === 0 || l === '' || l !== labels[i - 1]);
+}
+
+function minStep(splits) {
+  let d = Infinity;
+  for (let i = 1; i < splits.length; i++) if (splits[i] != null && splits[i - 1] != null) d = Math.min(d, Math.abs(splits[i] - splits[i - 1]));
+  return Number.isFinite(d) && d > 0 ? d : 1;
+}
+
+// Labels for a linear axis: fixed decimals from the spacing; exponent form far from 1.
+function linearLabels(splits) {
+  const big = Math.max(0, ...splits.filter((v) => v != null).map(Math.abs));
+  const expo = big >= 1e6 || (big > 0 && big < 1e-3);
+  const step = minStep(splits);
+  let d = expo ? Math.max(0, Math.ceil(Math.log10(big / step) - 1e-9)) : Math.max(0, Math.ceil(-Math.log10(step) - 1e-9));
+  for (; d <= 15; d++) {
+    const labels = splits.map((v) => {
+      if (v == null) return '';
+      const t = expo ? v.toExponential(d) : v.toFixed(d);
+      return /^-0(\.0*)?$/.test(t) ? t.slice(1) : t; // no "-0.00"
+    });
+    if (adjacentDistinct(labels)) return labels;
+  }
+  return splits.map((v) => (v == null ? '' : String(v)));
+}
+
+// The shortest exact form of a (nice) number: 0.01, 10, 2500, 1e-11.
+function shortest(v) {
+  if (v == null) return '';
+  for (let p = 1; p <= 15; p++) {
+    const t = Number(v.toPrecision(p));
+    if (Math.abs(t - v) <= 1e-9 * Math.abs(v)) return String(t);
+  }
+  return String(v);
+}
+
+function logLabels(splits) {
+  const labels = splits.map(shortest);
+  return adjacentDistinct(labels) ? labels : linearLabels(splits);
+}
+
+// Tick positions on a log axis within [min, max].
+function logSplits(u, axisIdx, min, max) {
+  if (!(min > 0 && max > min)) return min > 0 ? [min] : [];
+  const lo = Math.floor(Math.log10(min)) - 1;
+  const hi = Math.ceil(Math.log10(max)) + 1;
+  const inside = (v) => v >= min * (1 - 1e-9) && v <= max * (1 + 1e-9);
+  const seq = (mults) => {
+    const out = [];
+    for (let k = lo; k <= hi; k++) for (const m of mults) { const v = Number(`${m}e${k}`); if (inside(v)) out.push(v); }
+    return out;
+  };
+  const decades = seq([1]);
+  if (decades.length >= 3) return decades.length > 8 ? decades.filter((_, i) => i % 2 === 0) : decades;
+  for (const mults of [[1, 2, 5], [1, 2, 3, 4, 5, 6, 7, 8, 9]]) {
+    const s = seq(mults);
+    if (s.length >= 3 && s.length <= 10) return s;
+  }
+  return niceLinear(min, max);
+}
+
+// Evenly spaced round numbers (1, 2, 2.5, 5 × 10^k) in [min, max], about five of them.
+function niceLinear(min, max) {
+  const raw = (max - min) / 4;
+  const p = 10 ** Math.floor(Math.log10(raw));
+  const step = [1, 2, 2.5, 5, 10].map((m) => m * p).find((st) => st >= raw);
+  const out = [];
+  for (let v = Math.ceil(min / step) * step; v <= max + step * 1e-9; v += step) out.push(Number(v.toPrecision(12)));
+  return out;
+}
+
+// Log scale range: the data plus a little, not snapped to whole decades (uPlot's default),
+// so a narrow range fills the chart.
+function logRange(u, min, max) {
+  if (!(min > 0)) return [0.1, 1];
+  if (!(max > min)) return [min / 1.5, min * 1.5];
+  const pad = (Math.log10(max) - Math.log10(min)) * 0.05;
+  return [min / 10 ** pad, max * 10 ** pad];
+}
+
+// What each chart's axes say, for the browser tests (and curious eyes): chart → axis → labels.
+window.__biaxTicks = {};
+
+function axisOpts(chart, idx, label, log) {
+  const values = (u, splits) => {
+    const labels = (log ? logLabels : linearLabels)(splits);
+    (window.__biaxTicks[chart] ||= [])[idx] = labels;
+    return labels;
+  };
+  const a = { label, values };
+  if (log) Object.assign(a, { splits: logSplits, filter: (u, splits) => splits });
+  // Wide enough for the longest label (a void ratio with five decimals).
+  if (idx > 0) a.size = (u, vals) => Math.max(50, 22 + 8 * Math.max(0, ...(vals || []).map((v) => String(v).length)));
+  return a;
+}
+
+function logScale() {
+  return { time: false, distr: 3, log: 10, range: logRange };
+}
+
+function chartOpts(el, name, title, series, { xlog = false, points = false, colours = COLOURS } = {}) {
   const width = Math.max(300, el.clientWidth || 420);
   return {
     width,
     height: 240,
     title: '',
     plugins: [wheelPanPlugin()],
-    scales: { x: xlog ? { time: false, distr: 3, log: 10 } : { time: false } },
-    axes: [{ label: title[0] }, { label: title[1] }],
-    series: [{}, ...series.map((name, i) => ({
-      label: name,
-      stroke: COLOURS[i % COLOURS.length],
-      width: 2,
-      ...(points ? { paths: () => null, points: { show: true, size: 4, fill: COLOURS[i % COLOURS.length] } } : {}),
-    }))],
+    scales: { x: xlog ? logScale() : { time: false } },
+    axes: [axisOpts(name, 0, title[0], xlog), axisOpts(name, 1, title[1], false)],
+    series: [{}, ...series.map((s, i) => {
+      const o = typeof s === 'string' ? { label: s } : s;
+      const colour = o.colour || colours[i % colours.length];
+      return {
+        label: o.label,
+        show: o.show !== false,
+        stroke: colour,
+        width: 2,
+        ...(points ? { paths: () => null, points: { show: true, size: 4, fill: colour, stroke: colour } } : {}),
+      };
+    })],
   };
+}
+
+// ---------- What the rig was doing: loading, unloading, hold ----------
+// Samples carry no step; the run's step_started events (time, path into the protocol) and
+// the protocol say which step each sample belongs to, and its kind says the phase.
+const PHASES = [
+  { key: 'loading', label: 'loading', colour: '#0072B2' },
+  { key: 'unloading', label: 'unloading', colour: '#D55E00' },
+  { key: 'hold', label: 'hold', colour: '#009E73' },
+  // Approach noise (0.01–0.2 kPa) and moves take half a log axis: shown only on request.
+  { key: 'approach', label: 'approach', colour: '#999999', extra: true },
+  { key: 'other', label: 'moves, no run', colour: '#CC79A7', extra: true },
+];
+const EXTRA_PHASES = new Set(PHASES.filter((p) => p.extra).map((p) => p.key));
+
+// The step object at a path such as "steps[2]" or "steps[1].repeat.steps[0]".
+function stepAt(protocol, path) {
+  let node = protocol;
+  for (const m of String(path || '').matchAll(/(\w+)(?:\[(\d+)\])?/g)) {
+    if (node == null) return null;
+    node = node[m[1]] ?? (node.repeat && node.repeat[m[1]]);
+    if (node != null && m[2] !== undefined) node = node[Number(m[2])];
+  }
+  return node && typeof node === 'object' && !Array.isArray(node) ? node : null;
+}
+
+// The first step with this label (the rig summary names the step only by label).
+function stepByLabel(steps, label) {
+  for (const st of steps || []) {
+    if (st.label === label) return st;
+    const inner = st.repeat && stepByLabel(st.repeat.steps, label);
+    if (inner) return inner;
+  }
+  return null;
+}
+
+// A step's phase; mixed paths (and unknown steps) by the direction σx is going.
+function phaseOf(step, dir) {
+  if (step) {
+    if (step.approach) return 'approach';
+    if (step.compact) return 'loading';
+    if (step.unload) return 'unloading';
+    if (step.hold) return 'hold';
+    if (step.move || step.move_to) return 'other';
+  }
+  return dir > 0 ? 'loading' : dir < 0 ? 'unloading' : 'hold';
+}
+
+// Direction of σx between two samples, ignoring noise below 0.2 % (or 5 Pa).
+function direction(prev, cur) {
+  if (prev == null) return 0;
+  const eps = Math.max(5, Math.abs(prev) * 0.002);
+  return cur - prev > eps ? 1 : prev - cur > eps ? -1 : 0;
+}
+
+// uPlot data for an E–σx chart: one series per phase (null elsewhere), sorted by σx; the
+// approach and moves are left out unless the operator asks for everything.
+// The compaction view also starts the log axis at the first loading stress: the unloading
+// tail down to a few Pa is as uninformative as the approach.
+function phaseData(points, all = S.showAll) {
+  let ps = points.filter((p) => all || !EXTRA_PHASES.has(p.cls));
+  const loads = ps.filter((p) => p.cls === 'loading');
+  if (!all && loads.length) {
+    const x0 = Math.min(...loads.map((p) => p.x));
+    ps = ps.filter((p) => p.x >= x0);
+  }
+  ps.sort((a, b) => a.x - b.x);
+  return [ps.map((p) => p.x), ...PHASES.map((ph) => ps.map((p) => (p.cls === ph.key ? p.y : null)))];
+}
+
+function phaseChart(el, name, points) {
+  el.innerHTML = '';
+  const series = PHASES.map((ph) => ({ label: ph.label, colour: ph.colour, show: S.showAll || !ph.extra }));
+  return new uPlot(chartOpts(el, name, ['σx (kPa)', 'E'], series, { xlog: true, points: true }), phaseData(points), el);
+}
+
+// The live E–σx points, one object each (the live arrays keep the order they came in).
+function livePoints() {
+  const L = S.live;
+  return L.sxe.map((x, i) => ({ x, y: L.e[i], cls: L.cls[i] }));
+}
+
+// The "show approach and moves" box: the E–σx charts again, with or without them.
+function rebuildPhaseCharts() {
+  S.charts.evs = phaseChart($('#c-evs'), 'evs', livePoints());
+  if (S.runPoints && !$('#rundetail').hidden) S.charts.run = phaseChart($('#c-run'), 'run', S.runPoints);
 }
 
 function initCharts() {
-  const mk = (id, title, series, xlog, points) => {
+  const mk = (id, name, title, series) => {
     const el = document.getElementById(id);
     el.innerHTML = '';
     const data = [[], ...series.map(() => [])];
-    return new uPlot(chartOpts(el, title, series, xlog, points), data, el);
+    return new uPlot(chartOpts(el, name, title, series), data, el);
   };
-  S.charts.stress = mk('c-stress', ['t (s)', 'kPa'], ['σx', 'σy', 'σz']);
-  S.charts.pos = mk('c-pos', ['t (s)', 'mm'], PLATES);
-  S.charts.evs = mk('c-evs', ['σx (kPa)', 'E'], ['E'], true, true);
+  S.charts.stress = mk('c-stress', 'stress', ['t (s)', 'kPa'], ['σx', 'σy', 'σz']);
+  S.charts.pos = mk('c-pos', 'pos', ['t (s)', 'mm'], PLATES);
+  S.charts.evs = phaseChart($('#c-evs'), 'evs', []);
   window.addEventListener('resize', () => {
-    for (const [k, c] of Object.entries(S.charts)) {
+    for (const c of Object.values(S.charts)) {
       const el = c.root.parentElement;
       if (el && el.clientWidth) c.setSize({ width: el.clientWidth, height: 240 });
-      if (k === 'run' || k === 'cmp') continue;
     }
   });
-}
-
-function sortedPairs(xs, ys) {
-  const idx = xs.map((_, i) => i).sort((a, b) => xs[a] - xs[b]);
-  return [idx.map((i) => xs[i]), idx.map((i) => ys[i])];
 }
 
 let lastDraw = 0;
@@ -295,7 +713,7 @@ function drawCharts() {
   const set = (c, data) => c.setData(data, !c.keepX);
   set(S.charts.stress, [t, L.sx, L.sy, L.sz]);
   set(S.charts.pos, [t, ...L.p]);
-  set(S.charts.evs, sortedPairs(L.sxe, L.e));
+  set(S.charts.evs, phaseData(livePoints()));
 }
 
 // ---------- Polling the rig summary (supervisor, control holder, run) ----------
@@ -306,6 +724,7 @@ async function poll() {
     const sup = rig.supervisor.state;
     const el = $('#supervisor');
     el.textContent = sup === 'armed' ? 'supervisor armed' : sup === 'tripped' ? `TRIPPED: ${rig.supervisor.reason}` : sup === 'not_ready' ? `NOT READY: ${rig.supervisor.reason}` : 'E-STOPPED';
+    el.title = el.textContent;
     el.className = sup === 'armed' ? 'pill ok' : 'pill bad';
     if (sup === 'armed') $('#alarm').hidden = true;
     $('#holder').textContent = rig.control ? `${rig.control.holder} (${rig.control.expires_in_s} s left)` : 'nobody';
@@ -314,13 +733,56 @@ async function poll() {
     $('#runstate').title = rig.queue_waiting || '';
     $('#runstate').className = run ? 'pill ok' : rig.queue_waiting ? 'pill bad' : 'pill';
     $('#activerun').textContent = run ? `run ${run.id} — ${run.state}, step ${run.step ?? '—'} ${run.step_label ?? ''}, ${run.samples_recorded} samples` : 'none';
-    $('#step').textContent = run && run.step_label ? run.step_label : '—';
+    showStep(run);
+    if (run && run.id === S.liveRun.id && run.step_label !== S.liveRun.label) Object.assign(S.liveRun, { label: run.step_label, path: null });
     S.lastRun = run;
     renderLinks(rig.links || []);
+    renderSpecimen(rig.specimen);
+    renderLoopHealth(rig.loop_health);
   } catch (e) {
     $('#supervisor').textContent = `daemon: ${e.message}`;
     $('#supervisor').className = 'pill bad';
   }
+}
+
+// The step label in one line (the full text on hover): long labels wrapped to five lines.
+function showStep(run) {
+  const el = $('#step');
+  const text = run && run.step_label ? run.step_label : '—';
+  el.textContent = text;
+  el.title = run && run.step != null ? `step ${run.step}: ${text}` : text;
+}
+
+// What is in the box (GET /rig's `specimen`, when the daemon reports it): an operator about to
+// start a run needs to know whether the powder was already compacted.
+function renderSpecimen(sp) {
+  for (const el of $$('.specimen-state')) {
+    if (sp === undefined) { el.hidden = true; continue; }
+    el.hidden = false;
+    const used = sp && sp.runs_since_filled >= 1;
+    el.classList.toggle('warn', !!used || sp === null);
+    const what = sp === null ? 'Specimen in the box: none (the box is empty).'
+      : `Specimen in the box: ${sp.summary || sp.name}${sp.filled_by_run != null ? ` (filled by run ${sp.filled_by_run})` : ''}.`;
+    const warn = used ? ` Already compacted by ${sp.runs_since_filled} run${sp.runs_since_filled > 1 ? 's' : ''} — New specimen?` : '';
+    el.querySelector('.what').textContent = what + warn;
+  }
+}
+
+// A stalled control loop makes every sample in the stall late and the supervisor blind:
+// the daemon's message says how long and why it matters, in a banner until it clears.
+function renderLoopHealth(h) {
+  const el = $('#loopwarn');
+  const msg = h && h.message;
+  el.hidden = !msg;
+  if (msg) el.textContent = `Control loop: ${msg}${h.stalls ? ` (${h.stalls} stall${h.stalls > 1 ? 's' : ''}${h.last_stall_s != null ? `, last ${h.last_stall_s.toFixed(2)} s long` : ''}${h.last_stall_ago_s != null ? `, ${fmtDuration(h.last_stall_ago_s)} ago` : ''})` : ''}`;
+}
+
+// "4 min 05 s", "37.2 s", "1 h 02 min".
+function fmtDuration(s) {
+  if (!(s >= 0)) return '—';
+  if (s < 60) return `${s.toFixed(s < 10 ? 1 : 0)} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min ${String(Math.floor(s % 60)).padStart(2, '0')} s`;
+  return `${Math.floor(s / 3600)} h ${String(Math.floor((s % 3600) / 60)).padStart(2, '0')} min`;
 }
 
 // The real backend's Modbus links: one row each, so an operator sees which line went quiet.
@@ -445,7 +907,8 @@ function showProtocol(p) {
   }));
 }
 
-async function loadProtocols() {
+// The protocol list; `keep` leaves the editor as it is (after saving what is in it).
+async function loadProtocols(keep = false) {
   S.schema = await api('GET', '/api/v1/protocols/schema');
   const list = await api('GET', '/api/v1/protocols');
   const sel = $('#protolist');
@@ -458,84 +921,157 @@ async function loadProtocols() {
     sel.appendChild(o);
   });
   sel.onchange = () => showProtocol(structuredClone(S.protocols[sel.value].protocol));
-  showProtocol(structuredClone(list.items[0].protocol));
+  if (!keep) showProtocol(structuredClone(list.items[0].protocol));
 }
 
 function currentProtocol() {
   try {
     return JSON.parse($('#protojson').value);
   } catch (e) {
-    throw new Error(`the protocol JSON does not parse: ${e.message}`);
+    throw new Refusal(`The protocol JSON does not parse: ${e.message}`);
   }
 }
 
-async function protoAction(path, describe) {
-  const out = $('#protoresult');
-  try {
-    const r = await api('POST', path, currentProtocol());
-    say(out, describe(r));
-  } catch (e) {
-    say(out, e.field ? `${e.message}\n(field: ${e.field})` : e.message, true);
-  }
+// The protocol in the editor as the body of a request; a JSON that does not parse is
+// refused here, in the same note as the daemon's refusals.
+function protocolBody() {
+  return currentProtocol();
 }
 
 // ---------- Runs ----------
+// How long a run took: the daemon's duration_s when it gives one, else from its timestamps;
+// "running" while it runs.
+function runDuration(r) {
+  if (r.state === 'running' || r.state === 'paused') return r.state;
+  if (r.duration_s != null) return fmtDuration(r.duration_s);
+  if (r.started_at && r.stopped_at) return fmtDuration((Date.parse(r.stopped_at) - Date.parse(r.started_at)) / 1e3);
+  return '—';
+}
+
+function runRow(r) {
+  const tr = document.createElement('tr');
+  tr.dataset.id = r.id;
+  const cells = [null, r.id, r.name, r.state, r.backend || '—', r.rig || '—', r.specimen_powder || '', r.sample_count, runDuration(r), (r.created_at || '').replace('T', ' ').slice(0, 19)];
+  cells.forEach((c, i) => {
+    const td = document.createElement('td');
+    if (i === 0) td.innerHTML = `<input type="checkbox" aria-label="select run ${r.id}" data-id="${r.id}">`;
+    else td.textContent = String(c);
+    tr.append(td);
+  });
+  tr.children[4].className = `backend ${r.backend || ''}`;
+  tr.addEventListener('click', (ev) => { if (ev.target.tagName !== 'INPUT') showRun(r.id); });
+  return tr;
+}
+
 async function refreshRuns() {
   const q = new URLSearchParams();
   if ($('#fstate').value) q.set('state', $('#fstate').value);
   if ($('#ftag').value) q.set('tag', $('#ftag').value);
   if ($('#fspec').value) q.set('specimen', $('#fspec').value);
   q.set('limit', '100');
+  const tb = $('#runtable tbody');
   try {
     const page = await api('GET', `/api/v1/runs?${q}`);
-    const tb = $('#runtable tbody');
-    tb.innerHTML = '';
-    for (const r of page.items) {
-      const tr = document.createElement('tr');
-      tr.dataset.id = r.id;
-      tr.innerHTML = `<td><input type="checkbox" aria-label="select run ${r.id}" data-id="${r.id}"></td><td>${r.id}</td><td></td><td>${r.state}</td><td></td><td>${r.sample_count}</td><td>${(r.created_at || '').replace('T', ' ').slice(0, 19)}</td>`;
-      tr.children[2].textContent = r.name;
-      tr.children[4].textContent = r.specimen_powder || '';
-      tr.addEventListener('click', (ev) => { if (ev.target.tagName !== 'INPUT') showRun(r.id); });
-      tb.appendChild(tr);
-    }
+    // Keep what the operator ticked across refreshes.
+    const ticked = new Set($$('#runtable input:checked').map((c) => c.dataset.id));
+    tb.replaceChildren(...page.items.map(runRow));
+    for (const c of $$('#runtable input[type=checkbox]')) c.checked = ticked.has(c.dataset.id);
   } catch (e) {
-    $('#runtable tbody').innerHTML = `<tr><td colspan="7" class="err"></td></tr>`;
+    tb.innerHTML = '<tr><td colspan="10" class="err"></td></tr>';
     $('#runtable tbody td').textContent = e.message;
   }
+}
+
+// Which step each sample belongs to: the last step_started at or before its time.
+function stepTimeline(events, protocol) {
+  return events
+    .filter((e) => e.kind === 'step_started')
+    .map((e) => ({ t: e.time_s, step: stepAt(protocol, e.data && e.data.path) || stepByLabel(protocol && protocol.steps, e.data && e.data.label) }))
+    .sort((a, b) => a.t - b.t);
+}
+
+// A stored run's E–σx points, each with its phase.
+function runPoints(samples, timeline) {
+  const pts = [];
+  let k = -1;
+  let prev = null;
+  for (const s of samples) {
+    while (k + 1 < timeline.length && timeline[k + 1].t <= s.time_s) k++;
+    const d = s.derived;
+    const dir = direction(prev, d.stress_x_pa);
+    prev = d.stress_x_pa;
+    if (d.void_ratio == null || !(d.stress_x_pa > 1)) continue;
+    pts.push({ x: d.stress_x_pa / 1e3, y: d.void_ratio, cls: k < 0 ? 'other' : phaseOf(timeline[k].step, dir) });
+  }
+  return pts;
 }
 
 async function runCurve(id) {
   const rec = await api('GET', `/api/v1/runs/${id}`);
   const every = Math.max(1, Math.ceil(rec.sample_count / 2000));
   const data = await api('GET', `/api/v1/runs/${id}/samples?format=json&every=${every}`);
-  const xs = [];
-  const ys = [];
-  for (const s of data.samples) {
-    const d = s.derived;
-    if (d.void_ratio != null && d.stress_x_pa > 1) { xs.push(d.stress_x_pa / 1e3); ys.push(d.void_ratio); }
+  const protocol = rec.start && rec.start.protocol;
+  const points = runPoints(data.samples, stepTimeline(data.events || [], protocol));
+  const t0 = data.samples.length ? data.samples[0].time_s : null;
+  return { rec, points, t0, events: data.events || [] };
+}
+
+// A value for the specimen list: numbers as they are, objects as key = value.
+function flatten(obj, prefix = '', out = []) {
+  for (const [k, v] of Object.entries(obj || {})) {
+    const key = prefix ? `${prefix}.${k}` : k;
+    if (v == null) continue;
+    if (typeof v === 'object' && !Array.isArray(v)) flatten(v, key, out);
+    else out.push([key, Array.isArray(v) ? v.join(', ') : String(v)]);
   }
-  return { rec, xs, ys, events: data.events || [] };
+  return out;
+}
+
+// The specimen and the run's provenance as a key/value list (nothing cut off), and the
+// protocol in full below it.
+function renderRunSpec(rec) {
+  const st = rec.start || {};
+  const rows = flatten({ ...st.specimen, operator: st.operator, backend: st.backend, rig: rec.rig ?? st.rig, calibrations: st.calibration_ids });
+  const dl = $('#rdspec');
+  dl.replaceChildren(...rows.flatMap(([k, v]) => {
+    const dt = document.createElement('dt');
+    dt.textContent = k;
+    const dd = document.createElement('dd');
+    dd.textContent = v;
+    return [dt, dd];
+  }));
+  $('#rdproto').textContent = JSON.stringify(st.protocol, null, 2);
+}
+
+// One event: time into the run (the daemon's t_run_s, else from the first sample), then the
+// wall-clock time and the daemon's clock.
+function eventItem(e, t0) {
+  const li = document.createElement('li');
+  const tRun = e.t_run_s ?? (t0 != null ? e.time_s - t0 : null);
+  const rel = document.createElement('span');
+  rel.className = 'trun';
+  rel.textContent = tRun == null ? '—' : `+${fmtDuration(Math.max(0, tRun))}`;
+  const abs = document.createElement('time');
+  abs.className = 'abs muted';
+  abs.textContent = `${e.wall_time ? e.wall_time.slice(11, 23) : ''} (t = ${e.time_s.toFixed(2)} s)`;
+  li.append(rel, ' ', abs, ' ', `${e.kind}: ${e.message}`);
+  return li;
 }
 
 async function showRun(id) {
   const box = $('#rundetail');
   box.hidden = false;
   S.selectedRun = id;
-  const { rec, xs, ys } = await runCurve(id);
+  const { rec, points, t0 } = await runCurve(id);
   $('#rdtitle').textContent = `Run ${id}: ${rec.start.name} — ${rec.state}${rec.stop ? ` (${rec.stop.reason})` : ''}`;
-  $('#rdspec').textContent = JSON.stringify({ specimen: rec.start.specimen, operator: rec.start.operator, backend: rec.start.backend, calibrations: rec.start.calibration_ids, protocol: rec.start.protocol }, null, 2);
+  renderRunSpec(rec);
   const ev = await api('GET', `/api/v1/runs/${id}/events`);
-  const ol = $('#rdevents');
-  ol.innerHTML = '';
-  for (const e of ev.events) {
-    const li = document.createElement('li');
-    li.textContent = `${e.time_s.toFixed(2)} s ${e.kind}: ${e.message}`;
-    ol.appendChild(li);
-  }
-  const el = $('#c-run');
-  el.innerHTML = '';
-  S.charts.run = new uPlot(chartOpts(el, ['σx (kPa)', 'E'], [`run ${id}`], true, true), sortedPairs(xs, ys), el);
+  $('#rdevents').replaceChildren(...ev.events.map((e) => eventItem(e, t0)));
+  S.runPoints = points;
+  S.charts.run = phaseChart($('#c-run'), 'run', points);
+  // An empty chart with made-up axes says less than a sentence.
+  $('#c-run').hidden = points.length === 0;
+  $('#c-run-empty').hidden = points.length > 0;
 }
 
 async function download(format) {
@@ -550,58 +1086,93 @@ async function download(format) {
   a.remove();
 }
 
-// Overlay E(σx) of several runs; optionally shift each curve in E so that all agree at the
-// highest stress they have in common (the paper: preparation history shifts E by an offset).
+// E at stress x on a run's loading branch: linear in ln σ between the neighbouring points;
+// null outside the branch (never the nearest point of some other part of the run).
+function eAt(c, x) {
+  const { xs, ys } = c;
+  for (let i = 1; i < xs.length; i++) {
+    if (xs[i - 1] <= x && x <= xs[i]) {
+      const f = xs[i] === xs[i - 1] ? 0 : Math.log(x / xs[i - 1]) / Math.log(xs[i] / xs[i - 1]);
+      return ys[i - 1] + f * (ys[i] - ys[i - 1]);
+    }
+  }
+  return null;
+}
+
+// The loading branch of a run (compaction samples, by σx): the branch the paper compares.
+function loadingBranch(c) {
+  const ps = c.points.filter((p) => p.cls === 'loading').sort((a, b) => a.x - b.x);
+  return { ...c, xs: ps.map((p) => p.x), ys: ps.map((p) => p.y) };
+}
+
+// The stress range every curve covers, [lo, hi], or null when they share none.
+function commonRange(curves) {
+  const lo = Math.max(...curves.map((c) => c.xs[0]));
+  const hi = Math.min(...curves.map((c) => c.xs[c.xs.length - 1]));
+  return lo < hi ? [lo, hi] : null;
+}
+
+function selectedIds() {
+  return $$('#runtable input[type=checkbox]:checked').map((c) => Number(c.dataset.id));
+}
+
+// Overlay E(σx) of several runs' loading branches; optionally shift each curve in E so that
+// all agree at a high stress that every one of them reached (the paper: the preparation
+// history shifts E by an offset).
 async function compare() {
-  const ids = $$('#runtable input[type=checkbox]:checked').map((c) => Number(c.dataset.id));
+  const ids = selectedIds();
   const note = $('#cmpnote');
   $('#comparebox').hidden = false;
   if (ids.length < 2) { say(note, 'Select at least two runs.', true); return; }
-  const curves = await Promise.all(ids.map(runCurve));
-  const common = Math.min(...curves.map((c) => Math.max(...c.xs)));
-  const eAt = (c, x) => {
-    let best = null;
-    c.xs.forEach((v, i) => { if (best === null || Math.abs(Math.log(v / x)) < Math.abs(Math.log(c.xs[best] / x))) best = i; });
-    return best === null ? 0 : c.ys[best];
-  };
-  const align = $('#align').checked;
-  const ref = eAt(curves[0], common);
+  const all = (await Promise.all(ids.map(runCurve))).map(loadingBranch);
+  const empty = all.filter((c) => c.xs.length < 2);
+  const curves = all.filter((c) => c.xs.length >= 2);
+  const notes = empty.length ? [`no compaction data in run ${empty.map((c) => c.rec.id).join(', ')}`] : [];
+  const range = curves.length >= 2 ? commonRange(curves) : null;
+  // Near the top of the common range (95 % of it in ln σ), where the offset has settled.
+  const at = range ? Math.exp(Math.log(range[0]) + 0.95 * (Math.log(range[1]) - Math.log(range[0]))) : null;
+  const align = $('#align').checked && at != null;
+  const ref = align ? eAt(curves[0], at) : 0;
   const shifted = curves.map((c) => {
-    const off = align ? ref - eAt(c, common) : 0;
+    const off = align ? ref - eAt(c, at) : 0;
     return { ...c, off, ys: c.ys.map((y) => y + off) };
   });
+  drawCompare(shifted);
+  if ($('#align').checked && at == null) {
+    notes.unshift(curves.length < 2 ? 'not aligned: fewer than two runs with compaction data'
+      : `not aligned: the runs share no stress range (${curves.map((c) => `run ${c.rec.id} ${c.xs[0].toPrecision(3)}–${c.xs[c.xs.length - 1].toPrecision(3)} kPa`).join(', ')})`);
+  } else if (align) {
+    notes.unshift(`E offsets aligned at σx = ${at.toPrecision(3)} kPa (common range ${range[0].toPrecision(3)}–${range[1].toPrecision(3)} kPa): ${shifted.map((c) => `run ${c.rec.id} ${c.off >= 0 ? '+' : ''}${c.off.toFixed(4)}`).join(', ')}`);
+  } else {
+    notes.unshift(`${curves.length} runs (loading branches), no alignment.`);
+  }
+  say(note, notes.join('; '), empty.length > 0 || ($('#align').checked && at == null));
+}
+
+function drawCompare(curves) {
   // One x axis for all: the union of stresses; each series has values only at its own points.
-  const all = [...new Set(shifted.flatMap((c) => c.xs))].sort((a, b) => a - b);
+  const all = [...new Set(curves.flatMap((c) => c.xs))].sort((a, b) => a - b);
   const index = new Map(all.map((x, i) => [x, i]));
-  const series = shifted.map((c) => {
+  const series = curves.map((c) => {
     const ys = new Array(all.length).fill(null);
     c.xs.forEach((x, i) => { ys[index.get(x)] = c.ys[i]; });
     return ys;
   });
   const el = $('#c-cmp');
   el.innerHTML = '';
-  S.charts.cmp = new uPlot(chartOpts(el, ['σx (kPa)', 'E'], shifted.map((c) => `run ${c.rec.id}: ${c.rec.start.name}`), true, true), [all, ...series], el);
-  say(note, align ? `E offsets aligned at σx = ${common.toFixed(1)} kPa: ${shifted.map((c) => `run ${c.rec.id} ${c.off >= 0 ? '+' : ''}${c.off.toFixed(4)}`).join(', ')}` : `${ids.length} runs, no alignment.`);
+  S.charts.cmp = new uPlot(chartOpts(el, 'cmp', ['σx (kPa)', 'E'], curves.map((c) => `run ${c.rec.id}: ${c.rec.start.name}`), { xlog: true, points: true }), [all, ...series], el);
 }
 
 // The paper's evaluation of the selected runs (GET /api/v1/analysis): the r-rescaled
 // derivatives on one log–log chart with the fitted relation, and the numbers beside it.
 async function analyse() {
-  const ids = $$('#runtable input[type=checkbox]:checked').map((c) => Number(c.dataset.id));
-  const box = $('#analysisbox');
-  const note = $('#ananote');
-  box.hidden = false;
-  if (ids.length < 1) { say(note, 'Select at least one run (two or more for a collapse score).', true); return; }
+  const ids = selectedIds();
+  if (ids.length < 1) throw new Refusal('Select at least one run (two or more for a collapse score).');
+  $('#analysisbox').hidden = false;
   const q = new URLSearchParams({ runs: ids.join(','), family: $('#afamily').value, bandwidth_decades: $('#abandwidth').value || '0.2' });
   const minKpa = Number($('#aminstress').value);
   if (minKpa > 0) q.set('min_stress_pa', String(minKpa * 1e3));
-  let r;
-  try {
-    r = await api('GET', `/api/v1/analysis?${q}`);
-  } catch (e) {
-    say(note, e.message, true);
-    return;
-  }
+  const r = await api('GET', `/api/v1/analysis?${q}`);
   S.analysis = r;
   // One x axis for all: the union of the curves' stresses (kPa); each series has values only
   // at its own points. The fit is drawn along the first curve's points.
@@ -622,12 +1193,11 @@ async function analyse() {
   }
   const el = $('#c-ana');
   el.innerHTML = '';
-  const opts = chartOpts(el, ['σx (kPa)', 'r·(−dE/dσ) (m/Pa)'], names, true, false);
-  opts.scales.y = { distr: 3, log: 10 };
+  const opts = chartOpts(el, 'ana', ['σx (kPa)', 'r·(−dE/dσ) (m/Pa)'], names, { xlog: true });
+  opts.scales.y = logScale();
+  opts.axes[1] = axisOpts('ana', 1, 'r·(−dE/dσ) (m/Pa)', true);
   opts.series.forEach((s) => { if (s.label) s.spanGaps = true; });
-  // m/Pa values are ~1e-11: label the log axis in exponent form, draw the fit dashed.
-  opts.axes[1].values = (u, vals) => vals.map((v) => (v == null ? '' : v.toExponential(0)));
-  opts.axes[1].size = 70;
+  // Draw the fit dashed.
   if (r.fit) Object.assign(opts.series[opts.series.length - 1], { stroke: '#000', dash: [8, 5] });
   S.charts.ana = new uPlot(opts, [all, ...series], el);
 
@@ -656,35 +1226,80 @@ async function analyse() {
     tr.children[1].textContent = v;
     tb.appendChild(tr);
   }
-  say(note, `${r.curves.length} run(s) analysed: ${r.curves.map((c) => `${c.label} ${c.samples} loading samples`).join(', ')}.`);
+  say($('#ananote'), analysisDone(r));
+  return r;
+}
+
+function analysisDone(r) {
+  return `${r.curves.length} run(s) analysed: ${r.curves.map((c) => `${c.label} ${c.samples} loading samples`).join(', ')}.`;
+}
+
+// Soft-delete the run on view (the store keeps it, marked deleted, for the audit).
+async function deleteRun() {
+  const id = S.selectedRun;
+  if (id == null) throw new Refusal('Open a run first.');
+  if (!window.confirm(`Delete run ${id}? It disappears from the list (the store keeps it, marked deleted).`)) throw new Refusal('Not deleted.');
+  return api('DELETE', `/api/v1/runs/${id}?reason=${encodeURIComponent('deleted from the dashboard')}`);
+}
+
+// POST /rig/specimen: the protocol in the editor names the specimen and its preparation;
+// with none loaded, the daemon fills the specimen of the last run again.
+async function newSpecimen() {
+  const text = $('#protojson').value.trim();
+  return api('POST', '/api/v1/rig/specimen', text ? protocolBody() : undefined);
 }
 
 // ---------- Wiring ----------
-function ctl(path, body, describe = () => 'ok') {
-  return async () => {
-    const out = $('#ctlresult');
-    try {
-      const r = await api('POST', path, body === undefined ? undefined : body());
-      say(out, describe(r));
-      poll();
-    } catch (e) {
-      say(out, e.message, true);
-    }
-  };
+// A button that POSTs (or otherwise asks) and says what came back beside itself.
+function onClick(sel, request, opts) {
+  const btn = $(sel);
+  btn.addEventListener('click', () => act(btn, request, opts));
 }
 
+// Pause, resume, abort: the active run, as of the last poll.
 function runCtl(action) {
   return async () => {
     const run = S.lastRun;
-    if (!run) { say($('#ctlresult'), 'no active run', true); return; }
-    await ctl(`/api/v1/runs/${run.id}/${action}`, undefined, () => `${action} requested for run ${run.id}`)();
+    if (!run) throw new Refusal('There is no active run.');
+    await api('POST', `/api/v1/runs/${run.id}/${action}`);
+    return run;
   };
+}
+
+function dryRunText(r) {
+  return `dry run: ${r.final_state}${r.fault ? ` (${r.fault})` : ''}\npredicted duration ${r.duration_s.toFixed(1)} s\npeak σx ${(r.peak_stress_pa[0] / 1e3).toFixed(2)} kPa, σy ${(r.peak_stress_pa[1] / 1e3).toFixed(2)} kPa\nvoid ratio ${r.initial_void_ratio.toFixed(4)} → ${r.final_void_ratio.toFixed(4)}\nlimit hits: ${r.limit_hits.length ? r.limit_hits.map((h) => `${h[0].toFixed(1)} s: ${h[1]}`).join('; ') : 'none'}`;
+}
+
+function wireControl() {
+  onClick('#reset', () => api('POST', '/api/v1/rig/reset'), { busy: 'resetting…', done: () => 'Reset: the rig is armed.' });
+  onClick('#validate', () => api('POST', '/api/v1/protocols/validate', protocolBody()), { busy: 'checking…', done: (r) => `valid: "${r.name}", ${r.expanded_steps} steps: ${r.labels.join(' → ')}` });
+  onClick('#dryrun', () => api('POST', '/api/v1/protocols/dry-run', protocolBody()), { busy: 'running dry run…', done: dryRunText });
+  onClick('#start', () => api('POST', '/api/v1/runs', protocolBody()), { busy: 'starting…', done: (r) => `run ${r.id} created (queue position ${r.queue_position})` });
+  onClick('#save', () => api('POST', `/api/v1/protocols?name=${encodeURIComponent($('#savename').value.trim())}`, protocolBody()), { busy: 'saving…', done: (r) => `saved as "${r.name}"`, after: () => loadProtocols(true) });
+  for (const id of ['#newspec', '#newspec-live']) onClick(id, newSpecimen, { busy: 'queueing a new specimen…', done: (r) => `"New specimen" run ${r.id} queued first (${r.state}).` });
+  onClick('#take', takeControl, { busy: 'taking control…', done: (r) => `control: ${r.control.holder}` });
+  onClick('#release', () => api('DELETE', '/api/v1/rig/control'), { done: () => 'released' });
+  onClick('#tare', () => api('POST', '/api/v1/rig/tare'), { busy: 'taring…', done: (r) => `tared ${r.tared.length} load cells` });
+  onClick('#pause', runCtl('pause'), { done: (r) => `pause requested for run ${r.id}` });
+  onClick('#resume', runCtl('resume'), { done: (r) => `resume requested for run ${r.id}` });
+  onClick('#abort', runCtl('abort'), { done: (r) => `abort requested for run ${r.id}` });
+  onClick('#jog', () => api('POST', '/api/v1/rig/jog', { plate: $('#jogplate').value, velocity_m_per_s: Number($('#jogv').value) / 1e3, duration_s: Number($('#jogt').value) }), { done: () => 'jogging' });
+}
+
+function wireRuns() {
+  $('#refresh').addEventListener('click', refreshRuns);
+  for (const id of ['#fstate', '#ftag', '#fspec']) $(id).addEventListener('change', refreshRuns);
+  $('#compare').addEventListener('click', compare);
+  onClick('#analyse', analyse, { busy: 'analysing…', done: analysisDone });
+  onClick('#delete', deleteRun, { busy: 'deleting…', done: (r) => `run ${r.id} deleted`, after: () => { $('#rundetail').hidden = true; refreshRuns(); } });
+  $('#align').addEventListener('change', () => { if (!$('#comparebox').hidden) compare(); });
+  $('#dlcsv').addEventListener('click', () => download('csv'));
+  $('#dljson').addEventListener('click', () => download('json'));
 }
 
 function wire() {
   $('#loginform').addEventListener('submit', (ev) => { ev.preventDefault(); login($('#token').value.trim()); });
   $('#estop').addEventListener('click', estop);
-  $('#reset').addEventListener('click', ctl('/api/v1/rig/reset', undefined, () => 'reset'));
   for (const tab of $$('.tab')) {
     tab.addEventListener('click', () => {
       $$('.tab').forEach((t) => t.classList.toggle('active', t === tab));
@@ -698,25 +1313,16 @@ function wire() {
     $('#freeze').setAttribute('aria-pressed', String(S.frozen));
     $('#freeze').textContent = S.frozen ? 'Resume charts' : 'Pause charts';
   });
+  for (const box of $$('.showall')) {
+    box.addEventListener('change', () => {
+      S.showAll = box.checked;
+      for (const other of $$('.showall')) other.checked = S.showAll;
+      rebuildPhaseCharts();
+    });
+  }
   $('#protojson').addEventListener('change', () => { try { showProtocol(JSON.parse($('#protojson').value)); } catch { /* keep the text */ } });
-  $('#validate').addEventListener('click', () => protoAction('/api/v1/protocols/validate', (r) => `valid: "${r.name}", ${r.expanded_steps} steps: ${r.labels.join(' → ')}`));
-  $('#dryrun').addEventListener('click', () => protoAction('/api/v1/protocols/dry-run', (r) =>
-    `dry run: ${r.final_state}${r.fault ? ` (${r.fault})` : ''}\npredicted duration ${r.duration_s.toFixed(1)} s\npeak σx ${(r.peak_stress_pa[0] / 1e3).toFixed(2)} kPa, σy ${(r.peak_stress_pa[1] / 1e3).toFixed(2)} kPa\nvoid ratio ${r.initial_void_ratio.toFixed(4)} → ${r.final_void_ratio.toFixed(4)}\nlimit hits: ${r.limit_hits.length ? r.limit_hits.map((h) => `${h[0].toFixed(1)} s: ${h[1]}`).join('; ') : 'none'}`));
-  $('#start').addEventListener('click', () => protoAction('/api/v1/runs', (r) => `run ${r.id} created (queue position ${r.queue_position})`));
-  $('#take').addEventListener('click', ctl('/api/v1/rig/control', () => ({ ttl_s: 3600 }), (r) => `control: ${r.control.holder}`));
-  $('#release').addEventListener('click', async () => { try { await api('DELETE', '/api/v1/rig/control'); say($('#ctlresult'), 'released'); } catch (e) { say($('#ctlresult'), e.message, true); } });
-  $('#tare').addEventListener('click', ctl('/api/v1/rig/tare', undefined, (r) => `tared ${r.tared.length} load cells`));
-  $('#pause').addEventListener('click', runCtl('pause'));
-  $('#resume').addEventListener('click', runCtl('resume'));
-  $('#abort').addEventListener('click', runCtl('abort'));
-  $('#jog').addEventListener('click', ctl('/api/v1/rig/jog', () => ({ plate: $('#jogplate').value, velocity_m_per_s: Number($('#jogv').value) / 1e3, duration_s: Number($('#jogt').value) }), () => 'jogging'));
-  $('#refresh').addEventListener('click', refreshRuns);
-  for (const id of ['#fstate', '#ftag', '#fspec']) $(id).addEventListener('change', refreshRuns);
-  $('#compare').addEventListener('click', compare);
-  $('#analyse').addEventListener('click', analyse);
-  $('#align').addEventListener('change', () => { if (!$('#comparebox').hidden) compare(); });
-  $('#dlcsv').addEventListener('click', () => download('csv'));
-  $('#dljson').addEventListener('click', () => download('json'));
+  wireControl();
+  wireRuns();
 }
 
 // A handle for the browser tests (and the curious operator's console).

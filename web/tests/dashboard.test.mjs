@@ -13,6 +13,7 @@ const BIN = process.env.BIAX_BIN || join(ROOT, 'target', 'debug', 'biax');
 const SHOTS = join(ROOT, 'target', 'dashboard');
 const OPERATOR = 'dash-operator-token-0000001';
 const VIEWER = 'dash-viewer-token-00000001';
+const OTHER = 'dash-operator-token-0000002';
 let daemon, base, browser;
 
 const SHORT = {
@@ -70,7 +71,8 @@ async function startDaemon(extraArgs = []) {
   const cfg = join(dir, 'biax.toml');
   writeFileSync(cfg, `listen = "127.0.0.1:0"\ndata_dir = "${join(dir, 'data')}"\n` +
     `[[tokens]]\nname = "olga"\ntoken = "${OPERATOR}"\nrole = "operator"\n` +
-    `[[tokens]]\nname = "vera"\ntoken = "${VIEWER}"\nrole = "viewer"\n`);
+    `[[tokens]]\nname = "vera"\ntoken = "${VIEWER}"\nrole = "viewer"\n` +
+    `[[tokens]]\nname = "otto"\ntoken = "${OTHER}"\nrole = "operator"\n`);
   const proc = spawn(BIN, ['serve', '--config', cfg, ...extraArgs], { stdio: ['ignore', 'ignore', 'pipe'], env: { ...process.env, RUST_LOG: 'warn' } });
   const url = await new Promise((res, rej) => {
     let buf = '';
@@ -125,12 +127,23 @@ test('a compaction started from the form grows the charts; pause, resume and abo
   await page.dispatchEvent('#protojson', 'change');
   // The generated form shows the required specimen fields.
   assert.equal(await page.inputValue('[data-path="specimen.mass_kg"]'), '1.35');
+  // The dry run takes seconds: the button is disabled and says so until it answers (seen by
+  // an observer, however fast this one is).
+  await page.evaluate(() => {
+    const btn = document.querySelector('#dryrun');
+    new MutationObserver(() => {
+      const note = document.querySelector('.note[data-for="dryrun"]');
+      if (btn.disabled && note && note.textContent.includes('running dry run')) window.__sawBusy = true;
+    }).observe(document.body, { subtree: true, childList: true, attributes: true, characterData: true });
+  });
   await page.click('#dryrun');
-  await page.waitForFunction(() => document.querySelector('#protoresult').textContent.includes('predicted duration'), null, { timeout: 20000 })
-    .catch(async (e) => { throw new Error(`dry run: ${await page.textContent('#protoresult')} (${e.message})`); });
+  await page.waitForFunction(() => document.querySelector('.note[data-for="dryrun"]').textContent.includes('predicted duration'), null, { timeout: 20000 })
+    .catch(async (e) => { throw new Error(`dry run: ${await page.textContent('.note[data-for="dryrun"]')} (${e.message})`); });
+  assert.equal(await page.isDisabled('#dryrun'), false);
+  assert.equal(await page.evaluate(() => window.__sawBusy), true, 'no busy state while the dry run ran');
   await page.screenshot({ path: join(SHOTS, 'control.png'), fullPage: true });
   await page.click('#start');
-  await page.waitForFunction(() => document.querySelector('#protoresult').textContent.includes('created'), null, { timeout: 5000 });
+  await page.waitForFunction(() => document.querySelector('.note[data-for="start"]').textContent.includes('created'), null, { timeout: 5000 });
   await page.click('[data-view=live]');
   const n0 = await page.evaluate(() => window.biax.state.live.sxe.length);
   await page.waitForFunction((n) => window.biax.state.live.sxe.length > n + 10, n0, { timeout: 20000 });
@@ -245,8 +258,190 @@ test('completed runs are listed, download as CSV, compare as two series, and ana
   // A bad option is refused by the API (the browser logs the 400), and the page says why.
   await page.fill('#abandwidth', '9');
   await page.click('#analyse');
-  await page.waitForFunction(() => /bandwidth_decades/.test(document.querySelector('#ananote').textContent), null, { timeout: 10000 });
+  await page.waitForFunction(() => /bandwidth_decades/.test(document.querySelector('.note[data-for="analyse"]').textContent), null, { timeout: 10000 });
   assert.ok(errors.every((e) => e.includes('status of 400')), errors.join('\n'));
+  await page.close();
+});
+
+// The note a button writes its answer into (see `act` in app.js).
+const note = (page, id) => page.locator(`.note[data-for="${id}"]`);
+
+async function loadProtocol(page, protocol) {
+  await page.click('[data-view=control]');
+  if (!(await page.isVisible('#protojson'))) await page.click('#view-control details summary');
+  await page.fill('#protojson', JSON.stringify(protocol));
+  await page.dispatchEvent('#protojson', 'change');
+}
+
+test('refusals show beside the button that was clicked, in operator words, with the button that fixes it', async () => {
+  await apiCall('DELETE', '/api/v1/rig/control', OPERATOR);
+  const { page } = await openPage(OPERATOR);
+  // The header's Reset without control: the answer pops under the button itself.
+  await page.click('#reset');
+  await note(page, 'reset').getByText("You don't have control of the rig.").waitFor({ timeout: 5000 });
+  await page.screenshot({ path: join(SHOTS, 'refusal-reset.png') });
+  await note(page, 'reset').getByRole('button', { name: 'Take control' }).click();
+  await note(page, 'reset').getByText(/Control taken\. Reset/).waitFor({ timeout: 5000 });
+  assert.equal((await apiCall('GET', '/api/v1/rig', VIEWER)).body.control.holder, 'olga');
+
+  // Start without control: no API text; "Take control" takes it and starts the run.
+  await apiCall('DELETE', '/api/v1/rig/control', OPERATOR);
+  await loadProtocol(page, SHORT);
+  await page.click('#start');
+  await note(page, 'start').getByText("You don't have control of the rig.").waitFor({ timeout: 5000 });
+  assert.doesNotMatch(await note(page, 'start').textContent(), /api\/v1|POST/);
+  const nb = await note(page, 'start').boundingBox();
+  const bb = await page.locator('#start').boundingBox();
+  assert.ok(nb.y >= bb.y + bb.height - 1 && nb.y - (bb.y + bb.height) < 80, `the note is not beside the button: ${JSON.stringify({ nb, bb })}`);
+  await page.screenshot({ path: join(SHOTS, 'refusal-start.png'), fullPage: true });
+  await note(page, 'start').getByRole('button', { name: 'Take control' }).click();
+  await note(page, 'start').getByText(/Control taken\. run \d+ created/).waitFor({ timeout: 5000 });
+  const id = Number((await note(page, 'start').textContent()).match(/run (\d+) created/)[1]);
+  await apiCall('POST', `/api/v1/runs/${id}/abort`, OPERATOR);
+  await waitRunEnd(id);
+
+  // Someone else holds control: who, and for how long.
+  await apiCall('DELETE', '/api/v1/rig/control', OPERATOR);
+  assert.equal((await apiCall('POST', '/api/v1/rig/control', OTHER)).status, 200);
+  await page.click('#tare');
+  await note(page, 'tare').getByText(/otto has control of the rig for another \d+ min/).waitFor({ timeout: 5000 });
+  await apiCall('DELETE', '/api/v1/rig/control', OTHER);
+
+  // A stopped rig: why, and a Reset button (which does not restart anything by itself).
+  await apiCall('POST', '/api/v1/rig/control', OPERATOR);
+  await apiCall('POST', '/api/v1/rig/estop', OPERATOR);
+  await waitFor(async () => (await apiCall('GET', '/api/v1/rig', VIEWER)).body.estopped, 5000, 'e-stop');
+  await page.click('#start');
+  await note(page, 'start').getByText(/The rig is stopped \(emergency stop\)\./).waitFor({ timeout: 5000 });
+  await page.screenshot({ path: join(SHOTS, 'refusal-stopped.png'), fullPage: true });
+  await note(page, 'start').getByRole('button', { name: 'Reset' }).click();
+  await note(page, 'start').getByText(/armed again/).waitFor({ timeout: 5000 });
+  assert.equal((await apiCall('GET', '/api/v1/rig', VIEWER)).body.estopped, false);
+
+  // A protocol the rig cannot run: every problem, listed.
+  const bad = structuredClone(SHORT);
+  bad.steps[1].compact.drive.speed_m_per_s = 5;
+  bad.steps[2].move.positions_m.x_plus = 0.5;
+  await loadProtocol(page, bad);
+  await page.click('#validate');
+  await note(page, 'validate').locator('li').first().waitFor({ timeout: 10000 });
+  assert.match(await note(page, 'validate').textContent(), /The protocol has \d+ problems?:/);
+  assert.ok(await note(page, 'validate').locator('li').count() >= 2);
+  await page.screenshot({ path: join(SHOTS, 'refusal-protocol.png'), fullPage: true });
+  await page.close();
+});
+
+// Every axis of every chart: two labels at least, and no label equal to its neighbour.
+function assertDistinctTicks(ticks, charts) {
+  for (const name of charts) {
+    const axes = ticks[name];
+    assert.ok(axes && axes.length === 2, `${name}: no axis labels recorded`);
+    axes.forEach((labels, i) => {
+      const shown = labels.filter((l) => l !== '');
+      assert.ok(shown.length >= 2, `${name} axis ${i}: ${JSON.stringify(labels)}`);
+      for (let k = 1; k < shown.length; k++) assert.notEqual(shown[k], shown[k - 1], `${name} axis ${i} repeats a label: ${JSON.stringify(labels)}`);
+    });
+  }
+}
+
+test('every chart axis has two or more labels and no two neighbours read the same, at any range', async () => {
+  const runs = (await apiCall('GET', '/api/v1/runs?state=done', VIEWER)).body.items;
+  assert.ok(runs.length >= 1, 'a finished run to look at');
+  const { page, errors } = await openPage(VIEWER);
+  await page.waitForFunction(() => window.biax.state.live.t.length > 20, null, { timeout: 10000 });
+  await page.click('[data-view=runs]');
+  await page.click(`tr[data-id="${runs[0].id}"] td:nth-child(3)`);
+  await page.waitForFunction(() => window.biax.state.charts.run && window.__biaxTicks.run, null, { timeout: 10000 });
+  // The live E–σx chart has points only while a run compacts; uPlot draws no axes without data.
+  const withData = await page.evaluate(() => Object.entries(window.biax.state.charts).filter(([, c]) => c.data[0].length > 0).map(([k]) => k));
+  assert.ok(['stress', 'pos', 'run'].every((k) => withData.includes(k)), withData.join());
+  assertDistinctTicks(await page.evaluate(() => window.__biaxTicks), withData);
+  // Narrow ranges: a void ratio that moves in the fourth decimal (uPlot's own labels read
+  // "1.844" five times), stresses within ±10 % of 1000 kPa (one "1,000" on a log axis).
+  for (const [xs, ys] of [
+    [[900, 950, 1000, 1050, 1100], [1.8440, 1.8441, 1.8442, 1.8443, 1.8444]],
+    [[0.011, 0.02, 0.05, 0.2, 80], [2.1, 2.1, 2.09, 2.0, 1.7]],
+    [[40.01, 40.02, 40.03], [0.51234, 0.51235, 0.51236]],
+  ]) {
+    await page.evaluate(([x, y]) => {
+      const c = window.biax.state.charts.run;
+      delete window.__biaxTicks.run;
+      c.setData([x, y, ...[1, 2, 3, 4].map(() => x.map(() => null))]);
+    }, [xs, ys]);
+    await page.waitForFunction(() => window.__biaxTicks.run && window.__biaxTicks.run.length === 2, null, { timeout: 5000 });
+    assertDistinctTicks(await page.evaluate(() => window.__biaxTicks), ['run']);
+  }
+  await page.screenshot({ path: join(SHOTS, 'ticks-narrow.png'), fullPage: true });
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test('the runs list tells runs apart (backend, rig, duration) and the events say how far into the run', async () => {
+  const runs = (await apiCall('GET', '/api/v1/runs?state=done', VIEWER)).body.items;
+  const { page, errors } = await openPage(VIEWER);
+  await page.click('[data-view=runs]');
+  const row = page.locator(`tr[data-id="${runs[0].id}"]`);
+  await row.waitFor({ timeout: 5000 });
+  const headers = await page.$$eval('#runtable thead th', (ths) => ths.map((th) => th.textContent));
+  const cell = async (name) => row.locator(`td:nth-child(${headers.indexOf(name) + 1})`).textContent();
+  assert.equal(await cell('backend'), 'kinematic');
+  assert.equal(await cell('rig'), runs[0].rig || '—');
+  assert.match(await cell('duration'), /^\d+(\.\d)? s$|^\d+ min \d\d s$/);
+  await row.locator('td:nth-child(3)').click();
+  await page.waitForSelector('#rdevents li', { timeout: 10000 });
+  const items = await page.$$eval('#rdevents li', (lis) => lis.map((li) => [li.querySelector('.trun').textContent, li.textContent]));
+  assert.ok(items.every(([t]) => /^\+\d/.test(t)), JSON.stringify(items));
+  const step = items.find(([, text]) => /step 1 .*started/.test(text));
+  assert.ok(step && step[0] !== '+0.0 s', `the compaction starts some time into the run: ${JSON.stringify(items)}`);
+  // The specimen is listed in full: every key, none cut off.
+  const spec = await page.textContent('#rdspec');
+  for (const k of ['mass_kg', 'preparation.sieving.mesh_m', 'preparation.grease', 'calibrations']) assert.ok(spec.includes(k), spec);
+  await page.screenshot({ path: join(SHOTS, 'run-detail.png'), fullPage: true });
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test('the live view says what is in the box, warns when it was compacted, and shows a stalled control loop', async () => {
+  const page = await browser.newPage({ viewport: { width: 1366, height: 900 } });
+  // The daemon's answers with the fields a rig that reports them adds.
+  await page.route('**/api/v1/rig', async (route) => {
+    const response = await route.fetch();
+    const json = await response.json();
+    json.specimen = { name: 'cip-7', powder: 'carbonyl iron powder', filled_by_run: 3, runs_since_filled: 2, summary: 'cip-7: carbonyl iron powder, 1.35 kg, sieved' };
+    json.loop_health = { watchdog_s: 0.05, stalls: 2, last_stall_s: 0.42, last_stall_ago_s: 12, message: 'the control loop stalled for 0.42 s (watchdog 0.05 s): samples in it are late and the supervisor was blind' };
+    await route.fulfill({ response, json });
+  });
+  await page.goto(`${base}/?token=${OPERATOR}`);
+  const live = page.locator('#view-live .specimen-state');
+  await live.getByText(/Specimen in the box: cip-7: carbonyl iron powder.*Already compacted by 2 runs — New specimen\?/).waitFor({ timeout: 10000 });
+  assert.match(await live.getAttribute('class'), /warn/);
+  assert.equal(await live.locator('#newspec-live').isVisible(), true);
+  await page.locator('#loopwarn').getByText(/stalled for 0\.42 s/).waitFor({ timeout: 5000 });
+  await page.screenshot({ path: join(SHOTS, 'live-specimen.png') });
+  await page.close();
+});
+
+test('New specimen queues the filling run first, with the protocol in the editor', async (t) => {
+  if ((await apiCall('POST', '/api/v1/rig/specimen', VIEWER)).status === 404) {
+    t.skip('this daemon has no POST /api/v1/rig/specimen yet');
+    return;
+  }
+  await apiCall('POST', '/api/v1/rig/control', OPERATOR);
+  const { page } = await openPage(OPERATOR);
+  const named = structuredClone(SHORT);
+  await loadProtocol(page, named);
+  await page.click('#newspec');
+  await note(page, 'newspec').getByText(/"New specimen" run \d+ queued first/).waitFor({ timeout: 10000 });
+  const id = Number((await note(page, 'newspec').textContent()).match(/run (\d+) queued/)[1]);
+  const rec = (await apiCall('GET', `/api/v1/runs/${id}`, VIEWER)).body;
+  assert.match(rec.start.name, /^New specimen/);
+  assert.equal((await waitRunEnd(id)).state, 'done');
+  await page.click('[data-view=live]');
+  const live = page.locator('#view-live .specimen-state');
+  await live.getByText(/Specimen in the box/).waitFor({ timeout: 5000 });
+  assert.doesNotMatch(await live.getAttribute('class'), /warn/);
+  await page.locator('#liveevents').getByText(/specimen/).first().waitFor({ timeout: 5000 });
+  await page.screenshot({ path: join(SHOTS, 'new-specimen.png'), fullPage: true });
   await page.close();
 });
 
