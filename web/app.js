@@ -260,6 +260,7 @@ async function login(token) {
     $('#lz').textContent = (rig.geometry.lz_m * 1e3).toFixed(1);
     applyRole();
     initCharts();
+    seedLiveEvents(rig.run);
     connect();
     loadProtocols();
     refreshRuns();
@@ -370,18 +371,27 @@ function onRun(data) {
 }
 
 // The live events list: newest first, the last hundred.
-function addLiveEvent(kind, text, bad = false) {
+function addLiveEvent(kind, text, bad = false, wall = null) {
   const ol = $('#liveevents');
   if (!ol) return;
   const li = document.createElement('li');
   li.className = `ev-${kind}${bad ? ' err' : ''}`;
   const at = document.createElement('time');
-  at.textContent = new Date().toLocaleTimeString([], { hour12: false });
+  at.textContent = (wall ? new Date(wall) : new Date()).toLocaleTimeString([], { hour12: false });
   const k = document.createElement('b');
   k.textContent = kind;
   li.append(at, ' ', k, ' ', text);
   ol.prepend(li);
   while (ol.children.length > 100) ol.lastChild.remove();
+}
+
+// Opened mid-run: the run's events so far, so the list does not start empty.
+async function seedLiveEvents(run) {
+  if (!run) return;
+  try {
+    const ev = await api('GET', `/api/v1/runs/${run.id}/events`);
+    for (const e of ev.events.slice(-20)) addLiveEvent(e.kind, `run ${run.id}: ${e.message}`, false, e.wall_time);
+  } catch { /* the stream fills the list from now on */ }
 }
 
 // The phase of a live sample: the active run's current step (from the stream's step_started
@@ -511,8 +521,11 @@ function shortest(v) {
   return String(v);
 }
 
+// Decades and 1-2-5 steps read best in their shortest form (0.01, 0.1, 1, 10); the even
+// steps of a narrow log axis as a linear one's (20.08, 20.10, 20.12).
 function logLabels(splits) {
-  const labels = splits.map(shortest);
+  const oneDigit = splits.every((v) => v == null || Math.abs(Number(v.toPrecision(1)) - v) <= 1e-9 * Math.abs(v));
+  const labels = oneDigit ? splits.map(shortest) : linearLabels(splits);
   return adjacentDistinct(labels) ? labels : linearLabels(splits);
 }
 
@@ -774,7 +787,7 @@ function renderLoopHealth(h) {
   const el = $('#loopwarn');
   const msg = h && h.message;
   el.hidden = !msg;
-  if (msg) el.textContent = `Control loop: ${msg}${h.stalls ? ` (${h.stalls} stall${h.stalls > 1 ? 's' : ''}${h.last_stall_s != null ? `, last ${h.last_stall_s.toFixed(2)} s long` : ''}${h.last_stall_ago_s != null ? `, ${fmtDuration(h.last_stall_ago_s)} ago` : ''})` : ''}`;
+  if (msg) el.textContent = `${/control loop/i.test(msg) ? '' : 'Control loop: '}${msg}${h.stalls ? ` (${h.stalls} stall${h.stalls > 1 ? 's' : ''}${h.last_stall_s != null ? `, last ${h.last_stall_s.toFixed(2)} s long` : ''}${h.last_stall_ago_s != null ? `, ${fmtDuration(h.last_stall_ago_s)} ago` : ''})` : ''}`;
 }
 
 // "4 min 05 s", "37.2 s", "1 h 02 min".
@@ -1022,7 +1035,7 @@ function flatten(obj, prefix = '', out = []) {
     const key = prefix ? `${prefix}.${k}` : k;
     if (v == null) continue;
     if (typeof v === 'object' && !Array.isArray(v)) flatten(v, key, out);
-    else out.push([key, Array.isArray(v) ? v.join(', ') : String(v)]);
+    else out.push([key, Array.isArray(v) ? v.join(', ') : String(v) || '—']);
   }
   return out;
 }
@@ -1234,6 +1247,13 @@ function analysisDone(r) {
   return `${r.curves.length} run(s) analysed: ${r.curves.map((c) => `${c.label} ${c.samples} loading samples`).join(', ')}.`;
 }
 
+// Save the editor's protocol under a name (the daemon checks it first, like a run).
+async function saveProtocol() {
+  const name = $('#savename').value.trim();
+  if (!/^[A-Za-z0-9_-]{1,64}$/.test(name)) throw new Refusal(name ? `"${name}" cannot be a protocol name: use 1–64 letters, digits, _ or -.` : 'Give the protocol a name first (letters, digits, _ or -).');
+  return api('POST', `/api/v1/protocols?name=${encodeURIComponent(name)}`, protocolBody());
+}
+
 // Soft-delete the run on view (the store keeps it, marked deleted, for the audit).
 async function deleteRun() {
   const id = S.selectedRun;
@@ -1275,7 +1295,7 @@ function wireControl() {
   onClick('#validate', () => api('POST', '/api/v1/protocols/validate', protocolBody()), { busy: 'checking…', done: (r) => `valid: "${r.name}", ${r.expanded_steps} steps: ${r.labels.join(' → ')}` });
   onClick('#dryrun', () => api('POST', '/api/v1/protocols/dry-run', protocolBody()), { busy: 'running dry run…', done: dryRunText });
   onClick('#start', () => api('POST', '/api/v1/runs', protocolBody()), { busy: 'starting…', done: (r) => `run ${r.id} created (queue position ${r.queue_position})` });
-  onClick('#save', () => api('POST', `/api/v1/protocols?name=${encodeURIComponent($('#savename').value.trim())}`, protocolBody()), { busy: 'saving…', done: (r) => `saved as "${r.name}"`, after: () => loadProtocols(true) });
+  onClick('#save', saveProtocol, { busy: 'saving…', done: (r) => `saved as "${r.name}"`, after: () => loadProtocols(true) });
   for (const id of ['#newspec', '#newspec-live']) onClick(id, newSpecimen, { busy: 'queueing a new specimen…', done: (r) => `"New specimen" run ${r.id} queued first (${r.state}).` });
   onClick('#take', takeControl, { busy: 'taking control…', done: (r) => `control: ${r.control.holder}` });
   onClick('#release', () => api('DELETE', '/api/v1/rig/control'), { done: () => 'released' });
