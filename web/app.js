@@ -1097,6 +1097,7 @@ async function download(format) {
   document.body.appendChild(a);
   a.click();
   a.remove();
+  return a.download;
 }
 
 // E at stress x on a run's loading branch: linear in ln σ between the neighbouring points;
@@ -1135,8 +1136,8 @@ function selectedIds() {
 async function compare() {
   const ids = selectedIds();
   const note = $('#cmpnote');
+  if (ids.length < 2) throw new Refusal('Select at least two runs to compare.');
   $('#comparebox').hidden = false;
-  if (ids.length < 2) { say(note, 'Select at least two runs.', true); return; }
   const all = (await Promise.all(ids.map(runCurve))).map(loadingBranch);
   const empty = all.filter((c) => c.xs.length < 2);
   const curves = all.filter((c) => c.xs.length >= 2);
@@ -1160,6 +1161,7 @@ async function compare() {
     notes.unshift(`${curves.length} runs (loading branches), no alignment.`);
   }
   say(note, notes.join('; '), empty.length > 0 || ($('#align').checked && at == null));
+  return `${curves.length} runs compared (below).`;
 }
 
 function drawCompare(curves) {
@@ -1309,12 +1311,12 @@ function wireControl() {
 function wireRuns() {
   $('#refresh').addEventListener('click', refreshRuns);
   for (const id of ['#fstate', '#ftag', '#fspec']) $(id).addEventListener('change', refreshRuns);
-  $('#compare').addEventListener('click', compare);
+  onClick('#compare', compare, { busy: 'comparing…', done: (r) => r });
   onClick('#analyse', analyse, { busy: 'analysing…', done: analysisDone });
   onClick('#delete', deleteRun, { busy: 'deleting…', done: (r) => `run ${r.id} deleted`, after: () => { $('#rundetail').hidden = true; refreshRuns(); } });
-  $('#align').addEventListener('change', () => { if (!$('#comparebox').hidden) compare(); });
-  $('#dlcsv').addEventListener('click', () => download('csv'));
-  $('#dljson').addEventListener('click', () => download('json'));
+  $('#align').addEventListener('change', () => { if (!$('#comparebox').hidden) $('#compare').click(); });
+  onClick('#dlcsv', () => download('csv'), { busy: 'preparing the CSV…', done: (name) => `downloaded ${name}` });
+  onClick('#dljson', () => download('json'), { busy: 'preparing the JSON…', done: (name) => `downloaded ${name}` });
 }
 
 function wire() {

@@ -393,6 +393,24 @@ test('the runs list tells runs apart (backend, rig, duration) and the events say
   assert.ok(items.every(([t]) => /^\+\d/.test(t)), JSON.stringify(items));
   const step = items.find(([, text]) => /step 1 .*started/.test(text));
   assert.ok(step && step[0] !== '+0.0 s', `the compaction starts some time into the run: ${JSON.stringify(items)}`);
+  // E–σx by phase: by default the compaction (no approach, the axis from the first loading
+  // stress); "show all" brings the approach and the low-stress tail back.
+  await page.waitForFunction(() => window.biax.state.charts.run && window.biax.state.runPoints, null, { timeout: 10000 });
+  const view = () => page.evaluate(() => {
+    const c = window.biax.state.charts.run;
+    const label = (i) => c.series[i].label;
+    const count = (i) => c.data[i].filter((v) => v != null).length;
+    return { n: c.data[0].length, min: c.data[0][0], approach: count(c.series.findIndex((x) => x.label === 'approach')), loading: count(1), labels: [1, 2, 3].map(label) };
+  });
+  const compaction = await view();
+  assert.deepEqual(compaction.labels, ['loading', 'unloading', 'hold']);
+  assert.ok(compaction.loading > 10 && compaction.approach === 0, JSON.stringify(compaction));
+  const firstLoad = await page.evaluate(() => Math.min(...window.biax.state.runPoints.filter((p) => p.cls === 'loading').map((p) => p.x)));
+  assert.ok(compaction.min >= firstLoad, `the axis starts below the compaction: ${compaction.min} < ${firstLoad}`);
+  await page.check('#rundetail .showall');
+  const everything = await view();
+  assert.ok(everything.n > compaction.n && everything.approach > 0, JSON.stringify(everything));
+  await page.uncheck('#rundetail .showall');
   // The specimen is listed in full: every key, none cut off.
   const spec = await page.textContent('#rdspec');
   for (const k of ['mass_kg', 'preparation.sieving.mesh_m', 'preparation.grease', 'calibrations']) assert.ok(spec.includes(k), spec);
