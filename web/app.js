@@ -201,6 +201,19 @@ function describeRefusal(e, retry, done) {
   if (e.code === 'rig_not_ready' || e.status === 503 && /not ready|no sample|devices/.test(e.message)) {
     return { text: `The rig's devices don't answer yet (${e.message}). Wait until they are powered and connected, then try again.` };
   }
+  if (e.code === 'rig_not_at_start') {
+    // A used specimen, a closed box, stresses left over: a new specimen is the fix, and the
+    // run then waits behind it in the queue.
+    const list = Array.isArray(e.details) ? e.details.map(problemLine) : [e.message];
+    return {
+      text: 'The rig is not where this protocol starts:',
+      list,
+      fixes: [{ label: 'New specimen, then start', run: (b, note) => act(b, async () => { await newSpecimen(); return retry(); }, { note, busy: 'queueing a new specimen…', done: (r) => `New specimen queued first; ${done(r)}` }) }],
+    };
+  }
+  if (e.code === 'no_specimen_known') {
+    return { text: 'No run yet to take the specimen from: load a protocol (Run control) whose specimen to fill, then press New specimen again.' };
+  }
   if (Array.isArray(e.details) && e.details.length) {
     const n = e.details.length;
     return { text: `The protocol has ${n} problem${n > 1 ? 's' : ''}:`, list: e.details.map(problemLine) };

@@ -456,10 +456,33 @@ test('New specimen queues the filling run first, with the protocol in the editor
   assert.equal((await waitRunEnd(id)).state, 'done');
   await page.click('[data-view=live]');
   const live = page.locator('#view-live .specimen-state');
-  await live.getByText(/Specimen in the box/).waitFor({ timeout: 5000 });
+  await live.getByText(new RegExp(`Specimen in the box: .*filled by run ${id}`)).first().waitFor({ timeout: 5000 });
   assert.doesNotMatch(await live.getAttribute('class'), /warn/);
   await page.locator('#liveevents').getByText(/specimen/).first().waitFor({ timeout: 5000 });
   await page.screenshot({ path: join(SHOTS, 'new-specimen.png'), fullPage: true });
+  await page.close();
+});
+
+test('a protocol that needs a fresh specimen is refused beside Start, and "New specimen, then start" queues both', async (t) => {
+  if ((await apiCall('POST', '/api/v1/rig/specimen', VIEWER)).status === 404) {
+    t.skip('this daemon has no POST /api/v1/rig/specimen yet');
+    return;
+  }
+  await apiCall('POST', '/api/v1/rig/control', OPERATOR);
+  // Compact whatever is in the box once, so it is used.
+  const used = await apiCall('POST', '/api/v1/runs', OPERATOR, SHORT);
+  assert.equal(used.status, 201, JSON.stringify(used.body));
+  await waitRunEnd(used.body.id);
+  const { page } = await openPage(OPERATOR);
+  await loadProtocol(page, { ...structuredClone(SHORT), start: { fresh_specimen: true } });
+  await page.click('#start');
+  await note(page, 'start').getByText('The rig is not where this protocol starts:').waitFor({ timeout: 5000 });
+  assert.match(await note(page, 'start').locator('li').first().textContent(), /already compacted by \d+ run/);
+  await page.screenshot({ path: join(SHOTS, 'refusal-not-at-start.png'), fullPage: true });
+  await note(page, 'start').getByRole('button', { name: 'New specimen, then start' }).click();
+  await note(page, 'start').getByText(/New specimen queued first; run \d+ created/).waitFor({ timeout: 10000 });
+  const id = Number((await note(page, 'start').textContent()).match(/run (\d+) created/)[1]);
+  assert.equal((await waitRunEnd(id)).state, 'done');
   await page.close();
 });
 
