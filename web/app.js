@@ -512,14 +512,16 @@ function linearLabels(splits) {
   const big = Math.max(0, ...splits.filter((v) => v != null).map(Math.abs));
   const expo = big >= 1e6 || (big > 0 && big < 1e-3);
   const step = minStep(splits);
-  let d = expo ? Math.max(0, Math.ceil(Math.log10(big / step) - 1e-9)) : Math.max(0, Math.ceil(-Math.log10(step) - 1e-9));
+  let d = expo ? 0 : Math.max(0, Math.ceil(-Math.log10(step) - 1e-9));
   for (; d <= 15; d++) {
     const labels = splits.map((v) => {
       if (v == null) return '';
-      const t = expo ? v.toExponential(d) : v.toFixed(d);
+      const t = expo ? (v === 0 ? '0' : v.toExponential(d)) : v.toFixed(d);
       return /^-0(\.0*)?$/.test(t) ? t.slice(1) : t; // no "-0.00"
     });
-    if (adjacentDistinct(labels)) return labels;
+    // Exact too: a tick at 2.25 must not read "2.3".
+    const exact = splits.every((v, i) => v == null || Math.abs(Number(labels[i]) - v) <= step * 1e-3);
+    if (exact && adjacentDistinct(labels)) return labels;
   }
   return splits.map((v) => (v == null ? '' : String(v)));
 }
@@ -562,9 +564,9 @@ function logSplits(u, axisIdx, min, max) {
   return niceLinear(min, max);
 }
 
-// Evenly spaced round numbers (1, 2, 2.5, 5 × 10^k) in [min, max], about five of them.
+// Evenly spaced round numbers (1, 2, 2.5, 5 × 10^k) in [min, max], three to six of them.
 function niceLinear(min, max) {
-  const raw = (max - min) / 4;
+  const raw = (max - min) / 5;
   const p = 10 ** Math.floor(Math.log10(raw));
   const step = [1, 2, 2.5, 5, 10].map((m) => m * p).find((st) => st >= raw);
   const out = [];
@@ -788,7 +790,7 @@ function renderSpecimen(sp) {
     const used = sp && sp.runs_since_filled >= 1;
     el.classList.toggle('warn', !!used || sp === null);
     const what = sp === null ? 'Specimen in the box: none (the box is empty).'
-      : `Specimen in the box: ${sp.summary || sp.name}${sp.filled_by_run != null ? ` (filled by run ${sp.filled_by_run})` : ''}.`;
+      : `Specimen in the box: ${sp.summary || `${sp.name}${sp.filled_by_run != null ? ` (filled by run ${sp.filled_by_run})` : ''}`}.`;
     const warn = used ? ` Already compacted by ${sp.runs_since_filled} run${sp.runs_since_filled > 1 ? 's' : ''} — New specimen?` : '';
     el.querySelector('.what').textContent = what + warn;
   }
@@ -985,6 +987,8 @@ function runRow(r) {
     tr.append(td);
   });
   tr.children[4].className = `backend ${r.backend || ''}`;
+  // Long rig and powder names are cut to one line; the full text on hover.
+  for (const i of [5, 6]) { tr.children[i].classList.add('clip'); tr.children[i].title = tr.children[i].textContent; }
   tr.addEventListener('click', (ev) => { if (ev.target.tagName !== 'INPUT') showRun(r.id); });
   return tr;
 }
