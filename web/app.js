@@ -208,7 +208,7 @@ function describeRefusal(e, retry, done) {
     return {
       text: 'The rig is not where this protocol starts:',
       list,
-      fixes: [{ label: 'New specimen, then start', run: (b, note) => act(b, async () => { await newSpecimen(); return retry(); }, { note, busy: 'queueing a new specimen…', done: (r) => `New specimen queued first; ${done(r)}` }) }],
+      fixes: [{ label: 'New specimen, then start', run: (b, note) => act(b, async () => { await untilQueued((await newSpecimen()).id); return retry(); }, { note, busy: 'queueing a new specimen…', done: (r) => `New specimen queued first; ${done(r)}` }) }],
     };
   }
   if (e.code === 'no_specimen_known') {
@@ -414,7 +414,12 @@ function livePhase(runId, sx) {
   const dir = direction(R.lastSx, sx);
   R.lastSx = sx;
   if (runId == null) return 'other';
-  if (R.id !== runId) loadLiveRun(runId);
+  if (R.id !== runId) {
+    // A new run, maybe on a new specimen: its E–σx curve starts afresh (the time charts keep
+    // their history).
+    for (const k of ['sxe', 'e', 'cls']) S.live[k].length = 0;
+    loadLiveRun(runId);
+  }
   const step = (R.path && stepAt(R.protocol, R.path)) || stepByLabel(R.protocol && R.protocol.steps, R.label);
   return phaseOf(step, dir);
 }
@@ -585,11 +590,13 @@ function logRange(u, min, max) {
 
 // What each chart's axes say, for the browser tests (and curious eyes): chart → axis → labels.
 window.__biaxTicks = {};
+window.__biaxSplits = {};
 
 function axisOpts(chart, idx, label, log) {
   const values = (u, splits) => {
     const labels = (log ? logLabels : linearLabels)(splits);
     (window.__biaxTicks[chart] ||= [])[idx] = labels;
+    (window.__biaxSplits[chart] ||= [])[idx] = splits;
     return labels;
   };
   const a = { label, values };
@@ -660,15 +667,16 @@ function stepByLabel(steps, label) {
   return null;
 }
 
-// A step's phase; mixed paths (and unknown steps) by the direction σx is going.
+// A step's phase; mixed paths by the direction σx is going. A sample whose step is not known
+// (yet) is "other", not guessed: a stray point at a few Pa would stretch the log axis.
 function phaseOf(step, dir) {
-  if (step) {
-    if (step.approach) return 'approach';
-    if (step.compact) return 'loading';
-    if (step.unload) return 'unloading';
-    if (step.hold) return 'hold';
-    if (step.move || step.move_to) return 'other';
-  }
+  if (!step) return 'other';
+  if (step.approach) return 'approach';
+  if (step.compact) return 'loading';
+  if (step.unload) return 'unloading';
+  if (step.hold) return 'hold';
+  // Moves and filling a new specimen (plates home, tare, fill) compact nothing.
+  if (step.move || step.move_to || step.new_specimen) return 'other';
   return dir > 0 ? 'loading' : dir < 0 ? 'unloading' : 'hold';
 }
 
@@ -1264,6 +1272,19 @@ async function analyse() {
 
 function analysisDone(r) {
   return `${r.curves.length} run(s) analysed: ${r.curves.map((c) => `${c.label} ${c.samples} loading samples`).join(', ')}.`;
+}
+
+// The daemon answers 201 to a queued run a moment before its rig summary lists it; a run
+// posted in that gap is checked against the box as it was (and refused again). So: wait
+// until the summary shows the run queued, running, or done filling the box.
+async function untilQueued(id, ms = 3000) {
+  const t0 = Date.now();
+  while (Date.now() - t0 < ms) {
+    const rig = await api('GET', '/api/v1/rig');
+    const listed = (rig.run && rig.run.id === id) || (rig.queue || []).includes(id) || (rig.specimen && rig.specimen.filled_by_run === id);
+    if (listed) return;
+    await new Promise((r) => setTimeout(r, 100));
+  }
 }
 
 // Save the editor's protocol under a name (the daemon checks it first, like a run).

@@ -331,12 +331,18 @@ test('refusals show beside the button that was clicked, in operator words, with 
   await page.close();
 });
 
-// Every axis of every chart: two labels at least, and no label equal to its neighbour.
-function assertDistinctTicks(ticks, charts) {
+// Every axis of every chart: two labels at least, no label equal to its neighbour, and each
+// label the value of its tick (2.25 must not read "2.3").
+function assertDistinctTicks({ ticks, splits }, charts) {
   for (const name of charts) {
     const axes = ticks[name];
     assert.ok(axes && axes.length === 2, `${name}: no axis labels recorded`);
     axes.forEach((labels, i) => {
+      splits[name][i].forEach((v, k) => {
+        if (v == null || labels[k] === '') return;
+        const step = Math.min(...splits[name][i].slice(1).map((w, j) => Math.abs(w - splits[name][i][j])));
+        assert.ok(Math.abs(Number(labels[k]) - v) <= Math.max(step * 1e-3, Math.abs(v) * 1e-9), `${name} axis ${i}: "${labels[k]}" labels a tick at ${v}`);
+      });
       const shown = labels.filter((l) => l !== '');
       assert.ok(shown.length >= 2, `${name} axis ${i}: ${JSON.stringify(labels)}`);
       for (let k = 1; k < shown.length; k++) assert.notEqual(shown[k], shown[k - 1], `${name} axis ${i} repeats a label: ${JSON.stringify(labels)}`);
@@ -344,7 +350,9 @@ function assertDistinctTicks(ticks, charts) {
   }
 }
 
-test('every chart axis has two or more labels and no two neighbours read the same, at any range', async () => {
+const ticksOf = (page) => page.evaluate(() => ({ ticks: window.__biaxTicks, splits: window.__biaxSplits }));
+
+test('every chart axis has two or more labels, each its tick value, no two neighbours the same, at any range', async () => {
   const runs = (await apiCall('GET', '/api/v1/runs?state=done', VIEWER)).body.items;
   assert.ok(runs.length >= 1, 'a finished run to look at');
   const { page, errors } = await openPage(VIEWER);
@@ -355,13 +363,14 @@ test('every chart axis has two or more labels and no two neighbours read the sam
   // The live E–σx chart has points only while a run compacts; uPlot draws no axes without data.
   const withData = await page.evaluate(() => Object.entries(window.biax.state.charts).filter(([, c]) => c.data[0].length > 0).map(([k]) => k));
   assert.ok(['stress', 'pos', 'run'].every((k) => withData.includes(k)), withData.join());
-  assertDistinctTicks(await page.evaluate(() => window.__biaxTicks), withData);
+  assertDistinctTicks(await ticksOf(page), withData);
   // Narrow ranges: a void ratio that moves in the fourth decimal (uPlot's own labels read
   // "1.844" five times), stresses within ±10 % of 1000 kPa (one "1,000" on a log axis).
   for (const [xs, ys] of [
     [[900, 950, 1000, 1050, 1100], [1.8440, 1.8441, 1.8442, 1.8443, 1.8444]],
     [[0.011, 0.02, 0.05, 0.2, 80], [2.1, 2.1, 2.09, 2.0, 1.7]],
     [[40.01, 40.02, 40.03], [0.51234, 0.51235, 0.51236]],
+    [[0.5, 5, 80], [2.33, 1.9, 1.5]],
   ]) {
     await page.evaluate(([x, y]) => {
       const c = window.biax.state.charts.run;
@@ -369,7 +378,7 @@ test('every chart axis has two or more labels and no two neighbours read the sam
       c.setData([x, y, ...[1, 2, 3, 4].map(() => x.map(() => null))]);
     }, [xs, ys]);
     await page.waitForFunction(() => window.__biaxTicks.run && window.__biaxTicks.run.length === 2, null, { timeout: 5000 });
-    assertDistinctTicks(await page.evaluate(() => window.__biaxTicks), ['run']);
+    assertDistinctTicks(await ticksOf(page), ['run']);
   }
   await page.screenshot({ path: join(SHOTS, 'ticks-narrow.png'), fullPage: true });
   assert.deepEqual(errors, []);
@@ -480,7 +489,8 @@ test('a protocol that needs a fresh specimen is refused beside Start, and "New s
   assert.match(await note(page, 'start').locator('li').first().textContent(), /already compacted by \d+ run/);
   await page.screenshot({ path: join(SHOTS, 'refusal-not-at-start.png'), fullPage: true });
   await note(page, 'start').getByRole('button', { name: 'New specimen, then start' }).click();
-  await note(page, 'start').getByText(/New specimen queued first; run \d+ created/).waitFor({ timeout: 10000 });
+  await note(page, 'start').getByText(/New specimen queued first; run \d+ created/).waitFor({ timeout: 10000 })
+    .catch(async (e) => { throw new Error(`${await note(page, 'start').textContent()} (${e.message})`); });
   const id = Number((await note(page, 'start').textContent()).match(/run (\d+) created/)[1]);
   assert.equal((await waitRunEnd(id)).state, 'done');
   await page.close();
