@@ -73,7 +73,8 @@ class Refusal extends Error {}
 // answer of the row replaces the one before, so notes never stack out of order); in the
 // header, a small pop-under, since the header has no room for a line of text.
 function noteFor(btn) {
-  const row = btn.closest('header') ? btn.closest('.status') : btn.closest('.buttons, .toolbar');
+  const row = btn.closest('.status, .buttons, .toolbar, .paused-state');
+  const pop = !!row && row.classList.contains('status');
   let note = row ? document.querySelector(`.note[data-row="${rowKey(row)}"]`) : null;
   if (!note) {
     note = document.createElement('div');
@@ -82,7 +83,7 @@ function noteFor(btn) {
     note.setAttribute('role', 'status');
     note.setAttribute('aria-live', 'polite');
     note.hidden = true;
-    if (btn.closest('header')) {
+    if (pop) {
       note.classList.add('pop');
       row.append(note);
     } else {
@@ -342,6 +343,12 @@ function push(arr, v) {
   if (arr.length > MAX_POINTS) arr.shift();
 }
 
+// A reading to d decimals, without the "-0.00" of noise around zero.
+function fixed(v, d) {
+  const t = v.toFixed(d);
+  return /^-0\.?0*$/.test(t) ? t.slice(1) : t;
+}
+
 function onSample(msg) {
   const s = msg.sample;
   S.last = s;
@@ -358,9 +365,9 @@ function onSample(msg) {
     push(L.sxe, d.stress_x_pa / 1e3);
     push(L.e, d.void_ratio);
   }
-  $('#sx').textContent = (d.stress_x_pa / 1e3).toFixed(2);
-  $('#sy').textContent = (d.stress_y_pa / 1e3).toFixed(2);
-  $('#sz').textContent = (d.stress_z_pa / 1e3).toFixed(2);
+  $('#sx').textContent = fixed(d.stress_x_pa / 1e3, 2);
+  $('#sy').textContent = fixed(d.stress_y_pa / 1e3, 2);
+  $('#sz').textContent = fixed(d.stress_z_pa / 1e3, 2);
   $('#e').textContent = d.void_ratio == null ? '—' : d.void_ratio.toFixed(4);
   $('#lx').textContent = (d.lx_m * 1e3).toFixed(2);
   $('#ly').textContent = (d.ly_m * 1e3).toFixed(2);
@@ -378,8 +385,35 @@ function onRun(data) {
   }
   const ev = data.event;
   if (ev) {
-    addLiveEvent(ev.kind || 'run', `run ${data.run_id}: ${ev.message || ev.reason || ev.kind}`);
+    addLiveEvent(ev.kind === 'state_changed' ? 'state' : ev.kind || 'run', `run ${data.run_id}: ${eventText(ev)}`);
     if (ev.kind === 'step_started' && data.run_id === S.liveRun.id) Object.assign(S.liveRun, { path: ev.path, label: ev.label });
+    if (ev.kind === 'state_changed') notePause(data.run_id, ev);
+  }
+}
+
+// The stream sends the executor's own events (no message): put them in words.
+function eventText(ev) {
+  if (ev.message) return ev.message;
+  if (ev.kind === 'state_changed') return `${ev.from} → ${ev.to}${ev.reason ? `: ${ev.reason}` : ''}`;
+  if (ev.kind === 'step_started') return `step ${ev.index} (${ev.label ?? ''}) started`;
+  if (ev.kind === 'step_finished') return `step ${ev.index} finished${ev.reason ? `: ${ev.reason}` : ''}`;
+  return ev.reason || ev.kind;
+}
+
+// Why the active run is paused, from its state events: on the real rig a new specimen waits
+// for the operator to fill the box and press Resume, and the operator must see that.
+function notePause(runId, change) {
+  if (change.to === 'paused') S.paused = { runId, reason: change.reason || '' };
+  else if (S.paused && S.paused.runId === runId) S.paused = null;
+  renderPaused(S.lastRun);
+}
+
+function renderPaused(run) {
+  const paused = run && run.state === 'paused' ? run : null;
+  const why = paused && S.paused && S.paused.runId === paused.id ? S.paused.reason : '';
+  for (const el of $$('.paused-state')) {
+    el.hidden = !paused;
+    if (paused) el.querySelector('.what').textContent = `Run ${paused.id} is paused${why ? `: ${why}` : ''}.`;
   }
 }
 
@@ -404,6 +438,8 @@ async function seedLiveEvents(run) {
   try {
     const ev = await api('GET', `/api/v1/runs/${run.id}/events`);
     for (const e of ev.events.slice(-20)) addLiveEvent(e.kind, `run ${run.id}: ${e.message}`, false, e.wall_time);
+    const last = ev.events.filter((e) => e.data && e.data.kind === 'state_changed').pop();
+    if (last) notePause(run.id, last.data);
   } catch { /* the stream fills the list from now on */ }
 }
 
@@ -770,6 +806,7 @@ async function poll() {
     $('#runstate').className = run ? 'pill ok' : rig.queue_waiting ? 'pill bad' : 'pill';
     $('#activerun').textContent = run ? `run ${run.id} — ${run.state}, step ${run.step ?? '—'} ${run.step_label ?? ''}, ${run.samples_recorded} samples` : 'none';
     showStep(run);
+    renderPaused(run);
     if (run && run.id === S.liveRun.id && run.step_label !== S.liveRun.label) Object.assign(S.liveRun, { label: run.step_label, path: null });
     S.lastRun = run;
     renderLinks(rig.links || []);
@@ -1342,6 +1379,7 @@ function wireControl() {
   onClick('#tare', () => api('POST', '/api/v1/rig/tare'), { busy: 'taring…', done: (r) => `tared ${r.tared.length} load cells` });
   onClick('#pause', runCtl('pause'), { done: (r) => `pause requested for run ${r.id}` });
   onClick('#resume', runCtl('resume'), { done: (r) => `resume requested for run ${r.id}` });
+  onClick('#resume-live', runCtl('resume'), { done: (r) => `resume requested for run ${r.id}` });
   onClick('#abort', runCtl('abort'), { done: (r) => `abort requested for run ${r.id}` });
   onClick('#jog', () => api('POST', '/api/v1/rig/jog', { plate: $('#jogplate').value, velocity_m_per_s: Number($('#jogv').value) / 1e3, duration_s: Number($('#jogt').value) }), { done: () => 'jogging' });
 }

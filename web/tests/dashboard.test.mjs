@@ -152,8 +152,11 @@ test('a compaction started from the form grows the charts; pause, resume and abo
   await page.click('[data-view=control]');
   await page.click('#pause');
   await page.waitForFunction(() => document.querySelector('#runstate').textContent.includes('paused'), null, { timeout: 5000 });
+  // Why it waits, beside the Resume button (on the real rig: "fill the box …, then press Resume").
+  await page.locator('#view-control .paused-state').getByText(/Run \d+ is paused: paused by/).waitFor({ timeout: 5000 });
   await page.click('#resume');
   await page.waitForFunction(() => document.querySelector('#runstate').textContent.includes('running'), null, { timeout: 5000 });
+  await page.locator('#view-control .paused-state').waitFor({ state: 'hidden', timeout: 5000 });
   await page.click('#abort');
   await page.waitForFunction(() => /aborted|no run/.test(document.querySelector('#runstate').textContent), null, { timeout: 10000 });
   assert.deepEqual(errors, []);
@@ -574,6 +577,54 @@ test('on the real backend: devices powered after the daemon, each Modbus link sh
     await page.close();
   } finally {
     if (sim) sim.kill('SIGKILL');
+    if (real) real.proc.kill('SIGTERM');
+  }
+});
+
+test('on the real backend a new specimen waits for the operator to fill the box, says so beside Resume, and goes on when resumed', async () => {
+  const { createServer } = await import('node:net');
+  const port = await new Promise((res) => { const srv = createServer(); srv.listen(0, '127.0.0.1', () => { const p = srv.address().port; srv.close(() => res(p)); }); });
+  const address = `127.0.0.1:${port}`;
+  const { readFileSync } = await import('node:fs');
+  const example = readFileSync(join(ROOT, 'hardware', 'examples', 'real-sim-devices.toml'), 'utf8');
+  const rigFile = join(mkdtempSync(join(tmpdir(), 'biax-dash-rig-')), 'rig.toml');
+  writeFileSync(rigFile, example.replace('tcp = "127.0.0.1:5020"', `tcp = "${address}"`));
+  // The devices first this time, so the daemon's first samples are good.
+  const sim = spawn(BIN, ['sim-devices', '--tcp', address], { stdio: ['ignore', 'ignore', 'pipe'] });
+  let real;
+  try {
+    await new Promise((r) => setTimeout(r, 1000));
+    real = await startDaemon(['--rig-file', rigFile]);
+    const call = async (method, path, token, body) => {
+      const r = await fetch(real.url + path, { method, headers: { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' }, body: body === undefined ? undefined : JSON.stringify(body) });
+      return { status: r.status, body: await r.json().catch(() => null) };
+    };
+    await waitFor(async () => (await call('GET', '/api/v1/rig', VIEWER)).status === 200, 20000, 'the real rig to be ready');
+    await call('POST', '/api/v1/rig/control', OPERATOR);
+    const sup = (await call('GET', '/api/v1/rig', VIEWER)).body.supervisor;
+    if (sup.state !== 'armed') assert.equal((await call('POST', '/api/v1/rig/reset', OPERATOR)).status, 200);
+    const { page, errors } = await openPage(OPERATOR, real.url);
+    await loadProtocol(page, SHORT);
+    await page.click('#newspec');
+    await note(page, 'newspec').getByText(/"New specimen" run \d+ queued first/).waitFor({ timeout: 10000 })
+      .catch(async (e) => { throw new Error(`${await note(page, 'newspec').textContent()} (${e.message})`); });
+    const id = Number((await note(page, 'newspec').textContent()).match(/run (\d+) queued/)[1]);
+    await page.click('[data-view=live]');
+    const banner = page.locator('#pausedbar');
+    await banner.getByText(new RegExp(`Run ${id} is paused: waiting for the operator: fill the box with carbonyl iron powder`)).waitFor({ timeout: 60000 });
+    await page.screenshot({ path: join(SHOTS, 'real-fill-the-box.png') });
+    await page.click('#resume-live');
+    const run = await waitFor(async () => {
+      const r = await call('GET', `/api/v1/runs/${id}`, VIEWER);
+      return ['done', 'aborted', 'faulted'].includes(r.body.state) ? r.body : null;
+    }, 60000, 'the new-specimen run to end');
+    assert.equal(run.state, 'done', JSON.stringify(run.stop));
+    await banner.waitFor({ state: 'hidden', timeout: 5000 });
+    await page.locator('#view-live .specimen-state').getByText(/filled by hand/).waitFor({ timeout: 5000 });
+    assert.deepEqual(errors.filter((e) => !/status of (409|404)/.test(e)), []);
+    await page.close();
+  } finally {
+    sim.kill('SIGKILL');
     if (real) real.proc.kill('SIGTERM');
   }
 });
