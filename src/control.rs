@@ -302,6 +302,8 @@ struct LoopStatus {
 pub struct Filling {
     /// Prepares a run's specimen (None: the real rig, filled by hand).
     pub prepare: Option<RunPrepare>,
+    /// Takes the specimen out of the box (None: the real rig, emptied by hand).
+    pub empty: Option<Arc<dyn Fn() + Send + Sync>>,
     /// The specimen in the box at start-up.
     pub initial: Option<SpecimenInBox>,
 }
@@ -310,6 +312,7 @@ impl std::fmt::Debug for Filling {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Filling")
             .field("prepare", &self.prepare.is_some())
+            .field("empty", &self.empty.is_some())
             .field("initial", &self.initial)
             .finish()
     }
@@ -419,6 +422,7 @@ pub fn spawn<R: Rig + 'static>(
 ) -> (ControlHandle, std::thread::JoinHandle<()>) {
     let Filling {
         prepare,
+        empty,
         initial: initial_specimen,
     } = filling;
     let LoopSettings {
@@ -736,7 +740,7 @@ pub fn spawn<R: Rig + 'static>(
                 }
                 for request in &out.rig_requests {
                     let answer = rig_request(
-                        *request,
+                        (*request, empty.as_deref()),
                         &mut rig,
                         run,
                         &mut status.specimen,
@@ -1063,7 +1067,7 @@ fn specimen_used(
 
 /// Carry out a step's [`RigRequest`] (a new specimen's tare and fill).
 async fn rig_request<R: Rig>(
-    request: RigRequest,
+    (request, empty): (RigRequest, Option<&(dyn Fn() + Send + Sync)>),
     rig: &mut SupervisedRig<R>,
     run: &mut ActiveRun,
     specimen: &mut Option<SpecimenInBox>,
@@ -1071,6 +1075,34 @@ async fn rig_request<R: Rig>(
     t: f64,
 ) -> Result<(), String> {
     match request {
+        RigRequest::EmptyBox => {
+            let message = match empty {
+                Some(empty) => {
+                    empty();
+                    "specimen: the old specimen is out, the box is empty (new specimen)".to_string()
+                }
+                None => {
+                    // The real rig: the operator empties the box; the run waits for Resume.
+                    let why = "empty the box (take the old specimen out, clean the plates and membranes), then press Resume: the load cells are tared next";
+                    run.exec
+                        .pause_for(format!("waiting for the operator: {why}"));
+                    format!("specimen: waiting for the operator to {why}")
+                }
+            };
+            if specimen.take().is_some() {
+                publish(StreamBody::Event(
+                    "specimen",
+                    Arc::new(json!({ "message": message, "specimen": null })),
+                ));
+            }
+            let _ = run.writer.push_event(RunEvent::now(
+                t,
+                "specimen",
+                &message,
+                serde_json::Value::Null,
+            ));
+            Ok(())
+        }
         RigRequest::TareLoadCells => {
             let records = rig
                 .tare(&LoadCellId::ALL)

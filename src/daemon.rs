@@ -150,8 +150,12 @@ pub async fn start(
     };
     // The simulated backends: the same rig type, each with its own way to fill the box.
     let spawn_sim = |sim: biax_hardware::sim::KinematicRig,
+                     h: biax_hardware::sim::SimHandle,
                      prepare: control::RunPrepare,
                      initial: Option<control::SpecimenInBox>| {
+        // A new specimen empties the simulated box before the tare.
+        let empty: Arc<dyn Fn() + Send + Sync> =
+            Arc::new(move || h.install(Box::new(biax_hardware::sim::specimen::EmptyBox)));
         control::spawn(
             SupervisedRig::new(sim, supervisor_cfg),
             settings,
@@ -160,6 +164,7 @@ pub async fn start(
             metrics.clone(),
             control::Filling {
                 prepare: Some(prepare),
+                empty: Some(empty),
                 initial,
             },
         )
@@ -171,6 +176,7 @@ pub async fn start(
             let (sim, sim_handle) = biax_hardware::sim::kinematic_rig(rig.clone(), Clock::real())
                 .context("starting the kinematic simulator")?;
             let base_powder = rig.description.sim.powder.clone();
+            let empty_handle = sim_handle.clone();
             // Each run fills the simulated box with its own specimen.
             let prepare: control::RunPrepare = Arc::new(move |_, plan| {
                 let powder = biax_protocols::dry_run::sim_powder_for(plan, &base_powder);
@@ -185,6 +191,7 @@ pub async fn start(
             // it with its own specimen).
             spawn_sim(
                 sim,
+                empty_handle,
                 prepare,
                 Some(control::SpecimenInBox::at_start_up(
                     "the rig file's simulated powder",
@@ -197,6 +204,7 @@ pub async fn start(
             // The twin's box is empty until a run fills it.
             spawn_sim(
                 sim,
+                sim_handle.clone(),
                 crate::twin::run_prepare(&rig, sim_handle, config.data_dir.clone()),
                 None,
             )
@@ -222,6 +230,7 @@ pub async fn start(
                 metrics.clone(),
                 control::Filling {
                     prepare: None,
+                    empty: None,
                     initial: None,
                 },
             )

@@ -795,7 +795,12 @@ async function poll() {
     S.rig = rig;
     const sup = rig.supervisor.state;
     const el = $('#supervisor');
-    el.textContent = sup === 'armed' ? 'supervisor armed' : sup === 'tripped' ? `TRIPPED: ${rig.supervisor.reason}` : sup === 'not_ready' ? `NOT READY: ${rig.supervisor.reason}` : 'E-STOPPED';
+    el.textContent = sup === 'armed' ? 'supervisor armed'
+      : sup === 'tripped' ? `TRIPPED: ${rig.supervisor.reason}`
+      : sup === 'not_ready' ? `NOT READY: ${rig.supervisor.reason}`
+      // Reset with a load cell over range: only opening the box (jogging outward) is allowed.
+      : sup === 'overloaded' ? `OVERLOADED: ${rig.supervisor.reason}`
+      : 'E-STOPPED';
     el.title = el.textContent;
     el.className = sup === 'armed' ? 'pill ok' : 'pill bad';
     if (sup === 'armed') $('#alarm').hidden = true;

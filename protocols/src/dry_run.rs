@@ -248,6 +248,8 @@ pub fn drive<R: Rig>(
             // The simulator was filled with the plan's specimen when it was made, at home,
             // where a `new_specimen` step leaves the plates: filling is done already.
             let answer = match request {
+                // Its specimen at home reads no load: taring with it in is taring empty.
+                RigRequest::EmptyBox => Ok(()),
                 RigRequest::TareLoadCells => ready(rig.tare(&LoadCellId::ALL))
                     .map(|_| ())
                     .map_err(|e| e.message().to_string()),

@@ -114,6 +114,9 @@ pub struct TickOutput {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RigRequest {
+    /// Take the old specimen out (a simulated backend empties its box at once; on the real
+    /// rig the loop pauses the run until the operator has emptied it).
+    EmptyBox,
     /// Tare every load cell (the box is empty).
     TareLoadCells,
     /// Fill the box with the protocol's specimen (a simulated backend does it at once; on the
@@ -234,6 +237,8 @@ enum Phase {
 enum NewSpecimenStage {
     /// The plates on their way to the filling position.
     Homing,
+    /// Waiting for the box to be emptied.
+    Emptying,
     /// Waiting for the tare's answer.
     Taring,
     /// Waiting for the box to be filled.
@@ -1076,9 +1081,10 @@ impl Executor {
                 }
                 let at_rest = PlateId::ALL.iter().all(|p| o.vel[p.index()] == 0.0);
                 if at_home && (first || at_rest) {
+                    // A tare needs an empty box: the old specimen comes out first.
                     let next = if n.tare {
-                        self.rig_requests.push(RigRequest::TareLoadCells);
-                        NewSpecimenStage::Taring
+                        self.rig_requests.push(RigRequest::EmptyBox);
+                        NewSpecimenStage::Emptying
                     } else {
                         self.rig_requests.push(RigRequest::FillSpecimen);
                         NewSpecimenStage::Filling
@@ -1088,15 +1094,20 @@ impl Executor {
                 }
                 None
             }
-            NewSpecimenStage::Taring | NewSpecimenStage::Filling => {
+            NewSpecimenStage::Emptying | NewSpecimenStage::Taring | NewSpecimenStage::Filling => {
                 match self.rig_answer.take()? {
                     Err(e) => {
-                        let what = if stage == NewSpecimenStage::Taring {
-                            "taring the load cells"
-                        } else {
-                            "filling the box"
+                        let what = match stage {
+                            NewSpecimenStage::Emptying => "emptying the box",
+                            NewSpecimenStage::Taring => "taring the load cells",
+                            _ => "filling the box",
                         };
                         self.fault(format!("new specimen: {what} failed: {e}"));
+                        None
+                    }
+                    Ok(()) if stage == NewSpecimenStage::Emptying => {
+                        self.rig_requests.push(RigRequest::TareLoadCells);
+                        rt.phase = Phase::NewSpecimen(NewSpecimenStage::Taring);
                         None
                     }
                     Ok(()) if stage == NewSpecimenStage::Taring => {

@@ -55,10 +55,11 @@ impl StartRequirements {
     }
 }
 
-/// A fresh specimen: every plate back to its filling (home) position, the load cells tared
-/// with the box empty, then the box filled with the protocol's specimen as its preparation
-/// says. The simulated backends fill it themselves; on the real rig the run pauses until the
-/// operator has filled the box and presses Resume. Only as a protocol's first step.
+/// A fresh specimen: every plate back to its filling (home) position, the old specimen out,
+/// the load cells tared with the box empty, then the box filled with the protocol's specimen
+/// as its preparation says. The simulated backends empty and fill it themselves; on the real
+/// rig the run pauses twice, until the operator has emptied the box and until it is filled,
+/// each time going on with Resume. Only as a protocol's first step.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NewSpecimen {

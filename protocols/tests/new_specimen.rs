@@ -95,7 +95,11 @@ fn a_new_specimen_step_takes_the_plates_home_tares_and_asks_for_the_fill() {
     assert_eq!(state, ExecState::Done, "{reasons:?}");
     assert_eq!(
         requests,
-        vec![RigRequest::TareLoadCells, RigRequest::FillSpecimen]
+        vec![
+            RigRequest::EmptyBox,
+            RigRequest::TareLoadCells,
+            RigRequest::FillSpecimen
+        ]
     );
     assert!(reasons[0].contains("fresh specimen"), "{reasons:?}");
     // Its approach started from home: the compaction reached the target from the filled box.

@@ -103,13 +103,25 @@ async fn two_compaction_runs_are_analysed_through_the_api() {
             "{}",
             history[0]
         );
-        // The fit: on the NCL E = C − (λ/r) ln(σ/σ_l) for σ ≫ σ_l, so λ = r Cc/ln 10.
-        let lambda_m = r["fit"]["lambda_m"]["value"].as_f64().unwrap();
+        // The fit: on the NCL E = C − (λ/r) ln(σ/σ_l) for σ ≫ σ_l, so λ = r Cc/ln 10. With
+        // every point far above σ_l, σ_l is only an offset the per-run constants absorb: the
+        // fit may rightly call itself degenerate (it then gives no intervals). Either way it
+        // must not give a wrong λ.
         let expected_m = 0.97e-6 * COMPRESSION_INDEX / std::f64::consts::LN_10;
-        assert!(
-            (lambda_m / expected_m - 1.0).abs() < 0.01,
-            "λ {lambda_m} m, expected {expected_m} m"
-        );
+        match r["fit"]["lambda_m"]["value"].as_f64() {
+            Some(lambda_m) => assert!(
+                (lambda_m / expected_m - 1.0).abs() < 0.01,
+                "λ {lambda_m} m, expected {expected_m} m"
+            ),
+            None => {
+                let note = r["fit_note"].as_str().unwrap_or_default();
+                assert!(
+                    note.contains("degenerate") && note.contains("Pa"),
+                    "no λ and no reason: fit {}, note {note}",
+                    r["fit"]
+                );
+            }
+        }
         eprintln!(
             "kinematic: collapse {}, fit {}, fit note {}, history {}",
             r["collapse"], r["fit"], r["fit_note"], r["history"]

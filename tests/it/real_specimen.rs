@@ -1,6 +1,6 @@
 //! A new specimen on the real backend (simulated Modbus devices): the plates go home, the
-//! load cells are tared, and the run pauses until the operator has filled the box and
-//! presses Resume — the daemon cannot fill a real box.
+//! run pauses until the operator has emptied the box, the load cells are tared, and it pauses
+//! again until the box is filled — the daemon can do neither on a real rig.
 
 use biax_hardware::ValidRig;
 
@@ -16,7 +16,7 @@ fn one_link_rig(addr: std::net::SocketAddr) -> ValidRig {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_new_specimen_on_the_real_rig_waits_for_the_operator_to_fill_the_box() {
+async fn a_new_specimen_on_the_real_rig_waits_for_the_operator_to_empty_and_to_fill_the_box() {
     let devices = devices();
     let (addr, _) = serve(&devices).await;
     let d = start_daemon("real-specimen", one_link_rig(addr)).await;
@@ -36,20 +36,6 @@ async fn a_new_specimen_on_the_real_rig_waits_for_the_operator_to_fill_the_box()
         );
         assert_eq!(s, 201, "{b}");
         let id = json(&b)["id"].as_i64().unwrap();
-        // Paused, waiting for the operator (checked on the state, not on time).
-        let t0 = std::time::Instant::now();
-        loop {
-            let r = rig_json(&base);
-            if r["run"]["state"] == "paused" {
-                break;
-            }
-            assert!(
-                t0.elapsed().as_secs() < 120,
-                "never paused for the fill: {}",
-                r["run"]
-            );
-            std::thread::sleep(std::time::Duration::from_millis(50));
-        }
         // The store commits events in batches: poll for them (by content, not by time).
         let events = || {
             call(
@@ -60,24 +46,32 @@ async fn a_new_specimen_on_the_real_rig_waits_for_the_operator_to_fill_the_box()
             )
             .1
         };
-        let t0 = std::time::Instant::now();
-        let mut text = events();
-        while !text.contains("waiting for the operator") && t0.elapsed().as_secs() < 30 {
-            std::thread::sleep(std::time::Duration::from_millis(100));
-            text = events();
+        // Two pauses for the operator: empty the box (then the tare), fill it.
+        for (wait, before) in [
+            ("waiting for the operator: empty the box", None),
+            (
+                "waiting for the operator: fill the box",
+                Some("tared lc1, lc2, lc3"),
+            ),
+        ] {
+            let t0 = std::time::Instant::now();
+            let mut text = events();
+            while !(text.contains(wait) && rig_json(&base)["run"]["state"] == "paused") {
+                assert!(t0.elapsed().as_secs() < 120, "never said {wait:?}: {text}");
+                std::thread::sleep(std::time::Duration::from_millis(100));
+                text = events();
+            }
+            if let Some(done) = before {
+                assert!(text.contains(done), "{text}");
+            }
+            let (s, b) = call(
+                "POST",
+                &format!("{base}/api/v1/runs/{id}/resume"),
+                Some(OPERATOR),
+                None,
+            );
+            assert_eq!(s, 200, "{b}");
         }
-        assert!(
-            text.contains("waiting for the operator: fill the box"),
-            "{text}"
-        );
-        assert!(text.contains("tared lc1, lc2, lc3"), "{text}");
-        let (s, b) = call(
-            "POST",
-            &format!("{base}/api/v1/runs/{id}/resume"),
-            Some(OPERATOR),
-            None,
-        );
-        assert_eq!(s, 200, "{b}");
         let run = wait_for_run(&base, id, 120.0);
         assert_eq!(run["state"], "done", "{run}");
         let r = rig_json(&base);

@@ -581,7 +581,7 @@ test('on the real backend: devices powered after the daemon, each Modbus link sh
   }
 });
 
-test('on the real backend a new specimen waits for the operator to fill the box, says so beside Resume, and goes on when resumed', async () => {
+test('on the real backend a new specimen waits for the operator to empty and to fill the box, says so beside Resume, and goes on when resumed', async () => {
   const { createServer } = await import('node:net');
   const port = await new Promise((res) => { const srv = createServer(); srv.listen(0, '127.0.0.1', () => { const p = srv.address().port; srv.close(() => res(p)); }); });
   const address = `127.0.0.1:${port}`;
@@ -611,6 +611,9 @@ test('on the real backend a new specimen waits for the operator to fill the box,
     const id = Number((await note(page, 'newspec').textContent()).match(/run (\d+) queued/)[1]);
     await page.click('[data-view=live]');
     const banner = page.locator('#pausedbar');
+    // First the old specimen out (the tare needs an empty box), then the new one in.
+    await banner.getByText(new RegExp(`Run ${id} is paused: waiting for the operator: empty the box`)).waitFor({ timeout: 60000 });
+    await page.click('#resume-live');
     await banner.getByText(new RegExp(`Run ${id} is paused: waiting for the operator: fill the box with carbonyl iron powder`)).waitFor({ timeout: 60000 });
     await page.screenshot({ path: join(SHOTS, 'real-fill-the-box.png') });
     await page.click('#resume-live');
@@ -627,4 +630,56 @@ test('on the real backend a new specimen waits for the operator to fill the box,
     sim.kill('SIGKILL');
     if (real) real.proc.kill('SIGTERM');
   }
+});
+
+// The shipped example, quicker (the same shortening as scripts/operator_day.py --quick).
+function quick(protocol) {
+  const p = structuredClone(protocol);
+  for (const s of p.steps) {
+    if (s.approach) s.approach.speed_m_per_s = 0.002;
+    if (s.compact) { s.compact.drive = { mode: 'velocity', speed_m_per_s: 0.002 }; s.until = { stress_pa: 20000 }; }
+    if (s.hold) s.hold.duration_s = 1;
+    if (s.unload) s.unload.rate_pa_per_s = 20000;
+  }
+  return p;
+}
+
+test("an operator's day from the dashboard: the paper's two protocols back to back, a new specimen before each", async () => {
+  const { page, errors } = await openPage(OPERATOR);
+  await page.click('[data-view=control]');
+  await page.click('#take');
+  await note(page, 'take').getByText(/control: olga/).waitFor({ timeout: 10000 });
+  const examples = (await apiCall('GET', '/api/v1/protocols', VIEWER)).body.items;
+  const ids = [];
+  for (const name of ['uniaxial_x', 'uniaxial_x_precompacted_z']) {
+    const shipped = examples.find((it) => it.name === name && it.source === 'example');
+    assert.ok(shipped, `${name} is listed`);
+    assert.equal(shipped.protocol.start.box_at_filling_size, true, 'it asks for the filling size');
+    await loadProtocol(page, quick(shipped.protocol));
+    await page.click('#newspec');
+    await note(page, 'newspec').getByText(/"New specimen" run \d+ queued first/).waitFor({ timeout: 10000 });
+    const fill = Number((await note(page, 'newspec').textContent()).match(/run (\d+) queued/)[1]);
+    assert.equal((await waitRunEnd(fill)).state, 'done', `new specimen for ${name}`);
+    await page.click('#start');
+    await note(page, 'start').getByText(/run \d+ created/).waitFor({ timeout: 10000 });
+    const id = Number((await note(page, 'start').textContent()).match(/run (\d+) created/)[1]);
+    const run = await waitFor(async () => {
+      const r = await apiCall('GET', `/api/v1/runs/${id}`, VIEWER);
+      return ['done', 'aborted', 'faulted'].includes(r.body.state) ? r.body : null;
+    }, 180000, `run ${id} (${name}) to end`);
+    assert.equal(run.state, 'done', `${name}: ${run.stop_reason}`);
+    ids.push(id);
+  }
+  // Both in the runs list, told apart by name, with backend and duration.
+  await page.click('[data-view=runs]');
+  await page.click('#refresh');
+  for (const id of ids) {
+    const idCell = page.locator('td:nth-child(2)', { hasText: new RegExp(`^\\s*${id}\\s*$`) });
+    const row = page.locator('#runtable tbody tr').filter({ has: idCell }).first();
+    await row.waitFor({ timeout: 10000 });
+    assert.match(await row.textContent(), /done.*kinematic/s);
+  }
+  await page.screenshot({ path: join(SHOTS, 'operator-day.png'), fullPage: true });
+  assert.deepEqual(errors, []);
+  await page.close();
 });
