@@ -221,9 +221,10 @@ async fn last_protocol(state: &AppState) -> Result<biax_protocols::spec::Protoco
 
 /// `POST /rig/specimen`: a fresh specimen, ahead of the waiting runs. The body is optional: a
 /// protocol whose specimen and preparation are used (default: the newest run's). A short run
-/// named "New specimen: …" takes the plates to the filling position, tares the load cells
-/// with the box empty and fills the box (the simulated backends make the protocol's specimen;
-/// on the real rig the run pauses until the operator has filled the box and presses Resume).
+/// named "New specimen: …" takes the plates to the filling position, empties the box, tares
+/// the load cells and fills the box (the simulated backends do both and make the protocol's
+/// specimen; on the real rig the run pauses for the operator to empty the box, then to fill
+/// it, each time going on with Resume).
 #[utoipa::path(post, path = "/api/v1/rig/specimen", tag = "rig", responses((status = 201, description = "The new-specimen run, queued first", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, the rig stopped", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "The protocol is invalid, or there is no protocol to take the specimen from", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "Optional: a protocol (JSON) whose specimen to fill", content_type = "application/json"))]
 pub async fn new_specimen(
     State(state): State<AppState>,
