@@ -836,8 +836,8 @@ pub fn spawn<R: Rig + 'static>(
                                                     .unwrap_or(stated_mass);
                                                 rig.set_specimen(Some(mass));
                                                 let message = match held {
-                                                    Some(s) => format!("specimen: the run goes on with the specimen in the box: {}", s.summary),
-                                                    None => "specimen: the run goes on with whatever the box holds (no specimen recorded; a new_specimen step or the New specimen action records one)".to_string(),
+                                                    Some(s) => format!("the run goes on with the specimen in the box: {}", s.summary),
+                                                    None => "the run goes on with whatever the box holds (no specimen recorded; a new_specimen step or the New specimen action records one)".to_string(),
                                                 };
                                                 let _ = writer.push_event(RunEvent::now(
                                                     t,
@@ -1030,7 +1030,7 @@ fn announce_specimen(
     specimen: &mut Option<SpecimenInBox>,
     publish: &mut impl FnMut(StreamBody),
 ) {
-    let message = format!("specimen: a fresh specimen is in the box: {}", now.summary);
+    let message = format!("a fresh specimen is in the box: {}", now.summary);
     let _ = writer.push_event(RunEvent::now(
         t,
         "specimen",
@@ -1059,7 +1059,7 @@ fn specimen_used(
     publish(StreamBody::Event(
         "specimen",
         Arc::new(json!({
-            "message": format!("specimen: run {} compacted the specimen in the box: {}", run.id.0, s.summary),
+            "message": format!("run {} compacted the specimen in the box: {}", run.id.0, s.summary),
             "specimen": s,
         })),
     ));
@@ -1079,14 +1079,14 @@ async fn rig_request<R: Rig>(
             let message = match empty {
                 Some(empty) => {
                     empty();
-                    "specimen: the old specimen is out, the box is empty (new specimen)".to_string()
+                    "the old specimen is out, the box is empty (new specimen)".to_string()
                 }
                 None => {
                     // The real rig: the operator empties the box; the run waits for Resume.
                     let why = "empty the box (take the old specimen out, clean the plates and membranes), then press Resume: the load cells are tared next";
                     run.exec
                         .pause_for(format!("waiting for the operator: {why}"));
-                    format!("specimen: waiting for the operator to {why}")
+                    format!("waiting for the operator to {why}")
                 }
             };
             if specimen.take().is_some() {
