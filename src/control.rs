@@ -223,7 +223,8 @@ impl SpecimenInBox {
         self.summary = format!("{}{powder}, {by}; {used}", self.name);
     }
 
-    fn contents(specimen: &Option<SpecimenInBox>) -> biax_protocols::start::BoxContents {
+    /// What a protocol's start requirements see of the box.
+    pub fn contents(specimen: &Option<SpecimenInBox>) -> biax_protocols::start::BoxContents {
         use biax_protocols::start::BoxContents;
         match specimen {
             Some(s) if s.runs_since_filled == 0 => BoxContents::Fresh,
@@ -745,7 +746,7 @@ pub fn spawn<R: Rig + 'static>(
                         run,
                         &mut status.specimen,
                         &mut publish,
-                        s_time(&Some(sample.clone())),
+                        sample.time_s,
                     )
                     .await;
                     run.exec.rig_request_done(answer);
@@ -804,10 +805,7 @@ pub fn spawn<R: Rig + 'static>(
                                             particle_density_kg_per_m3: specimen
                                                 .particle_density_kg_per_m3,
                                         };
-                                        let fills_itself = plan
-                                            .steps
-                                            .first()
-                                            .is_some_and(|s| s.step.new_specimen.is_some());
+                                        let fills_itself = plan.fills_the_box();
                                         let t = s_time(&last_sample);
                                         let mut fill = None;
                                         match prepared {
@@ -935,10 +933,7 @@ pub fn spawn<R: Rig + 'static>(
                     // A specimen is prepared when the run fills the box (its `new_specimen`
                     // step) or finds it empty or holding only the start-up powder; otherwise
                     // the run goes on with the specimen in the box, as on the real rig.
-                    let fills_itself = plan
-                        .steps
-                        .first()
-                        .is_some_and(|s| s.step.new_specimen.is_some());
+                    let fills_itself = plan.fills_the_box();
                     let prep = prepare
                         .clone()
                         .filter(|_| fills_itself || SpecimenInBox::replaceable(&status.specimen));

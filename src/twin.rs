@@ -28,10 +28,7 @@ pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunP
         let config = rig.description.twin.clone();
         // A run with a `new_specimen` step fills the box at its filling size, after the plates
         // went home; any other run fills it where the plates are now.
-        let fills_itself = plan
-            .steps
-            .first()
-            .is_some_and(|s| s.step.new_specimen.is_some());
+        let fills_itself = plan.fills_the_box();
         let positions_m = if fills_itself {
             rig.home_positions_m()
         } else {

@@ -154,6 +154,15 @@ pub struct Plan {
     pub solid_volume_m3: f64,
 }
 
+impl Plan {
+    /// Whether the run makes its own specimen: its first step is `new_specimen`.
+    pub fn fills_the_box(&self) -> bool {
+        self.steps
+            .first()
+            .is_some_and(|s| s.step.new_specimen.is_some())
+    }
+}
+
 struct Checker<'a> {
     rig: &'a RigContext,
     errors: Vec<ValidationError>,

@@ -30,11 +30,7 @@ pub fn unmet(
     sample: Option<&Sample>,
     contents: BoxContents,
 ) -> Vec<String> {
-    if plan
-        .steps
-        .first()
-        .is_some_and(|s| s.step.new_specimen.is_some())
-    {
+    if plan.fills_the_box() {
         return Vec::new();
     }
     unmet_requirements(&plan.protocol.start, rig, sample, contents)

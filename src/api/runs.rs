@@ -115,11 +115,7 @@ fn refuse_on_this_rig(
     }
     // Nor a run whose protocol needs a start the rig is not at (a closed box, a used
     // specimen): it would wait for a new specimen nobody asked for.
-    let contents = match &snap.specimen {
-        Some(s) if s.runs_since_filled == 0 => biax_protocols::start::BoxContents::Fresh,
-        Some(s) => biax_protocols::start::BoxContents::Used(s.runs_since_filled),
-        None => biax_protocols::start::BoxContents::Unknown,
-    };
+    let contents = crate::control::SpecimenInBox::contents(&snap.specimen);
     let unmet = biax_protocols::start::unmet(plan, &state.ctx, snap.sample.as_deref(), contents);
     if !unmet.is_empty() {
         return Err(ApiError::new(
