@@ -14,8 +14,8 @@ use std::time::Duration;
 
 use biax::auth::Role;
 use biax::config::{DaemonConfig, TokenConfig};
-use biax_hardware::ValidRig;
-use biax_hardware::description::Backend;
+use biax_rig::ValidRig;
+use biax_rig::description::Backend;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 const TOKEN: &str = "bench-admin-token-0000000001";

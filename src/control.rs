@@ -9,11 +9,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use biax_hardware::calibration::TareRecord;
-use biax_hardware::supervisor::{SupervisedRig, SupervisorState};
-use biax_hardware::{AxisCommand, LoadCellId, PlateCommand, PlateId, Rig, Sample, SpecimenMass};
 use biax_protocols::executor::{ExecEvent, ExecState, Executor, ExecutorConfig, RigRequest};
 use biax_protocols::plan::{Plan, RigContext};
+use biax_rig::calibration::TareRecord;
+use biax_rig::supervisor::{SupervisedRig, SupervisorState};
+use biax_rig::{AxisCommand, LoadCellId, PlateCommand, PlateId, Rig, Sample, SpecimenMass};
 use serde::Serialize;
 use serde_json::json;
 use tokio::sync::{Notify, broadcast, mpsc, oneshot, watch};
@@ -1272,7 +1272,7 @@ async fn handle_request<R: Rig>(
     store: &Store,
     (starting_id, pending): (Option<RunId>, &mut Option<(RunId, RunAction, String)>),
 ) {
-    let rig_err = |e: biax_hardware::Error| ControlError::Rig(e.message().to_string());
+    let rig_err = |e: biax_rig::Error| ControlError::Rig(e.message().to_string());
     match req {
         Request::Enqueue(id, plan, first, reply) => {
             if first {
@@ -1352,7 +1352,7 @@ async fn handle_request<R: Rig>(
                     "a run is active: jogging is only possible between runs".into(),
                 ))
             } else {
-                let lim = biax_hardware::limits::Limits::from_rig(rig.description());
+                let lim = biax_rig::limits::Limits::from_rig(rig.description());
                 let a = lim.plate(plate).max_acceleration_m_per_s2;
                 rig.apply(&[PlateCommand {
                     plate,

@@ -7,10 +7,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use biax_hardware::description::Backend;
-use biax_hardware::supervisor::SupervisedRig;
-use biax_hardware::{Clock, ValidRig};
 use biax_protocols::plan::RigContext;
+use biax_rig::description::Backend;
+use biax_rig::supervisor::SupervisedRig;
+use biax_rig::{Clock, ValidRig};
 use tokio::net::TcpListener;
 use tokio::sync::oneshot;
 use tracing::{info, warn};
@@ -149,13 +149,13 @@ pub async fn start(
             .then_some(config.control_realtime_priority),
     };
     // The simulated backends: the same rig type, each with its own way to fill the box.
-    let spawn_sim = |sim: biax_hardware::sim::KinematicRig,
-                     h: biax_hardware::sim::SimHandle,
+    let spawn_sim = |sim: biax_sim::KinematicRig,
+                     h: biax_sim::SimHandle,
                      prepare: control::RunPrepare,
                      initial: Option<control::SpecimenInBox>| {
         // A new specimen empties the simulated box before the tare.
         let empty: Arc<dyn Fn() + Send + Sync> =
-            Arc::new(move || h.install(Box::new(biax_hardware::sim::specimen::EmptyBox)));
+            Arc::new(move || h.install(Box::new(biax_sim::specimen::EmptyBox)));
         control::spawn(
             SupervisedRig::new(sim, supervisor_cfg),
             settings,
@@ -170,16 +170,16 @@ pub async fn start(
         )
     };
     // The real backend's Modbus links, for their health in the API and the metrics.
-    let mut links = biax_hardware::modbus::real::RealBuses::default();
+    let mut links = biax_modbus::real::RealBuses::default();
     let (handle, control_task) = match backend {
         Backend::Kinematic => {
-            let (sim, sim_handle) = biax_hardware::sim::kinematic_rig(rig.clone(), Clock::real())
+            let (sim, sim_handle) = biax_sim::kinematic_rig(rig.clone(), Clock::real())
                 .context("starting the kinematic simulator")?;
             let base_powder = rig.description.sim.powder.clone();
             let empty_handle = sim_handle.clone();
             // Each run fills the simulated box with its own specimen.
             let prepare: control::RunPrepare = Arc::new(move |_, plan| {
-                let powder = biax_protocols::dry_run::sim_powder_for(plan, &base_powder);
+                let powder = biax_dry_run::sim_powder_for(plan, &base_powder);
                 let h = sim_handle.clone();
                 Ok(control::PreparedRun {
                     install: Box::new(move || h.refill(powder)),
@@ -199,8 +199,8 @@ pub async fn start(
             )
         }
         Backend::Twin => {
-            let (sim, sim_handle) = biax_hardware::sim::twin::twin_rig(rig.clone(), Clock::real())
-                .context("starting the twin")?;
+            let (sim, sim_handle) =
+                biax_twin::twin_rig(rig.clone(), Clock::real()).context("starting the twin")?;
             // The twin's box is empty until a run fills it.
             spawn_sim(
                 sim,
@@ -213,7 +213,7 @@ pub async fn start(
             // The bus tasks run on this (the daemon's) runtime; the control thread talks to
             // them over channels.
             let (real, buses, offline) =
-                biax_hardware::modbus::real::real_rig_allowing_offline(rig.clone(), Clock::real())
+                biax_modbus::real::real_rig_allowing_offline(rig.clone(), Clock::real())
                     .await
                     .context("starting the real backend")?;
             // Devices may be powered after the daemon: it starts, the supervisor trips on the

@@ -13,6 +13,7 @@ pub mod daemon;
 pub mod metrics;
 pub mod openapi;
 pub mod realtime;
+pub mod rig_file;
 pub mod store;
 pub mod stream;
 pub mod twin;

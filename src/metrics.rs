@@ -316,8 +316,8 @@ impl Metrics {
 
 /// The real backend's Modbus links in Prometheus text (nothing for the simulators): tries by
 /// outcome, reconnects, flushed bytes, whether each link is up, and the sum of its round trips.
-pub fn render_links(links: &biax_hardware::modbus::real::RealBuses) -> String {
-    use biax_hardware::modbus::bus::LinkHealth;
+pub fn render_links(links: &biax_modbus::real::RealBuses) -> String {
+    use biax_modbus::bus::LinkHealth;
     if links.0.is_empty() {
         return String::new();
     }

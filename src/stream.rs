@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use biax_hardware::Sample;
+use biax_rig::Sample;
 use serde_json::Value;
 
 /// Capacity of the broadcast ring: 4 s of samples at 1 kHz.

@@ -5,11 +5,11 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use biax_hardware::SpecimenMass;
-use biax_hardware::ValidRig;
-use biax_hardware::sim::SimHandle;
-use biax_hardware::sim::twin::prepare_specimen;
-use biax_protocols::dry_run::twin_recipe_for;
+use biax_dry_run::twin_recipe_for;
+use biax_rig::SpecimenMass;
+use biax_rig::ValidRig;
+use biax_sim::SimHandle;
+use biax_twin::{TwinConfig, prepare_specimen};
 use serde_json::json;
 
 use crate::control::{PreparedRun, RunPrepare};
@@ -25,7 +25,7 @@ pub fn slice_path(data_dir: &std::path::Path, id: i64) -> PathBuf {
 pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunPrepare {
     let rig = rig.clone();
     Arc::new(move |id, plan| {
-        let config = rig.description.twin.clone();
+        let config = TwinConfig::of(&rig).map_err(|e| e.to_string())?;
         // A run with a `new_specimen` step fills the box at its filling size, after the plates
         // went home; any other run fills it where the plates are now.
         let fills_itself = plan.fills_the_box();
@@ -80,7 +80,7 @@ pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunP
         let h = handle.clone();
         // The daemon runs in real time: the slice gets a thread of its own, so a slow DEM
         // update never stalls the control loop (the loads lag instead).
-        let specimen = biax_hardware::sim::twin::ThreadedTwin::spawn(prepared.specimen)?;
+        let specimen = biax_twin::ThreadedTwin::spawn(prepared.specimen)?;
         Ok(PreparedRun {
             install: Box::new(move || h.install(Box::new(specimen))),
             mass: Some(mass),

@@ -7,13 +7,13 @@
 
 use std::path::{Path, PathBuf};
 
-use biax_hardware::Clock;
-use biax_hardware::ValidRig;
-use biax_hardware::description::Backend;
-use biax_hardware::modbus::amplifier::AmplifierMap;
-use biax_hardware::modbus::map::DriveMap;
-use biax_hardware::modbus::sim_device::SimDevices;
-use biax_hardware::modbus::sim_server::{FaultHandle, serve_tcp_with_faults};
+use biax_modbus::amplifier::AmplifierMap;
+use biax_modbus::map::DriveMap;
+use biax_modbus::sim_device::SimDevices;
+use biax_modbus::sim_server::{FaultHandle, serve_tcp_with_faults};
+use biax_rig::Clock;
+use biax_rig::ValidRig;
+use biax_rig::description::Backend;
 
 #[path = "it/common.rs"]
 mod common;

@@ -12,11 +12,11 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use biax_hardware::supervisor::SupervisedRig;
-use biax_hardware::{Rig, Sample, ValidRig};
-use biax_protocols::dry_run::{drive, ready, simulated_rig};
+use biax_dry_run::{drive, ready, simulated_rig};
 use biax_protocols::executor::{Executor, ExecutorConfig};
 use biax_protocols::plan::{RigContext, parse_and_validate};
+use biax_rig::supervisor::SupervisedRig;
+use biax_rig::{Rig, Sample, ValidRig};
 
 fn protocol(steps: &str) -> String {
     format!(
@@ -69,9 +69,9 @@ fn main() {
     let (bare, _h2, clock2) = simulated_rig(&rig, &plan).expect("sim");
     let mut bare = bare.into_inner_for_bench();
     let (mut supervised, _h3, clock3) = simulated_rig(&rig, &plan).expect("sim");
-    let stop = [biax_hardware::PlateCommand {
-        plate: biax_hardware::PlateId::XPlus,
-        command: biax_hardware::AxisCommand::Stop,
+    let stop = [biax_rig::PlateCommand {
+        plate: biax_rig::PlateId::XPlus,
+        command: biax_rig::AxisCommand::Stop,
     }];
     let iters = 200_000;
     let t = Instant::now();
@@ -139,5 +139,5 @@ fn main() {
             validate_s * 1e3
         );
     }
-    let _ = SupervisedRig::<biax_hardware::sim::KinematicRig>::new;
+    let _ = SupervisedRig::<biax_sim::KinematicRig>::new;
 }

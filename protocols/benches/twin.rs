@@ -11,11 +11,11 @@
 
 use std::time::Instant;
 
-use biax_hardware::ValidRig;
-use biax_hardware::sim::twin::TwinSpecimen;
-use biax_protocols::dry_run::{drive, simulated_twin};
+use biax_dry_run::{drive, simulated_twin};
 use biax_protocols::executor::{Executor, ExecutorConfig};
 use biax_protocols::plan::{RigContext, parse_and_validate};
+use biax_rig::ValidRig;
+use biax_twin::TwinSpecimen;
 
 fn main() {
     let bench = std::env::args().any(|a| a == "--bench");
@@ -39,7 +39,9 @@ fn main() {
     );
     for (discs, max_rig_s) in sizes {
         let mut rig = ValidRig::braunschweig();
-        rig.description.twin.disc_count = discs;
+        let mut twin = biax_twin::TwinConfig::of(&rig).expect("twin settings");
+        twin.disc_count = discs;
+        rig.set_section(&twin).expect("twin settings");
         let ctx = RigContext::from_rig(&rig);
         let plan = parse_and_validate(text, &ctx).expect("example protocol");
         let t0 = Instant::now();

@@ -1,6 +1,6 @@
 //! Closed-loop stress control and stop conditions.
 
-use biax_hardware::description::StressPid;
+use biax_rig::description::StressPid;
 
 /// A PID controller on the relative stress error, with anti-windup and output limits. Output:
 /// compressive true strain rate (1/s); positive closes the box.

@@ -1,23 +1,20 @@
-//! Dry run: a protocol executed against the kinematic simulator (or the twin) on a stepped clock, through
-//! the safety supervisor, as fast as the CPU allows. It predicts the duration, the peak
-//! stresses, the final void ratio and any limit a step would hit — before anything real moves.
+//! Dry run: a protocol executed against a rig on a stepped clock, through the safety
+//! supervisor, as fast as the CPU allows. It predicts the duration, the peak stresses, the
+//! final void ratio and any limit a step would hit — before anything real moves. [`drive`]
+//! works with any [`Rig`]; the simulated rigs it is run on (the kinematic simulator, the twin)
+//! are set up by the `biax-dry-run` crate, so this crate depends on the rig model alone.
 
 use std::future::Future;
 use std::pin::pin;
 use std::task::{Context, Poll, Waker};
 
-use biax_hardware::description::SimPowder;
-use biax_hardware::sim::specimen::SpecimenModel;
-use biax_hardware::sim::twin::{
-    PreparationReport, TwinPrecompaction, TwinRecipe, prepare_specimen, recipe_at, twin_rig,
-};
-use biax_hardware::sim::{SimHandle, kinematic_rig};
-use biax_hardware::supervisor::SupervisedRig;
-use biax_hardware::{Clock, LoadCellId, Rig, Sample, SpecimenMass, ValidRig};
+use biax_rig::description::SimPowder;
+use biax_rig::supervisor::SupervisedRig;
+use biax_rig::{LoadCellId, Rig, Sample};
 use serde::Serialize;
 
-use crate::executor::{ExecEvent, ExecState, Executor, ExecutorConfig, RigRequest};
-use crate::plan::{Plan, RigContext};
+use crate::executor::{ExecEvent, ExecState, Executor, RigRequest};
+use crate::plan::Plan;
 use crate::spec::PrecompactionZ;
 
 /// What a dry run predicts.
@@ -86,87 +83,6 @@ pub fn sim_powder_for(plan: &Plan, base: &SimPowder) -> SimPowder {
     powder
 }
 
-/// A simulated rig set up for a plan: the kinematic simulator under the supervisor, filled with
-/// the plan's specimen, on a stepped clock.
-pub fn simulated_rig(
-    rig: &ValidRig,
-    plan: &Plan,
-) -> Result<
-    (
-        SupervisedRig<biax_hardware::sim::KinematicRig>,
-        SimHandle,
-        Clock,
-    ),
-    biax_hardware::Error,
-> {
-    let clock = Clock::stepped();
-    let (mut sim, handle) = kinematic_rig(rig.clone(), clock.clone())?;
-    handle.refill(sim_powder_for(plan, &rig.description.sim.powder));
-    sim.set_specimen(Some(SpecimenMass {
-        mass_kg: plan.protocol.specimen.mass_kg,
-        particle_density_kg_per_m3: plan.protocol.specimen.particle_density_kg_per_m3,
-    }));
-    let supervised = SupervisedRig::new(sim, rig.description.control.supervisor);
-    Ok((supervised, handle, clock))
-}
-
-/// The twin recipe for a plan's specimen, filled into a box at `positions_m`.
-pub fn twin_recipe_for(rig: &ValidRig, plan: &Plan, positions_m: [f64; 4]) -> TwinRecipe {
-    let sp = &plan.protocol.specimen;
-    let precompaction = match sp.preparation.precompaction_z {
-        PrecompactionZ::None => TwinPrecompaction::None,
-        PrecompactionZ::Stress { stress_pa, .. } => TwinPrecompaction::Stress { stress_pa },
-        PrecompactionZ::Displacement { displacement_m } => {
-            TwinPrecompaction::Displacement { displacement_m }
-        }
-    };
-    recipe_at(
-        rig,
-        positions_m,
-        sp.median_diameter_m,
-        sp.particle_density_kg_per_m3,
-        Some(sp.mass_kg),
-        precompaction,
-    )
-}
-
-/// The twin set up for a plan on a stepped clock: the DEM slice prepared from its specimen
-/// (inline, so the run does not depend on thread timing), under the supervisor.
-pub fn simulated_twin(
-    rig: &ValidRig,
-    plan: &Plan,
-) -> Result<
-    (
-        SupervisedRig<biax_hardware::sim::KinematicRig>,
-        SimHandle,
-        Clock,
-        PreparationReport,
-    ),
-    biax_hardware::Error,
-> {
-    let clock = Clock::stepped();
-    let (mut sim, handle) = twin_rig(rig.clone(), clock.clone())?;
-    let recipe = twin_recipe_for(rig, plan, handle.true_positions_m());
-    let prepared = prepare_specimen(&rig.description.twin, &recipe)
-        .map_err(|e| biax_hardware::Error::new(biax_hardware::ErrorKind::Other, e))?;
-    let report = prepared.specimen.report().clone();
-    sim.set_specimen(prepared.specimen.specimen_mass());
-    handle.install(Box::new(prepared.specimen));
-    let supervised = SupervisedRig::new(sim, rig.description.control.supervisor);
-    Ok((supervised, handle, clock, report))
-}
-
-/// A dry run on the twin: like [`dry_run`], with the DEM slice as the specimen.
-pub fn dry_run_twin(
-    rig: &ValidRig,
-    plan: Plan,
-    max_duration_s: f64,
-) -> Result<(DryRunReport, PreparationReport), biax_hardware::Error> {
-    let (mut sim, _handle, clock, prep) = simulated_twin(rig, &plan)?;
-    let report = run_to_end(rig, &mut sim, &clock, plan, max_duration_s)?;
-    Ok((report, prep))
-}
-
 /// Run the executor against a rig whose clock the caller advances in `advance`, until the run
 /// ends or `max_duration_s` of rig time pass. `on_tick` sees every sample and tick output.
 pub fn drive<R: Rig>(
@@ -176,7 +92,7 @@ pub fn drive<R: Rig>(
     max_duration_s: f64,
     mut advance: impl FnMut(f64),
     mut on_tick: impl FnMut(&Sample, &crate::executor::TickOutput),
-) -> Result<DryRunReport, biax_hardware::Error> {
+) -> Result<DryRunReport, biax_rig::Error> {
     let mut report = DryRunReport {
         final_state: ExecState::Idle,
         fault: None,
@@ -283,35 +199,4 @@ pub fn drive<R: Rig>(
     report.final_state = exec.state();
     report.fault = exec.fault_reason().map(str::to_string);
     Ok(report)
-}
-
-/// Dry-run a validated plan on the kinematic simulator of a rig description.
-pub fn dry_run(
-    rig: &ValidRig,
-    plan: Plan,
-    max_duration_s: f64,
-) -> Result<DryRunReport, biax_hardware::Error> {
-    let (mut sim, _handle, clock) = simulated_rig(rig, &plan)?;
-    run_to_end(rig, &mut sim, &clock, plan, max_duration_s)
-}
-
-/// Run `plan` on a simulated rig on its stepped clock, as fast as the CPU allows.
-fn run_to_end(
-    rig: &ValidRig,
-    sim: &mut SupervisedRig<biax_hardware::sim::KinematicRig>,
-    clock: &Clock,
-    plan: Plan,
-    max_duration_s: f64,
-) -> Result<DryRunReport, biax_hardware::Error> {
-    let ctx = RigContext::from_rig(rig);
-    let period = 1.0 / ctx.control_rate_hz;
-    let mut exec = Executor::new(plan, ctx, ExecutorConfig::default());
-    drive(
-        sim,
-        &mut exec,
-        period,
-        max_duration_s,
-        |dt| clock.advance(dt),
-        |_, _| {},
-    )
 }

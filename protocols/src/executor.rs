@@ -8,12 +8,12 @@
 //! Motion is commanded as *bounded* velocity commands re-issued every tick (each runs for
 //! `deadman_s` and then stops by itself), so a stalled control loop stops the plates without
 //! anybody's help; positions are commanded as moves, which the rig sends to drives that run on
-//! their own in bounded segments refreshed every tick (`biax_hardware::segments`), so the same
+//! their own in bounded segments refreshed every tick (`biax_rig::segments`), so the same
 //! holds for them. A zero velocity is sent as a stop (or nothing at rest), never as a command
 //! with zero speed.
 
-use biax_hardware::motion::{self, Trajectory};
-use biax_hardware::{AxisCommand, BoxAxis, LoadCellId, PlateCommand, PlateId, Sample};
+use biax_rig::motion::{self, Trajectory};
+use biax_rig::{AxisCommand, BoxAxis, LoadCellId, PlateCommand, PlateId, Sample};
 use serde::Serialize;
 
 use crate::control::{StressPidController, crossed};

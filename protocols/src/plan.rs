@@ -8,8 +8,8 @@
 //! A valid protocol becomes a [`Plan`]: its steps flattened (repeats expanded), each with the
 //! path it came from.
 
-use biax_hardware::limits::Limits;
-use biax_hardware::{BoxAxis, LoadCellId, PlateId, ValidRig};
+use biax_rig::limits::Limits;
+use biax_rig::{BoxAxis, LoadCellId, PlateId, ValidRig};
 
 use crate::reach::{Plates, Span};
 use crate::run_time::{MAX_RUN_TIME_S, describe_s, limit_text};
@@ -76,7 +76,7 @@ pub struct RigContext {
     /// (Pa), for x (LC2) and y (LC3); and z (LC1).
     pub max_stress_pa: [f64; 3],
     /// Gains of the stress controller.
-    pub pid: biax_hardware::description::StressPid,
+    pub pid: biax_rig::description::StressPid,
 }
 
 impl RigContext {

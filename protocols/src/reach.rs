@@ -12,8 +12,8 @@
 //! Validation assumes a run starts from home, as the strain limits always have (strain counts
 //! from the box at the start of the run).
 
-use biax_hardware::limits::GEOMETRY_TOLERANCE_M;
-use biax_hardware::{BoxAxis, PlateId};
+use biax_rig::limits::GEOMETRY_TOLERANCE_M;
+use biax_rig::{BoxAxis, PlateId};
 
 use crate::plan::RigContext;
 

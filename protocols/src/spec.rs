@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 
-use biax_hardware::{BoxAxis, PlateId};
+use biax_rig::{BoxAxis, PlateId};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 

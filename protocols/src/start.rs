@@ -3,7 +3,7 @@
 //! a queued run's turn comes (the queue waits, saying why, until an operator makes a new
 //! specimen).
 
-use biax_hardware::{PlateId, Sample};
+use biax_rig::{PlateId, Sample};
 
 use crate::plan::{Plan, RigContext};
 use crate::spec::StartRequirements;

@@ -3,7 +3,7 @@
 
 mod common;
 
-use biax_protocols::dry_run::{drive, simulated_rig};
+use biax_dry_run::{drive, simulated_rig};
 use biax_protocols::executor::{ExecState, Executor, ExecutorConfig};
 use biax_protocols::plan::RigContext;
 

@@ -3,10 +3,10 @@
 
 mod common;
 
-use biax_protocols::dry_run::dry_run;
+use biax_dry_run::dry_run;
 use biax_protocols::executor::ExecState;
 
-fn run(name: &str) -> biax_protocols::dry_run::DryRunReport {
+fn run(name: &str) -> biax_dry_run::DryRunReport {
     let plan = common::plan(&common::example(name));
     let r = dry_run(&common::rig(), plan, 3600.0).unwrap();
     assert_eq!(

@@ -3,10 +3,10 @@
 
 mod common;
 
-use biax_hardware::sim::SimFaults;
-use biax_protocols::dry_run::{DryRunReport, drive, simulated_rig};
+use biax_dry_run::{DryRunReport, drive, simulated_rig};
 use biax_protocols::executor::{ExecEvent, ExecState, Executor, ExecutorConfig};
 use biax_protocols::plan::RigContext;
+use biax_sim::SimFaults;
 
 /// Run the uniaxial example, injecting `faults` 5 s into the compaction step. Returns the
 /// report and whether any plate moved after the run ended.

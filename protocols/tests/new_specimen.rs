@@ -4,19 +4,19 @@
 
 mod common;
 
-use biax_hardware::PlateId;
-use biax_protocols::dry_run::{drive, simulated_rig};
+use biax_dry_run::{drive, simulated_rig};
 use biax_protocols::executor::{ExecEvent, ExecState, Executor, ExecutorConfig, RigRequest};
 use biax_protocols::plan::{RigContext, parse_and_validate};
 use biax_protocols::start::{BoxContents, unmet};
+use biax_rig::PlateId;
 
 const APPROACH: &str = r#"{ "approach": { "plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.002, "contact_force_n": 2.0 } }"#;
 
 /// Step-finished reasons of a run on a simulator that stays alive (the next run starts where
 /// this one left the plates), and every rig request the executor made.
 fn run_on(
-    sim: &mut biax_hardware::supervisor::SupervisedRig<biax_hardware::sim::KinematicRig>,
-    clock: &biax_hardware::Clock,
+    sim: &mut biax_rig::supervisor::SupervisedRig<biax_sim::KinematicRig>,
+    clock: &biax_rig::Clock,
     json: &str,
 ) -> (ExecState, Vec<String>, Vec<RigRequest>) {
     let rig = common::rig();
@@ -81,7 +81,7 @@ fn a_new_specimen_step_takes_the_plates_home_tares_and_asks_for_the_fill() {
     let mut needs = common::plan(&compact);
     needs.protocol.start.box_at_filling_size = true;
     needs.protocol.start.fresh_specimen = true;
-    let sample = biax_protocols::dry_run::ready(biax_hardware::Rig::sample(&mut sim)).unwrap();
+    let sample = biax_dry_run::ready(biax_rig::Rig::sample(&mut sim)).unwrap();
     let problems = unmet(&needs, &ctx, Some(&sample), BoxContents::Used(1));
     assert_eq!(problems.len(), 2, "{problems:?}");
     assert!(problems[0].contains("not at its filling size") && problems[0].contains("x_minus"));

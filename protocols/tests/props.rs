@@ -4,10 +4,10 @@
 
 mod common;
 
-use biax_hardware::limits::{GEOMETRY_TOLERANCE_M, Limits};
-use biax_protocols::dry_run::{drive, simulated_rig};
+use biax_dry_run::{drive, simulated_rig};
 use biax_protocols::executor::{Executor, ExecutorConfig};
 use biax_protocols::plan::{RigContext, parse_and_validate};
+use biax_rig::limits::{GEOMETRY_TOLERANCE_M, Limits};
 use proptest::prelude::*;
 
 fn step() -> impl Strategy<Value = String> {

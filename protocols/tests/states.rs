@@ -4,15 +4,15 @@
 
 mod common;
 
-use biax_hardware::Rig;
-use biax_protocols::dry_run::{ready, simulated_rig};
+use biax_dry_run::{ready, simulated_rig};
 use biax_protocols::executor::{ExecState, Executor, ExecutorConfig, TickOutput};
 use biax_protocols::plan::RigContext;
+use biax_rig::Rig;
 
 struct Bench {
-    sim: biax_hardware::supervisor::SupervisedRig<biax_hardware::sim::KinematicRig>,
-    handle: biax_hardware::sim::SimHandle,
-    clock: biax_hardware::Clock,
+    sim: biax_rig::supervisor::SupervisedRig<biax_sim::KinematicRig>,
+    handle: biax_sim::SimHandle,
+    clock: biax_rig::Clock,
     exec: Executor,
 }
 
@@ -106,7 +106,7 @@ fn pause_during_a_stress_hold_keeps_the_stress() {
     assert!(outs.iter().skip(2).all(|o| {
         o.commands
             .iter()
-            .all(|c| c.plate.axis() == biax_hardware::BoxAxis::X)
+            .all(|c| c.plate.axis() == biax_rig::BoxAxis::X)
     }));
     assert!(outs.iter().skip(2).any(|o| !o.commands.is_empty()));
 }

@@ -4,10 +4,10 @@
 
 mod common;
 
-use biax_hardware::{AxisCommand, Rig};
-use biax_protocols::dry_run::{ready, simulated_rig};
+use biax_dry_run::{ready, simulated_rig};
 use biax_protocols::executor::{Executor, ExecutorConfig};
 use biax_protocols::plan::RigContext;
+use biax_rig::{AxisCommand, Rig};
 
 #[test]
 fn no_shipped_example_sends_a_command_with_zero_speed() {

@@ -17,7 +17,7 @@
 //! `report.units.cohesion_force_n`), those numbers are used for V_s, r and F_C in place of the
 //! protocol's nominal specimen.
 
-use biax_hardware::types::Sample;
+use biax_rig::types::Sample;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 

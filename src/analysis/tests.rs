@@ -200,7 +200,7 @@ fn start(specimen: serde_json::Value) -> RunStart {
 fn store_run(
     store: &crate::store::Store,
     specimen: serde_json::Value,
-    samples: Vec<biax_hardware::types::Sample>,
+    samples: Vec<biax_rig::types::Sample>,
 ) -> RunId {
     let mut writer = store
         .begin_run(&start(specimen), WriterConfig::default())

@@ -18,9 +18,9 @@ use axum::http::Method;
 use axum::middleware::{self, Next};
 use axum::response::Response;
 use axum::routing::{get, post};
-use biax_hardware::ValidRig;
-use biax_hardware::description::Backend;
 use biax_protocols::plan::RigContext;
+use biax_rig::ValidRig;
+use biax_rig::description::Backend;
 
 use crate::auth::{ControlLease, HasTokens, Tokens};
 use crate::config::DaemonConfig;
@@ -56,7 +56,7 @@ pub struct AppState {
     /// Counters.
     pub metrics: Arc<Metrics>,
     /// The real backend's Modbus links (empty for the simulators).
-    pub links: Arc<biax_hardware::modbus::real::RealBuses>,
+    pub links: Arc<biax_modbus::real::RealBuses>,
     /// The configuration.
     pub config: Arc<DaemonConfig>,
     /// When the daemon started.

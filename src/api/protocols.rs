@@ -167,7 +167,7 @@ pub async fn dry_run(
     let rig = state.rig.clone();
     let report = state
         .heavy
-        .run(move || biax_protocols::dry_run::dry_run(&rig, plan, 6.0 * 3600.0))
+        .run(move || biax_dry_run::dry_run(&rig, plan, 6.0 * 3600.0))
         .await?
         .map_err(|e| {
             ApiError::new(

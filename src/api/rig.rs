@@ -6,8 +6,8 @@ use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use biax_hardware::description::Backend;
-use biax_hardware::{LoadCellId, PlateId};
+use biax_rig::description::Backend;
+use biax_rig::{LoadCellId, PlateId};
 use serde::Deserialize;
 use serde_json::json;
 
@@ -72,10 +72,13 @@ pub async fn get_rig(
         "modelled": if state.backend == Backend::Twin {
             vec![json!({
                 "quantity": "stress_y_pa",
-                "how": format!(
-                    "plane strain in the twin's 2D slice: σy = {} (σx + σz), not simulated",
-                    state.rig.description.twin.plane_strain_ratio
-                ),
+                "how": match biax_twin::TwinConfig::of(&state.rig) {
+                    Ok(twin) => format!(
+                        "plane strain in the twin's 2D slice: σy = {} (σx + σz), not simulated",
+                        twin.plane_strain_ratio
+                    ),
+                    Err(e) => format!("plane strain in the twin's 2D slice, not simulated ({e})"),
+                },
             })]
         } else {
             Vec::new()
@@ -91,7 +94,7 @@ pub async fn get_rig(
         "supervisor": snap.supervisor,
         "ready": not_ready_reason(&snap).is_none(),
         "not_ready_reason": not_ready_reason(&snap),
-        "estopped": matches!(snap.supervisor, biax_hardware::supervisor::SupervisorState::EmergencyStopped),
+        "estopped": matches!(snap.supervisor, biax_rig::supervisor::SupervisorState::EmergencyStopped),
         "control": state.lease.current(),
         "run": snap.run,
         "queue": snap.queue,
@@ -114,7 +117,7 @@ pub async fn get_rig(
 /// Not listed: a daemon that has not tried its first sample yet (a run queued then waits for
 /// it), and a tripped or e-stopped rig (the operator's reset is all it needs).
 pub fn not_ready_reason(snap: &crate::control::Snapshot) -> Option<String> {
-    if let biax_hardware::supervisor::SupervisorState::NotReady { reason } = &snap.supervisor {
+    if let biax_rig::supervisor::SupervisorState::NotReady { reason } = &snap.supervisor {
         return Some(format!("the rig is not ready: {reason}"));
     }
     snap.last_error.clone()
@@ -124,14 +127,17 @@ pub fn not_ready_reason(snap: &crate::control::Snapshot) -> Option<String> {
 /// address, whether it is up, answers, exceptions, timeouts, damaged answers, lost-link tries,
 /// reconnects, round trip, the last failure, and the devices on it.
 fn links(state: &AppState) -> Vec<serde_json::Value> {
-    let real = state.rig.description.real.as_ref();
+    // The daemon checked the section when it started the real backend; a simulator has none.
+    let real = biax_modbus::config::RealConfig::of(&state.rig)
+        .ok()
+        .flatten();
     state
         .links
         .0
         .iter()
         .map(|(name, bus)| {
             let mut devices: Vec<serde_json::Value> = Vec::new();
-            if let Some(real) = real {
+            if let Some(real) = &real {
                 for (plate, d) in real.plates.iter().filter(|(_, d)| &d.link == name) {
                     devices.push(json!({ "unit": d.unit, "device": format!("{plate} drive") }));
                 }

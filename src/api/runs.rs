@@ -97,7 +97,7 @@ fn refuse_on_this_rig(
     }
     // A run posted to a stopped rig would only wait for a reset the caller may not know is
     // needed: refused, naming the trip.
-    use biax_hardware::supervisor::SupervisorState;
+    use biax_rig::supervisor::SupervisorState;
     let why = match &snap.supervisor {
         SupervisorState::Tripped { reason } => Some(format!(
             "the safety supervisor has stopped the rig ({reason}): reset it (the Reset button, or POST /api/v1/rig/reset) before starting a run"

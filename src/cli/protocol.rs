@@ -3,9 +3,9 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use biax_hardware::ValidRig;
-use biax_protocols::dry_run;
+use biax_dry_run as dry_run;
 use biax_protocols::plan::{Plan, RigContext, parse_and_validate};
+use biax_rig::ValidRig;
 use clap::Subcommand;
 
 /// Protocol subcommands.
@@ -47,10 +47,7 @@ fn load(
     file: &PathBuf,
     rig_file: &Option<PathBuf>,
 ) -> anyhow::Result<(ValidRig, Result<Plan, String>)> {
-    let rig = match rig_file {
-        Some(p) => ValidRig::from_file(p)?,
-        None => ValidRig::braunschweig(),
-    };
+    let rig = crate::rig_file::given_or_built_in(rig_file.as_deref())?;
     let text =
         std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
     let plan = parse_and_validate(&text, &RigContext::from_rig(&rig)).map_err(|e| {

@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
-use biax_hardware::ValidRig;
-use biax_hardware::description::Provenance;
+use biax_rig::ValidRig;
+use biax_rig::description::Provenance;
 use clap::Subcommand;
 
 /// Rig description subcommands.
@@ -19,7 +19,7 @@ pub enum RigCommand {
 /// Run one rig subcommand; returns the process exit code.
 pub fn run(command: RigCommand) -> i32 {
     match command {
-        RigCommand::Check { file } => match ValidRig::from_file(&file) {
+        RigCommand::Check { file } => match crate::rig_file::from_file(&file) {
             Ok(rig) => {
                 print!("{}", summary(&rig, &file.display().to_string()));
                 0
@@ -53,7 +53,7 @@ pub fn summary(rig: &ValidRig, name: &str) -> String {
         g.max_opposite_distance_m.value * 1e3,
         g.plate_face_length_m.value * 1e3
     );
-    for (plate, p) in biax_hardware::PlateId::ALL.iter().zip(&rig.plates) {
+    for (plate, p) in biax_rig::PlateId::ALL.iter().zip(&rig.plates) {
         let _ = writeln!(
             out,
             "  plate {:<7} drive {:<8} travel [{:>6.1}, {:>6.1}] mm, ≤ {:.2} mm/s, ≤ {:.1} mm/s²",
@@ -65,7 +65,7 @@ pub fn summary(rig: &ValidRig, name: &str) -> String {
             p.max_acceleration_m_per_s2.value * 1e3
         );
     }
-    for (id, (c, loc)) in biax_hardware::LoadCellId::ALL.iter().zip(&rig.load_cells) {
+    for (id, (c, loc)) in biax_rig::LoadCellId::ALL.iter().zip(&rig.load_cells) {
         let _ = writeln!(
             out,
             "  load cell {id} at {:<7} ≤ {} N normal, calibration {} ({}, valid {} to {})",

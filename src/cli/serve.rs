@@ -3,8 +3,8 @@
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
-use biax_hardware::ValidRig;
-use biax_hardware::description::Backend;
+use biax_rig::ValidRig;
+use biax_rig::description::Backend;
 use clap::{Args, ValueEnum};
 
 use crate::config::DaemonConfig;
@@ -81,10 +81,7 @@ impl ServeArgs {
             config.control_rate_hz = Some(r);
         }
         config.validate()?;
-        let rig = match &config.rig_file {
-            Some(path) => ValidRig::from_file(path)?,
-            None => ValidRig::braunschweig(),
-        };
+        let rig = crate::rig_file::given_or_built_in(config.rig_file.as_deref())?;
         let backend = self.rig.map_or(rig.description.rig.backend, Into::into);
         Ok((config, rig, backend))
     }

@@ -7,15 +7,15 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use biax_hardware::amplifier_stream::{StreamFormat, stream_lines};
-use biax_hardware::modbus::amplifier::AmplifierMap;
-use biax_hardware::modbus::bus::{Parity, SerialSettings, open_serial};
-use biax_hardware::modbus::map::DriveMap;
-use biax_hardware::modbus::sim_device::SimDevices;
-use biax_hardware::modbus::sim_server::{
+use biax_modbus::amplifier::AmplifierMap;
+use biax_modbus::amplifier_stream::{StreamFormat, stream_lines};
+use biax_modbus::bus::{Parity, SerialSettings, open_serial};
+use biax_modbus::map::DriveMap;
+use biax_modbus::sim_device::SimDevices;
+use biax_modbus::sim_server::{
     FaultHandle, TcpServerOptions, WireFaults, serve_rtu, serve_tcp_with_options,
 };
-use biax_hardware::{Clock, LoadCellId, PlateId, ValidRig};
+use biax_rig::{Clock, LoadCellId, PlateId, ValidRig};
 use clap::{Args, ValueEnum};
 
 /// The generic positioning drive's map, built in.
@@ -113,7 +113,7 @@ fn twin_specimen(
     rig: &ValidRig,
     path: &std::path::Path,
     positions_m: [f64; 4],
-) -> anyhow::Result<biax_hardware::sim::twin::ThreadedTwin> {
+) -> anyhow::Result<biax_twin::ThreadedTwin> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("cannot read the protocol {}", path.display()))?;
     let plan = biax_protocols::plan::parse_and_validate(
@@ -121,8 +121,8 @@ fn twin_specimen(
         &biax_protocols::plan::RigContext::from_rig(rig),
     )
     .map_err(|e| anyhow::anyhow!("{} is not a valid protocol: {e}", path.display()))?;
-    let recipe = biax_protocols::dry_run::twin_recipe_for(rig, &plan, positions_m);
-    let prepared = biax_hardware::sim::twin::prepare_specimen(&rig.description.twin, &recipe)
+    let recipe = biax_dry_run::twin_recipe_for(rig, &plan, positions_m);
+    let prepared = biax_twin::prepare_specimen(&biax_twin::TwinConfig::of(rig)?, &recipe)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let r = prepared.specimen.report();
     eprintln!(
@@ -132,8 +132,7 @@ fn twin_specimen(
     for w in &r.warnings {
         eprintln!("biax sim-devices: twin: {w}");
     }
-    biax_hardware::sim::twin::ThreadedTwin::spawn(prepared.specimen)
-        .map_err(|e| anyhow::anyhow!("{e}"))
+    biax_twin::ThreadedTwin::spawn(prepared.specimen).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 fn parse_stream(s: &str) -> Result<(LoadCellId, PathBuf), String> {
@@ -157,10 +156,7 @@ pub fn run(args: SimDevicesArgs) -> anyhow::Result<()> {
         Some(p) => AmplifierMap::from_file(p)?,
         None => AmplifierMap::from_toml(GENERIC_AMPLIFIER, "generic_5ch.toml (built in)")?,
     };
-    let rig = match &args.rig_file {
-        Some(p) => ValidRig::from_file(p)?,
-        None => ValidRig::braunschweig(),
-    };
+    let rig = crate::rig_file::given_or_built_in(args.rig_file.as_deref())?;
     let stream_format = match &args.stream_format {
         Some(p) => StreamFormat::from_file(p)?,
         None => StreamFormat::from_toml(GENERIC_STREAM, "ascii_stream.toml (built in)")?,

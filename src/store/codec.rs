@@ -25,7 +25,7 @@
 //! The version byte (also stored per row, `sample_batches.codec`) lets a later codec be added
 //! beside this one; readers keep decoding every version ever written.
 
-use biax_hardware::types::{
+use biax_rig::types::{
     AxisSetpoint, AxisState, AxisStatus, Derived, LoadCellId, LoadCellReading, PlateId, Sample,
     Wrench5,
 };

@@ -8,7 +8,7 @@
 
 use std::io::Write;
 
-use biax_hardware::types::{AxisState, LoadCellId, PlateId, Sample};
+use biax_rig::types::{AxisState, LoadCellId, PlateId, Sample};
 
 use super::db::Store;
 use super::error::{Result, StoreError};

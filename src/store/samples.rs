@@ -13,7 +13,7 @@ use std::collections::VecDeque;
 
 use rusqlite::OptionalExtension;
 
-use biax_hardware::types::Sample;
+use biax_rig::types::Sample;
 
 use super::codec::{self, CODEC_V1};
 use super::db::Store;

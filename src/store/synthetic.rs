@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use biax_hardware::types::{
+use biax_rig::types::{
     AxisSetpoint, AxisState, AxisStatus, Derived, LoadCellId, LoadCellReading, PlateId, Sample,
     Wrench5,
 };

@@ -2,7 +2,7 @@
 
 use std::time::{Duration, Instant};
 
-use biax_hardware::types::Sample;
+use biax_rig::types::Sample;
 use serde_json::json;
 
 use super::synthetic::{SampleGenerator, ScratchDir};
@@ -906,4 +906,25 @@ fn a_stop_kept_in_the_journal_survives_a_restart_with_its_reason() {
     assert!(record.stop.unwrap().reason.contains("disk full"));
     assert!(reopened.interrupted_at_open().is_empty());
     assert!(reopened.health().pending_stops.is_empty());
+}
+
+#[test]
+fn a_queued_run_starts_while_another_connection_holds_the_write_lock_for_a_while() {
+    // On a loaded machine the previous run's writer (or a tool) may hold the write lock for
+    // longer than the writer thread's short commit timeout when the next run starts: the start
+    // must wait as any of the store's statements does, not fault the run ("database is locked").
+    let (dir, store) = open_scratch("busy-start");
+    let run = store.create_run(&start("busy start", &[], "cip")).unwrap();
+    let blocker = rusqlite::Connection::open(dir.path().join(DB_FILE_NAME)).unwrap();
+    blocker.execute_batch("BEGIN IMMEDIATE").unwrap();
+    let release = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(600));
+        blocker.execute_batch("COMMIT").unwrap();
+    });
+    let mut writer =
+        RunWriter::start(&store, run, quick()).expect("starts once the lock is released");
+    release.join().unwrap();
+    let stats = writer.finish(done()).expect("the stop is recorded");
+    assert_eq!(stats.error, None);
+    assert_eq!(store.get_run(run).unwrap().state, RunState::Done);
 }

@@ -30,7 +30,7 @@ use std::time::{Duration, Instant};
 use rusqlite::Connection;
 use serde::Serialize;
 
-use biax_hardware::types::Sample;
+use biax_rig::types::Sample;
 
 use super::codec::{CODEC_V1, Encoder};
 use super::db::Store;
@@ -158,9 +158,10 @@ impl RunWriter {
                 "the writer's queue capacity and batch size must be at least 1".into(),
             ));
         }
+        // Starting the run waits for other connections as long as any of the store's
+        // statements does (the previous run's writer may still be committing its last batch on
+        // a loaded machine); only the writer thread's commits use the short timeout below.
         let conn = store.open_writer_connection()?;
-        conn.busy_timeout(WRITER_BUSY_TIMEOUT)
-            .map_err(store.sqlite_err("setting the writer's busy timeout"))?;
         if let Some(extra) = config.test_disk_limit_extra_pages {
             let pages: i64 = conn
                 .pragma_query_value(None, "page_count", |row| row.get(0))
@@ -184,6 +185,8 @@ impl RunWriter {
                 action: "start it (only a queued run can start)".into(),
             });
         }
+        conn.busy_timeout(WRITER_BUSY_TIMEOUT)
+            .map_err(store.sqlite_err("setting the writer's busy timeout"))?;
         let (sender, receiver) = mpsc::sync_channel(config.queue_capacity);
         let shared = Arc::new(Shared::default());
         let worker = Worker {

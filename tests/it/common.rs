@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use biax::auth::Role;
 use biax::config::{DaemonConfig, TokenConfig};
 use biax::daemon::Daemon;
-use biax_hardware::ValidRig;
-use biax_hardware::description::Backend;
+use biax_rig::ValidRig;
+use biax_rig::description::Backend;
 
 pub const VIEWER: &str = "viewer-token-000000000001";
 pub const OPERATOR: &str = "operator-token-0000000001";

@@ -9,7 +9,7 @@
 use std::time::{Duration, Instant};
 
 use biax::stream::{StreamBody, StreamMsg};
-use biax_hardware::{PlateId, ValidRig};
+use biax_rig::{PlateId, ValidRig};
 use tokio::sync::broadcast;
 
 use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};

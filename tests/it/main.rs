@@ -2,10 +2,10 @@
 
 mod common;
 /// The socat pty pair of the hardware crate's Modbus tests.
-#[path = "../../hardware/tests/modbus_common/pty.rs"]
+#[path = "../../modbus/tests/modbus_common/pty.rs"]
 mod pty;
 /// Their rig descriptions with a `[real]` section.
-#[path = "../../hardware/tests/modbus_common/rig_toml.rs"]
+#[path = "../../modbus/tests/modbus_common/rig_toml.rs"]
 mod rig_toml;
 
 mod analysis;

@@ -3,13 +3,11 @@
 //! RTU on a socat pty pair; a link lost mid-run stops the other plates, faults the run with the
 //! reason and keeps every stored sample.
 
-use biax_hardware::description::Backend;
-use biax_hardware::modbus::bus::{Parity, SerialSettings, open_serial};
-use biax_hardware::modbus::sim_device::SimDevices;
-use biax_hardware::modbus::sim_server::{
-    FaultHandle, WireFaults, serve_rtu, serve_tcp_with_faults,
-};
-use biax_hardware::{PlateId, ValidRig};
+use biax_modbus::bus::{Parity, SerialSettings, open_serial};
+use biax_modbus::sim_device::SimDevices;
+use biax_modbus::sim_server::{FaultHandle, WireFaults, serve_rtu, serve_tcp_with_faults};
+use biax_rig::description::Backend;
+use biax_rig::{PlateId, ValidRig};
 
 use crate::common::{self, ADMIN, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 use crate::pty::PtyPair;

@@ -4,12 +4,12 @@
 
 use std::path::Path;
 
-use biax_hardware::description::Backend;
-use biax_hardware::modbus::amplifier::AmplifierMap;
-use biax_hardware::modbus::map::DriveMap;
-use biax_hardware::modbus::sim_device::SimDevices;
-use biax_hardware::modbus::sim_server::{FaultHandle, serve_tcp_with_faults};
-use biax_hardware::{Clock, ValidRig};
+use biax_modbus::amplifier::AmplifierMap;
+use biax_modbus::map::DriveMap;
+use biax_modbus::sim_device::SimDevices;
+use biax_modbus::sim_server::{FaultHandle, serve_tcp_with_faults};
+use biax_rig::description::Backend;
+use biax_rig::{Clock, ValidRig};
 
 use crate::common::{self, OPERATOR, VIEWER, call, json};
 use crate::rig_toml::real_rig_toml;
@@ -90,7 +90,7 @@ pub async fn start_compaction(base: &str, devices: &SimDevices, home: [f64; 4]) 
     })
     .await
     .unwrap();
-    let x_plus = biax_hardware::PlateId::XPlus.index();
+    let x_plus = biax_rig::PlateId::XPlus.index();
     let mut moving = false;
     for _ in 0..6000 {
         if devices.positions_m()[x_plus] < home[x_plus] - 2e-4 {

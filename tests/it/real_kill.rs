@@ -5,7 +5,7 @@
 
 use std::time::{Duration, Instant};
 
-use biax_hardware::{PlateId, ValidRig};
+use biax_rig::{PlateId, ValidRig};
 
 use crate::common::{self, OPERATOR, VIEWER, call, json};
 use crate::crash::{Proc, spawn_daemon_with};
@@ -29,7 +29,7 @@ fn spawn_real_daemon(dir: &std::path::Path, rig_toml: &str) -> (Proc, String) {
 }
 
 /// The plates' true positions once they have stopped changing (polled, not a fixed wait).
-async fn positions_at_rest(devices: &biax_hardware::modbus::sim_device::SimDevices) -> [f64; 4] {
+async fn positions_at_rest(devices: &biax_modbus::sim_device::SimDevices) -> [f64; 4] {
     let t0 = Instant::now();
     let mut last = devices.positions_m();
     loop {
@@ -134,10 +134,10 @@ async fn a_daemon_killed_during_a_move_leaves_every_plate_stopped_within_the_seg
 
     // The bound of ARCHITECTURE.md: a plate at speed v with deceleration a runs on for at most
     // v·h + v²/(2a) (h = 50 ms, the segment horizon). Tolerance: the registers' resolution.
-    let lim = biax_hardware::limits::Limits::from_rig(&rig);
+    let lim = biax_rig::limits::Limits::from_rig(&rig);
     for p in PlateId::ALL {
         let i = p.index();
-        let bound_m = biax_hardware::segments::run_on_bound_m(lim.plate(p));
+        let bound_m = biax_rig::segments::run_on_bound_m(lim.plate(p));
         let tolerance_m = 1e-6;
         let travelled_m = (after[i] - at_kill[i]).abs();
         eprintln!(

@@ -2,7 +2,7 @@
 //! run pauses until the operator has emptied the box, the load cells are tared, and it pauses
 //! again until the box is filled — the daemon can do neither on a real rig.
 
-use biax_hardware::ValidRig;
+use biax_rig::ValidRig;
 
 use crate::common::{self, OPERATOR, call, json, wait_for_run};
 use crate::real_backend::{devices, rig_json, serve, start_daemon};

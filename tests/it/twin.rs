@@ -3,15 +3,17 @@
 //! starts denser, and the curves approach each other at high stress.
 
 use biax::daemon::Daemon;
-use biax_hardware::ValidRig;
-use biax_hardware::description::Backend;
+use biax_rig::ValidRig;
+use biax_rig::description::Backend;
 
 use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 
 async fn start_twin(tag: &str) -> Daemon {
     let mut rig = ValidRig::braunschweig();
     // A small slice keeps the test quick; the physics does not depend on the count.
-    rig.description.twin.disc_count = 400;
+    let mut twin = biax_twin::TwinConfig::of(&rig).unwrap();
+    twin.disc_count = 400;
+    rig.set_section(&twin).unwrap();
     let d = biax::daemon::start(common::config(tag), rig, Backend::Twin)
         .await
         .unwrap();
@@ -243,7 +245,7 @@ async fn twin_runs_with_radii_r_and_2r_follow_one_curve_against_sigma_over_sigma
         // Real-time runs are not repeatable to the disc: the slice's thread sees the plates at
         // slightly different instants each run and a yielding packing amplifies that, so the
         // branches agree within the run-to-run noise of E here (0.004–0.13 in repeated runs),
-        // not exactly as on the stepped clock, where hardware/tests/twin.rs finds them
+        // not exactly as on the stepped clock, where twin/tests/twin.rs finds them
         // identical. Against raw σ they differ by the σ0 ratio (0.3–0.5).
         assert!(
             scaled < 0.2 && raw > 1.5 * scaled,

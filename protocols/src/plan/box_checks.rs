@@ -1,7 +1,7 @@
 //! The box checks of validation: targets, stop positions and path strains against the box the
 //! plates may make ([`crate::reach`]), and where each step leaves the plates.
 
-use biax_hardware::{BoxAxis, PlateId};
+use biax_rig::{BoxAxis, PlateId};
 
 use super::{Checker, RigContext, axis_name};
 use crate::reach::Span;

@@ -1,7 +1,7 @@
 //! The run-time checks of validation: every time value, step and protocol within
 //! [`MAX_RUN_TIME_S`] ([`crate::run_time`]), and each step's longest duration.
 
-use biax_hardware::PlateId;
+use biax_rig::PlateId;
 
 use super::Checker;
 use crate::run_time::{MAX_RUN_TIME_S, describe_s, limit_text, move_time_s};

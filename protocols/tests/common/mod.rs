@@ -1,8 +1,8 @@
 //! Helpers for the protocol tests.
 #![allow(dead_code)]
 
-use biax_hardware::ValidRig;
 use biax_protocols::plan::{Plan, RigContext, parse_and_validate};
+use biax_rig::ValidRig;
 
 /// The built-in rig description.
 pub fn rig() -> ValidRig {
