@@ -60,17 +60,33 @@ pub struct StepReport {
     pub reason: String,
 }
 
+/// Most polls [`ready`] gives a future before it calls it stuck. The simulators' futures are
+/// ready at the first poll; a few more allow one that yields, and no number is enough for one
+/// that waits on something else: nothing here wakes it, and the stepped clock stands still
+/// while it waits.
+pub const MAX_READY_POLLS: u32 = 1000;
+
 /// Poll a future that completes without waiting (the simulator's): the dry run needs no
-/// runtime. A future that is still pending after many polls is a bug in a simulator.
-pub fn ready<F: Future>(f: F) -> F::Output {
+/// runtime. A future still pending after [`MAX_READY_POLLS`] polls is a bug in a simulator
+/// and becomes an error saying so, instead of a loop that never ends.
+pub fn ready<F, T>(f: F) -> Result<T, biax_hardware::Error>
+where
+    F: Future<Output = Result<T, biax_hardware::Error>>,
+{
     let mut f = pin!(f);
     let mut cx = Context::from_waker(Waker::noop());
-    loop {
+    for _ in 0..MAX_READY_POLLS {
         if let Poll::Ready(v) = f.as_mut().poll(&mut cx) {
             return v;
         }
         std::thread::yield_now();
     }
+    Err(biax_hardware::Error::new(
+        biax_hardware::ErrorKind::Other,
+        format!(
+            "a simulated rig operation was still pending after {MAX_READY_POLLS} polls: a dry run steps its own clock and cannot wait for one that does not complete at once"
+        ),
+    ))
 }
 
 /// The simulated powder for a specimen: its mass and particle density, and a preconsolidation
