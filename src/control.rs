@@ -725,7 +725,7 @@ pub fn spawn<R: Rig + 'static>(
                 }
                 for ev in &out.events {
                     if let ExecEvent::StepStarted { index, .. } = ev
-                        && run.exec.plan().steps[*index].step.new_specimen.is_none()
+                        && !run.exec.plan().steps[*index].action.is_new_specimen()
                     {
                         run.used_specimen = true;
                     }

@@ -3,9 +3,9 @@
 
 use biax_hardware::{BoxAxis, PlateId};
 
-use super::{Checker, RigContext, axis_name};
+use super::{Action, Checker, RigContext, axis_name};
 use crate::reach::Span;
-use crate::spec::{AxisHold, Sides, Step};
+use crate::spec::{AxisHold, Sides, StopConditions};
 
 impl Checker<'_> {
     /// The box along the plate's axis when it is at `value_m` must be one the rig allows.
@@ -67,29 +67,29 @@ impl Checker<'_> {
     }
 
     /// `until.position_m` against the box: where the other plate of the axis is when the
-    /// plate gets there depends on how the step moves the axis.
-    pub(super) fn until_position_in_box(&mut self, path: &str, s: &Step) {
-        let Some(pp) = s.until.position_m else {
+    /// plate gets there depends on how the step's action moves the axis.
+    pub(super) fn until_position_in_box(
+        &mut self,
+        path: &str,
+        action: &Action,
+        until: &StopConditions,
+    ) {
+        let Some(pp) = until.position_m else {
             return;
         };
         let (plate, v) = (pp.plate, pp.value_m);
         let axis = plate.axis();
-        let sides = s
-            .compact
-            .as_ref()
-            .filter(|c| c.axis == axis)
-            .map(|c| c.sides)
-            .or(s
-                .unload
-                .as_ref()
-                .filter(|u| u.axis == axis)
-                .map(|u| u.sides))
-            .or(s.path.as_ref().map(|_| Sides::Symmetric))
-            .or(s.approach.as_ref().and_then(|a| {
+        let sides = match action {
+            Action::Compact(c) if c.axis == axis => Some(c.sides),
+            Action::Unload(u) if u.axis == axis => Some(u.sides),
+            Action::Path(_) => Some(Sides::Symmetric),
+            Action::Approach(a) => {
                 let on_axis: Vec<&PlateId> = a.plates.iter().filter(|p| p.axis() == axis).collect();
                 let no_targets = a.positions_m.as_ref().is_none_or(|m| m.is_empty());
                 (on_axis.len() == 2 && no_targets).then_some(Sides::Symmetric)
-            }));
+            }
+            _ => None,
+        };
         let field = format!("{path}.until.position_m.value_m");
         match sides {
             Some(Sides::Symmetric) => {
