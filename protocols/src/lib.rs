@@ -6,7 +6,7 @@
 //!   schemars);
 //! - [`cost`]: the expanded size of a protocol, bounded before anything is expanded;
 //! - [`plan`]: validation against the rig description (errors name the step, field and limit),
-//!   repeats expanded;
+//!   repeats expanded, each step one [`plan::Action`];
 //! - [`reach`]: where the plates may be at each step, for the box checks (`plan::box_checks`);
 //! - [`run_time`]: the longest a step and a run may last (`plan::time_checks`);
 //! - [`start`]: whether the rig is where a protocol needs it to start;

@@ -8,7 +8,7 @@
 //! A valid protocol becomes a [`Plan`]: its steps flattened (repeats expanded), each one
 //! [`Action`] with the path it came from.
 //!
-//! The checks live beside this module, one kind each: [`action`] decides what a step is,
+//! The checks live beside this module, one kind each: `action` decides what a step is,
 //! `steps` walks the steps and repeats, `action_checks` checks each kind of step,
 //! `value_checks` single values, `specimen` the specimen, `box_checks` and `time_checks` the
 //! box and the run time.

@@ -10,7 +10,7 @@ use super::new_specimen::NewSpecimenStage;
 use super::observation::{Observation, axis_index};
 use super::{ExecEvent, Executor};
 use crate::plan::{Action, axis_name};
-use crate::spec::{Approach, AxisTarget, Hold, MoveTo, Path, Sides};
+use crate::spec::{Approach, AxisTarget, Drive, Hold, MoveTo, Path, Sides};
 
 /// The step being executed.
 #[derive(Debug, Clone, PartialEq)]
@@ -53,7 +53,6 @@ pub(super) enum StepPhase {
 impl StepPhase {
     /// The first phase of a step that does this.
     pub(super) fn first(action: &Action, now_s: f64) -> Self {
-        use crate::spec::Drive;
         match action {
             Action::Compact(c) => match c.drive {
                 Drive::StressSteps { .. } => StepPhase::Level {

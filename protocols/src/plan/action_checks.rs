@@ -12,6 +12,7 @@ use crate::spec::{
 };
 
 impl Checker<'_> {
+    /// An approach: its plates each once, its speed, when it stops (contact or positions).
     pub(super) fn approach(&mut self, path: &str, a: &Approach) -> f64 {
         if a.plates.is_empty() {
             self.err(
@@ -145,6 +146,7 @@ impl Checker<'_> {
         t
     }
 
+    /// A move: its targets within the travel and the box, its speed within every plate's.
     pub(super) fn move_to(&mut self, path: &str, m: &MoveTo) -> f64 {
         if m.positions_m.is_empty() {
             self.err(
@@ -170,6 +172,8 @@ impl Checker<'_> {
         t
     }
 
+    /// A compaction: its drive within the rig's speeds and load cells, a stop for a constant
+    /// rate, and the other axis's hold.
     pub(super) fn compact(&mut self, path: &str, c: &Compact, until: &StopConditions) -> f64 {
         self.sides(&format!("{path}.sides"), &c.sides, c.axis);
         self.axis_hold(&format!("{path}.other_axis"), &c.other_axis, other(c.axis));
@@ -252,6 +256,7 @@ impl Checker<'_> {
         natural
     }
 
+    /// A hold: its duration, and each axis's stress within its load cell.
     pub(super) fn hold(&mut self, path: &str, h: &Hold) -> f64 {
         let ok = self.positive(&format!("{path}.duration_s"), h.duration_s, "s");
         self.not_too_long(&format!("{path}.duration_s"), h.duration_s);
@@ -262,6 +267,7 @@ impl Checker<'_> {
         if ok { h.duration_s } else { 0.0 }
     }
 
+    /// An unload: its rate and final stress, timed from the largest stress the cell measures.
     pub(super) fn unload(&mut self, path: &str, u: &Unload) -> f64 {
         self.sides(&format!("{path}.sides"), &u.sides, u.axis);
         let rate_ok = self.positive(&format!("{path}.rate_pa_per_s"), u.rate_pa_per_s, "Pa/s");
@@ -278,6 +284,8 @@ impl Checker<'_> {
         t
     }
 
+    /// A path: points in increasing time from 0, one control mode per axis, strains the box
+    /// allows from where the step starts.
     pub(super) fn path(&mut self, path: &str, p: &Path) -> f64 {
         if p.points.len() < 2 {
             self.err(
