@@ -105,9 +105,7 @@ impl From<ControlError> for ApiError {
         match e {
             ControlError::Conflict(m) => ApiError::new(StatusCode::CONFLICT, "conflict", m),
             ControlError::NotFound(m) => ApiError::not_found(m),
-            ControlError::Rig(m) => {
-                ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "rig_refused", m)
-            }
+            ControlError::Rig { kind, message } => crate::api::rig::rig_error(kind, message),
             ControlError::Unavailable => ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
                 "rig_not_ready",

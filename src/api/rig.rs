@@ -92,6 +92,8 @@ pub async fn get_rig(
         "ready": not_ready_reason(&snap).is_none(),
         "not_ready_reason": not_ready_reason(&snap),
         "estopped": matches!(snap.supervisor, biax_hardware::supervisor::SupervisorState::EmergencyStopped),
+        // An e-stop that did not reach the drives, until an e-stop or a reset succeeds.
+        "estop_failure": snap.estop_failure,
         "control": state.lease.current(),
         "run": snap.run,
         "queue": snap.queue,
@@ -155,6 +157,12 @@ fn links(state: &AppState) -> Vec<serde_json::Value> {
 #[utoipa::path(post, path = "/api/v1/rig/estop", tag = "rig", responses((status = 200, description = "Stopped (202: requested, not yet confirmed)", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope)))]
 pub async fn estop(State(state): State<AppState>) -> Response {
     let done = state.control.estop.trigger(Duration::from_secs(2)).await;
+    if let Some(why) = done.then(|| state.control.estop.failure()).flatten() {
+        // The supervisor refuses motion from now on, but the drives did not get the stop.
+        return ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "estop_failed", why)
+            .details(json!({ "estopped": false }))
+            .into_response();
+    }
     if done {
         Json(json!({ "estopped": true, "message": "emergency stop: all plates stopped; POST /api/v1/rig/reset to clear" }))
             .into_response()
@@ -328,4 +336,19 @@ pub async fn get_control(
     Viewer(_): Viewer,
 ) -> Json<serde_json::Value> {
     Json(json!({ "control": state.lease.current() }))
+}
+
+/// A refusal or failure of the rig, by its kind: a dead or garbled link is 503 (the rig is
+/// unreachable: try again once it answers), a drive in fault 409 (the rig's state forbids it:
+/// reset first), a command the rig refused (a limit, a malformed command, an e-stopped rig,
+/// a device's "no") 422.
+pub fn rig_error(kind: biax_hardware::ErrorKind, message: String) -> ApiError {
+    use biax_hardware::ErrorKind;
+    match kind {
+        ErrorKind::Timeout | ErrorKind::Disconnected | ErrorKind::Garbled => {
+            ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "rig_unreachable", message)
+        }
+        ErrorKind::Fault => ApiError::new(StatusCode::CONFLICT, "rig_fault", message),
+        _ => ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "rig_refused", message),
+    }
 }

@@ -156,6 +156,36 @@ pub struct RunStop {
     pub fault: Option<String>,
 }
 
+impl RunStop {
+    /// Every step done.
+    pub fn done() -> Self {
+        RunStop {
+            state: RunState::Done,
+            reason: "all steps done".to_string(),
+            fault: None,
+        }
+    }
+
+    /// Stopped on purpose (an operator, a shutdown), with why.
+    pub fn aborted(reason: impl Into<String>) -> Self {
+        RunStop {
+            state: RunState::Aborted,
+            reason: reason.into(),
+            fault: None,
+        }
+    }
+
+    /// Stopped by a fault: the reason is the fault.
+    pub fn faulted(reason: impl Into<String>) -> Self {
+        let reason = reason.into();
+        RunStop {
+            state: RunState::Faulted,
+            fault: Some(reason.clone()),
+            reason,
+        }
+    }
+}
+
 /// Who deleted a run, when and why (soft delete: the data stays).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Deletion {
