@@ -30,3 +30,20 @@ impl From<biax_hardware::Error> for ControlError {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rig_error_keeps_its_kind_and_message() {
+        let dead = biax_hardware::Error::new(ErrorKind::Disconnected, "the link to x+ is gone");
+        assert_eq!(
+            ControlError::from(dead),
+            ControlError::Rig {
+                kind: ErrorKind::Disconnected,
+                message: "the link to x+ is gone".into()
+            }
+        );
+    }
+}
