@@ -108,6 +108,12 @@ pub enum Secret {
     Given(String),
 }
 
+/// The token parameter of a query; the endpoint's own parameters are its handler's.
+#[derive(Debug, Deserialize)]
+struct TokenQuery {
+    access_token: Option<String>,
+}
+
 /// The caller's secret from `Authorization: Bearer`, or `access_token=` in the query of
 /// `GET /api/v1/stream` (for EventSource).
 pub fn secret_of(
@@ -121,12 +127,10 @@ pub fn secret_of(
             None => Secret::Missing,
         };
     }
-    let in_query = uri.query().and_then(|q| {
-        q.split('&')
-            .filter_map(|kv| kv.split_once('='))
-            .find(|(k, _)| *k == "access_token")
-            .map(|(_, v)| v.to_string())
-    });
+    // Decoded as any query parameter is (`%2B`, `+`, ...): the dashboard URL-encodes it.
+    let in_query = axum::extract::Query::<TokenQuery>::try_from_uri(uri)
+        .ok()
+        .and_then(|q| q.0.access_token);
     match in_query {
         None => Secret::Missing,
         Some(s) if method == axum::http::Method::GET && uri.path() == QUERY_TOKEN_PATH => {

@@ -72,33 +72,69 @@ pub struct Daemon {
 }
 
 /// Read or create the admin token kept in the data directory when no tokens are configured.
+/// Its file is private (0600) either way, or start-up fails: a token others can read is
+/// anyone's admin access.
 fn local_admin_token(data_dir: &std::path::Path) -> anyhow::Result<String> {
     let path = data_dir.join("admin.token");
-    if let Ok(t) = std::fs::read_to_string(&path) {
-        let t = t.trim().to_string();
-        if t.len() >= 16 {
-            return Ok(t);
+    let kept = std::fs::read_to_string(&path)
+        .ok()
+        .map(|t| t.trim().to_string())
+        .filter(|t| t.len() >= 16);
+    let token = match kept {
+        Some(t) => t,
+        None => {
+            let token = generate_token();
+            write_private(&path, &format!("{token}\n"))
+                .with_context(|| format!("writing {}", path.display()))?;
+            token
         }
-    }
-    let token = generate_token();
-    std::fs::write(&path, format!("{token}\n"))
-        .with_context(|| format!("writing {}", path.display()))?;
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        let _ = std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600));
-    }
+    };
+    make_private(&path, owner_only)?;
     Ok(token)
 }
 
-/// Start the daemon.
-pub async fn start(
-    mut config: DaemonConfig,
-    rig: ValidRig,
-    backend: Backend,
-) -> anyhow::Result<Daemon> {
-    config.validate()?;
-    // Private from the start (0700): the store keeps runs, the audit log and the admin token.
+/// Writes `text` to a file created readable by its owner alone (on Unix), so that the secret
+/// is never readable by others, not even until a later chmod.
+fn write_private(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+    options.open(path)?.write_all(text.as_bytes())
+}
+
+/// Mode 0600 (owner only) on Unix; elsewhere the data directory's permissions are all there is.
+fn owner_only(path: &std::path::Path) -> std::io::Result<()> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        Ok(())
+    }
+}
+
+/// Applies `restrict` to the admin token file; its failure is start-up's failure, named.
+fn make_private(
+    path: &std::path::Path,
+    restrict: impl FnOnce(&std::path::Path) -> std::io::Result<()>,
+) -> anyhow::Result<()> {
+    restrict(path).with_context(|| {
+        format!(
+            "cannot make the admin token file {} readable by its owner only (mode 0600); \
+             not starting with a token others may read: fix the file's permissions or remove it",
+            path.display()
+        )
+    })
+}
+
+/// Creates the data directory, private from the start (0700: the store keeps runs, the audit
+/// log and the admin token), and opens the run store in it.
+async fn open_store(config: &DaemonConfig) -> anyhow::Result<Store> {
     let mut dirs = std::fs::DirBuilder::new();
     dirs.recursive(true);
     #[cfg(unix)]
@@ -119,34 +155,43 @@ pub async fn start(
             run = id.0
         );
     }
-    let mut generated_token = None;
-    if config.tokens.is_empty() {
-        let token = local_admin_token(&config.data_dir)?;
-        config.tokens.push(TokenConfig {
-            name: "local-admin".into(),
-            token: token.clone(),
-            role: Role::Admin,
-        });
-        generated_token = Some(("local-admin".to_string(), token));
+    Ok(store)
+}
+
+/// With no tokens configured, an admin token kept in the data directory (name, secret).
+fn generate_admin_token_if_none(
+    config: &mut DaemonConfig,
+) -> anyhow::Result<Option<(String, String)>> {
+    if !config.tokens.is_empty() {
+        return Ok(None);
     }
-    let mut rig = rig;
-    // The control task and the run records name the backend actually running.
-    rig.description.rig.backend = backend;
-    if let Some(rate) = config.control_rate_hz {
-        rig.description.control.control_rate_hz = rate;
-    }
-    let rate = rig.description.control.control_rate_hz;
-    let metrics = Arc::new(Metrics::default());
+    let token = local_admin_token(&config.data_dir)?;
+    config.tokens.push(TokenConfig {
+        name: "local-admin".into(),
+        token: token.clone(),
+        role: Role::Admin,
+    });
+    Ok(Some(("local-admin".to_string(), token)))
+}
+
+/// The control task, on the backend asked for, and the real backend's Modbus links (empty for
+/// the simulators).
+async fn spawn_control(
+    rig: &ValidRig,
+    backend: Backend,
+    config: &DaemonConfig,
+    settings: control::LoopSettings,
+    store: &Store,
+    metrics: &Arc<Metrics>,
+) -> anyhow::Result<(
+    ControlHandle,
+    std::thread::JoinHandle<()>,
+    biax_hardware::modbus::real::RealBuses,
+)> {
     let supervisor_cfg = rig.description.control.supervisor;
     let writer_config = crate::store::WriterConfig {
         test_disk_limit_extra_pages: config.test_store_page_limit,
         ..crate::store::WriterConfig::default()
-    };
-    let settings = control::LoopSettings {
-        rate_hz: rate,
-        stream_capacity: config.stream_capacity,
-        realtime_priority: (config.control_realtime_priority > 0)
-            .then_some(config.control_realtime_priority),
     };
     // The simulated backends: the same rig type, each with its own way to fill the box.
     let spawn_sim = |sim: biax_hardware::sim::KinematicRig,
@@ -205,7 +250,7 @@ pub async fn start(
             spawn_sim(
                 sim,
                 sim_handle.clone(),
-                crate::twin::run_prepare(&rig, sim_handle, config.data_dir.clone()),
+                crate::twin::run_prepare(rig, sim_handle, config.data_dir.clone()),
                 None,
             )
         }
@@ -236,6 +281,57 @@ pub async fn start(
             )
         }
     };
+    Ok((handle, control_task, links))
+}
+
+/// Serves `state`'s API on `listener` until the returned sender is used (or dropped).
+fn serve_api(
+    listener: TcpListener,
+    state: AppState,
+) -> (
+    oneshot::Sender<()>,
+    tokio::task::JoinHandle<std::io::Result<()>>,
+) {
+    let (http_tx, http_rx) = oneshot::channel::<()>();
+    let router = app(state);
+    let http_task = tokio::spawn(async move {
+        axum::serve(
+            listener,
+            router.into_make_service_with_connect_info::<SocketAddr>(),
+        )
+        .with_graceful_shutdown(async {
+            let _ = http_rx.await;
+        })
+        .await
+    });
+    (http_tx, http_task)
+}
+
+/// Start the daemon.
+pub async fn start(
+    mut config: DaemonConfig,
+    rig: ValidRig,
+    backend: Backend,
+) -> anyhow::Result<Daemon> {
+    config.validate()?;
+    let store = open_store(&config).await?;
+    let generated_token = generate_admin_token_if_none(&mut config)?;
+    let mut rig = rig;
+    // The control task and the run records name the backend actually running.
+    rig.description.rig.backend = backend;
+    if let Some(rate) = config.control_rate_hz {
+        rig.description.control.control_rate_hz = rate;
+    }
+    let rate = rig.description.control.control_rate_hz;
+    let metrics = Arc::new(Metrics::default());
+    let settings = control::LoopSettings {
+        rate_hz: rate,
+        stream_capacity: config.stream_capacity,
+        realtime_priority: (config.control_realtime_priority > 0)
+            .then_some(config.control_realtime_priority),
+    };
+    let (handle, control_task, links) =
+        spawn_control(&rig, backend, &config, settings, &store, &metrics).await?;
     let ctx = RigContext::from_rig(&rig);
     let state = AppState {
         rig: Arc::new(rig),
@@ -248,6 +344,9 @@ pub async fn start(
             .context("starting the audit log's writer thread")?,
         refused_log: Arc::new(crate::audit::RefusedLog::default()),
         heavy: Arc::new(crate::api::HeavyWork::new()),
+        dry_runs: Arc::new(tokio::sync::Semaphore::new(
+            crate::api::protocols::DRY_RUN_CONCURRENCY,
+        )),
         lease: Arc::new(crate::auth::ControlLease::default()),
         metrics: metrics.clone(),
         links: Arc::new(links),
@@ -258,18 +357,7 @@ pub async fn start(
         .await
         .with_context(|| format!("cannot listen on {}", config.listen))?;
     let local_addr = listener.local_addr()?;
-    let (http_tx, http_rx) = oneshot::channel::<()>();
-    let router = app(state.clone());
-    let http_task = tokio::spawn(async move {
-        axum::serve(
-            listener,
-            router.into_make_service_with_connect_info::<SocketAddr>(),
-        )
-        .with_graceful_shutdown(async {
-            let _ = http_rx.await;
-        })
-        .await
-    });
+    let (http_tx, http_task) = serve_api(listener, state.clone());
     let (estop_addr, shutdown_estop) = match config.estop_listen {
         Some(addr) => {
             let (a, tx) = serve_estop(addr, state.clone(), settings.realtime_priority)?;
@@ -378,5 +466,64 @@ impl Daemon {
             warn!(message = "The audit log could not be flushed at shutdown.");
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(tag: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("biax-daemon-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// The chmod of the admin token file is a security step: its failure stops start-up,
+    /// naming the file, instead of leaving a token others may read.
+    #[test]
+    fn a_token_file_that_cannot_be_made_private_fails_start_up() {
+        let path = std::path::Path::new("/data/admin.token");
+        let refused =
+            |_: &std::path::Path| Err(std::io::Error::from(std::io::ErrorKind::PermissionDenied));
+        let e = make_private(path, refused).unwrap_err();
+        let message = format!("{e:#}");
+        assert!(message.contains("/data/admin.token"), "{message}");
+        assert!(message.contains("0600"), "{message}");
+    }
+
+    /// A token file found readable by others (written by hand, or by an older biax) is made
+    /// private before its token is used.
+    #[cfg(unix)]
+    #[test]
+    fn a_kept_token_file_is_made_private() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = scratch("token-mode");
+        let path = dir.join("admin.token");
+        std::fs::write(&path, "a-token-kept-from-before-0001\n").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let token = local_admin_token(&dir).unwrap();
+        assert_eq!(token, "a-token-kept-from-before-0001");
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "mode {mode:o}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A new token file is created private.
+    #[cfg(unix)]
+    #[test]
+    fn a_new_token_file_is_private() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = scratch("token-new");
+        let token = local_admin_token(&dir).unwrap();
+        assert!(token.len() >= 16);
+        let mode = std::fs::metadata(dir.join("admin.token"))
+            .unwrap()
+            .permissions()
+            .mode()
+            & 0o777;
+        assert_eq!(mode, 0o600, "mode {mode:o}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

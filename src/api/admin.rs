@@ -78,7 +78,10 @@ pub async fn audit(
     let offset = u64::try_from(q.offset.unwrap_or(0))
         .map_err(|_| ApiError::bad_request("offset must be ≥ 0").field("offset"))?;
     let page = blocking(move || store.audit_list(limit, offset)).await?;
-    Ok(Json(serde_json::to_value(page).unwrap_or_default()))
+    Ok(Json(super::error::to_json(
+        "the page of the audit log",
+        &page,
+    )?))
 }
 
 /// Unknown routes.

@@ -118,18 +118,39 @@ impl From<ControlError> for ApiError {
 }
 
 impl From<crate::store::StoreError> for ApiError {
+    /// The store error's kind picks the status: 404 for a missing run, 409 for one whose
+    /// state forbids the operation, 400 for a bad argument, 503 only when the store cannot
+    /// serve now, 500 for damaged or unencodable data.
     fn from(e: crate::store::StoreError) -> Self {
-        match e {
-            crate::store::StoreError::NotFound(run) => {
+        use crate::store::StoreErrorKind;
+        match (e.kind(), e) {
+            (_, crate::store::StoreError::NotFound(run)) => {
                 ApiError::not_found(format!("run {} does not exist", run.0))
             }
-            other => ApiError::new(
+            (StoreErrorKind::NotFound, other) => ApiError::not_found(other.to_string()),
+            (StoreErrorKind::Conflict, other) => {
+                ApiError::new(StatusCode::CONFLICT, "conflict", other.to_string())
+            }
+            (StoreErrorKind::InvalidInput, other) => ApiError::bad_request(other.to_string()),
+            (StoreErrorKind::Unavailable, other) => ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
                 "store_unavailable",
                 format!("the run store failed: {other}"),
             ),
+            (StoreErrorKind::Internal, other) => ApiError::new(
+                StatusCode::INTERNAL_SERVER_ERROR,
+                "store_data",
+                format!("the run store's data cannot be served: {other}"),
+            ),
         }
     }
+}
+
+/// `value` as JSON, or a 500 naming `what`: a document that cannot be encoded is a failure to
+/// report, never a `null` to store or answer in its place.
+pub fn to_json<T: serde::Serialize + ?Sized>(what: &str, value: &T) -> Result<Value, ApiError> {
+    serde_json::to_value(value)
+        .map_err(|e| ApiError::internal(format!("{what} cannot be encoded as JSON: {e}")))
 }
 
 /// A JSON body; rejections become the error envelope with the right status (400 syntax or
@@ -202,4 +223,56 @@ pub async fn body_text(req: Request, limit: usize) -> Result<String, ApiError> {
         })?;
     String::from_utf8(bytes.to_vec())
         .map_err(|_| ApiError::bad_request("the body is not UTF-8 text"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A document serde cannot encode (here a map with non-string keys) is a 500 naming
+    /// it, never a `null` in its place. The API's own documents (protocols, rig description,
+    /// run records) encode by construction, so this path is reached only by a defect.
+    #[test]
+    fn a_document_that_cannot_be_encoded_is_an_error_naming_it() {
+        let map: std::collections::BTreeMap<(u8, u8), u8> = [((1, 2), 3)].into();
+        let e = to_json("the test map", &map).unwrap_err();
+        assert_eq!(e.status, StatusCode::INTERNAL_SERVER_ERROR);
+        assert!(e.message.contains("the test map"), "{}", e.message);
+    }
+
+    /// The store error's kind is the status: a conflict with the run's state is 409, a bad
+    /// argument 400, a failing store 503, damaged data 500.
+    #[test]
+    fn store_errors_keep_their_kind() {
+        use crate::store::{RunId, RunState, StoreError};
+        let status = |e: StoreError| ApiError::from(e).status;
+        assert_eq!(
+            status(StoreError::NotFound(RunId(1))),
+            StatusCode::NOT_FOUND
+        );
+        assert_eq!(
+            status(StoreError::AlreadyDeleted(RunId(1))),
+            StatusCode::CONFLICT
+        );
+        let running = StoreError::InvalidState {
+            run: RunId(1),
+            state: RunState::Running,
+            action: "delete it".into(),
+        };
+        assert_eq!(status(running), StatusCode::CONFLICT);
+        assert_eq!(
+            status(StoreError::InvalidArgument("every = 0".into())),
+            StatusCode::BAD_REQUEST
+        );
+        let full = StoreError::QueueFull {
+            run: RunId(1),
+            capacity: 8,
+        };
+        assert_eq!(status(full), StatusCode::SERVICE_UNAVAILABLE);
+        let corrupt = StoreError::Corrupt {
+            run: RunId(1),
+            detail: "batch 3".into(),
+        };
+        assert_eq!(status(corrupt), StatusCode::INTERNAL_SERVER_ERROR);
+    }
 }

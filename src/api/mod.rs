@@ -51,6 +51,8 @@ pub struct AppState {
     pub refused_log: Arc<crate::audit::RefusedLog>,
     /// The pool for CPU-heavy requests (protocol checks, dry runs, analyses).
     pub heavy: Arc<HeavyWork>,
+    /// Turns for dry runs ([`protocols::DRY_RUN_CONCURRENCY`]).
+    pub dry_runs: Arc<tokio::sync::Semaphore>,
     /// Who holds control.
     pub lease: Arc<ControlLease>,
     /// Counters.

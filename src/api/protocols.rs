@@ -1,7 +1,7 @@
 //! `/protocols`: the examples and saved protocols, validation and dry runs.
 
 use axum::Json;
-use axum::extract::{Request, State};
+use axum::extract::{Query, Request, State};
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde_json::{Value, json};
@@ -9,7 +9,9 @@ use serde_json::{Value, json};
 use super::AppState;
 use super::error::{ApiError, body_text};
 use super::runs::validate_protocol;
-use crate::auth::{Operator, Viewer};
+use biax_protocols::executor::ExecState;
+
+use crate::auth::{Operator, Role, Viewer};
 
 /// The example protocols shipped with biax, by name.
 pub const EXAMPLES: [(&str, &str); 4] = [
@@ -30,6 +32,13 @@ pub const EXAMPLES: [(&str, &str); 4] = [
         include_str!("../../protocols/examples/volume_preserving_shear.json"),
     ),
 ];
+
+/// Query of `POST /protocols`.
+#[derive(Debug, serde::Deserialize)]
+pub struct SaveQuery {
+    /// The name to save under.
+    name: Option<String>,
+}
 
 fn saved_dir(state: &AppState) -> std::path::PathBuf {
     state.config.data_dir.join("protocols")
@@ -79,15 +88,9 @@ pub async fn save(
     Operator(_): Operator,
     req: Request,
 ) -> Result<Response, ApiError> {
-    let name = req
-        .uri()
-        .query()
-        .and_then(|q| {
-            q.split('&')
-                .filter_map(|kv| kv.split_once('='))
-                .find(|(k, _)| *k == "name")
-                .map(|(_, v)| v.to_string())
-        })
+    let name = Query::<SaveQuery>::try_from_uri(req.uri())
+        .ok()
+        .and_then(|q| q.0.name)
         .ok_or_else(|| {
             ApiError::bad_request("give the protocol a name: POST /api/v1/protocols?name=NAME")
                 .field("name")
@@ -159,15 +162,30 @@ pub async fn validate(
 #[utoipa::path(post, path = "/api/v1/protocols/dry-run", tag = "protocols", responses((status = 200, description = "Predicted outcome on the kinematic simulator", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
 pub async fn dry_run(
     State(state): State<AppState>,
-    Viewer(_): Viewer,
+    Viewer(caller): Viewer,
     req: Request,
 ) -> Result<Json<Value>, ApiError> {
+    // Taken before anything else, and held by the simulation itself (not by this request: a
+    // client that goes away must not free its slot while its dry run still simulates).
+    let slot = state.dry_runs.clone().try_acquire_owned().map_err(|_| {
+        ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "dry_runs_busy",
+            format!(
+                "{DRY_RUN_CONCURRENCY} dry runs are simulating already; retry when one has finished"
+            ),
+        )
+    })?;
+    let max_s = dry_run_max_s(caller.role);
     let text = body_text(req, state.config.max_body_bytes).await?;
     let plan = validate_protocol(&state, text).await?;
     let rig = state.rig.clone();
     let report = state
         .heavy
-        .run(move || biax_protocols::dry_run::dry_run(&rig, plan, 6.0 * 3600.0))
+        .run(move || {
+            let _slot = slot;
+            biax_protocols::dry_run::dry_run(&rig, plan, max_s)
+        })
         .await?
         .map_err(|e| {
             ApiError::new(
@@ -176,7 +194,40 @@ pub async fn dry_run(
                 e.message().to_string(),
             )
         })?;
-    Ok(Json(serde_json::to_value(report).unwrap_or_default()))
+    let stopped_at_the_cap = report.final_state == ExecState::Aborted && report.duration_s >= max_s;
+    if stopped_at_the_cap && max_s < DRY_RUN_MAX_S {
+        return Err(ApiError::new(
+            StatusCode::FORBIDDEN,
+            "dry_run_too_long",
+            format!(
+                "this protocol runs longer than the {VIEWER_DRY_RUN_MAX_S} s of rig time a viewer's dry run may simulate; an operator's token dry-runs up to {DRY_RUN_MAX_S} s"
+            ),
+        ));
+    }
+    Ok(Json(super::error::to_json(
+        "the dry run's report",
+        &report,
+    )?))
+}
+
+/// Dry runs simulating at once, whoever posts them: each holds a heavy-work turn for as long
+/// as it simulates, so more are refused at once (429) rather than queued behind them.
+pub const DRY_RUN_CONCURRENCY: usize = 2;
+
+/// The most rig time (s) a dry run simulates (an operator's, an admin's).
+pub const DRY_RUN_MAX_S: f64 = 6.0 * 3600.0;
+
+/// The most rig time (s) a viewer's dry run simulates: a role that cannot run a protocol
+/// cannot occupy the machine with simulating one either.
+pub const VIEWER_DRY_RUN_MAX_S: f64 = 600.0;
+
+/// The rig time a dry run may simulate for a caller of `role`.
+fn dry_run_max_s(role: Role) -> f64 {
+    if role >= Role::Operator {
+        DRY_RUN_MAX_S
+    } else {
+        VIEWER_DRY_RUN_MAX_S
+    }
 }
 
 /// `GET /protocols/schema`: the JSON Schema of the protocol language.

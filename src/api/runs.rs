@@ -14,7 +14,7 @@ use serde_json::json;
 use tokio::sync::mpsc;
 
 use super::AppState;
-use super::error::{ApiError, body_text};
+use super::error::{ApiError, body_text, to_json};
 use crate::auth::{Admin, Operator, Viewer};
 use crate::control::{Request as ControlRequest, RunAction};
 use crate::store::{RunFilter, RunId, RunStart, RunState, SampleRange};
@@ -53,8 +53,11 @@ pub fn check_protocol(
         } else {
             (StatusCode::UNPROCESSABLE_ENTITY, "protocol_violates_limits")
         };
-        let mut e = ApiError::new(status, code, errors.to_string())
-            .details(serde_json::to_value(&errors.0).unwrap_or_default());
+        let mut e = ApiError::new(status, code, errors.to_string());
+        match to_json("the protocol's problems", &errors.0) {
+            Ok(details) => e = e.details(details),
+            Err(encoding) => return encoding,
+        }
         if let Some(f) = first {
             e = e.field(f.path);
         }
@@ -162,10 +165,12 @@ async fn queue_plan(
         tags: p.metadata.tags.clone(),
         backend: format!("{:?}", state.backend).to_lowercase(),
         software_version: format!("biax {}", env!("CARGO_PKG_VERSION")),
-        protocol: serde_json::to_value(p).unwrap_or_default(),
-        rig_description: serde_json::to_value(&state.rig.description).unwrap_or_default(),
+        // The run's provenance: a part that cannot be encoded refuses the run rather than
+        // storing a run that cannot say what it ran.
+        protocol: to_json("the run's protocol", p)?,
+        rig_description: to_json("the rig description", &state.rig.description)?,
         calibration_ids,
-        specimen: serde_json::to_value(&p.specimen).unwrap_or_default(),
+        specimen: to_json("the run's specimen", &p.specimen)?,
     };
     let store = state.store.clone();
     let id = blocking(move || store.create_run(&start)).await?;
@@ -370,7 +375,7 @@ pub async fn list(
     };
     let store = state.store.clone();
     let page = blocking(move || store.list_runs(&filter)).await?;
-    Ok(Json(serde_json::to_value(page).unwrap_or_default()))
+    Ok(Json(to_json("the page of runs", &page)?))
 }
 
 fn run_id(id: &str) -> Result<RunId, ApiError> {
@@ -401,8 +406,8 @@ pub async fn get_one(
         .run
         .clone()
         .filter(|r| r.id == id.0);
-    let mut v = serde_json::to_value(record).unwrap_or_default();
-    v["live"] = serde_json::to_value(live).unwrap_or_default();
+    let mut v = to_json("the run record", &record)?;
+    v["live"] = to_json("the run's live state", &live)?;
     Ok(Json(v))
 }
 
@@ -599,15 +604,15 @@ pub async fn events(
     // Time into the run beside the rig clock: from the first sample (or, before one is
     // stored, the first event).
     let t0 = time_zero_s.or(events.first().map(|e| e.time_s));
-    let events: Vec<serde_json::Value> = events
+    let events = events
         .into_iter()
         .map(|e| {
             let t_run_s = t0.map(|t0| e.time_s - t0);
-            let mut v = serde_json::to_value(e).unwrap_or_default();
+            let mut v = to_json("a run event", &e)?;
             v["t_run_s"] = json!(t_run_s);
-            v
+            Ok(v)
         })
-        .collect();
+        .collect::<Result<Vec<serde_json::Value>, ApiError>>()?;
     Ok(Json(
         json!({ "id": id.0, "time_zero_s": t0, "events": events }),
     ))

@@ -83,6 +83,10 @@ pub enum StoreError {
         action: String,
     },
 
+    /// The run was soft-deleted already.
+    #[error("run {0} is already deleted")]
+    AlreadyDeleted(RunId),
+
     /// A caller passed an argument the store cannot use.
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
@@ -157,7 +161,45 @@ pub enum StoreError {
     },
 }
 
+/// What kind of failure a [`StoreError`] is, for callers that answer for it (the API's status
+/// codes): the caller's request, the store's state, or the store itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StoreErrorKind {
+    /// The run does not exist.
+    NotFound,
+    /// The run's state does not allow the operation (running, already deleted).
+    Conflict,
+    /// The caller's argument cannot be used.
+    InvalidInput,
+    /// The store cannot serve now (disk full, I/O, lock, a failed writer): retry later.
+    Unavailable,
+    /// Stored data is damaged or could not be encoded: retrying will not help.
+    Internal,
+}
+
 impl StoreError {
+    /// What kind of failure this is.
+    pub fn kind(&self) -> StoreErrorKind {
+        match self {
+            StoreError::NotFound(_) => StoreErrorKind::NotFound,
+            StoreError::InvalidState { .. } | StoreError::AlreadyDeleted(_) => {
+                StoreErrorKind::Conflict
+            }
+            StoreError::InvalidArgument(_) => StoreErrorKind::InvalidInput,
+            StoreError::DiskFull { .. }
+            | StoreError::Sqlite { .. }
+            | StoreError::Io { .. }
+            | StoreError::SchemaTooNew { .. }
+            | StoreError::QueueFull { .. }
+            | StoreError::WriterFailed { .. }
+            | StoreError::StopPending { .. }
+            | StoreError::Export { .. } => StoreErrorKind::Unavailable,
+            StoreError::Corrupt { .. } | StoreError::Json { .. } | StoreError::Csv { .. } => {
+                StoreErrorKind::Internal
+            }
+        }
+    }
+
     /// True when the disk (or database size limit) is full, however the error reached the
     /// caller (directly, or through the live writer).
     pub fn is_disk_full(&self) -> bool {

@@ -63,7 +63,7 @@ pub mod writer;
 
 pub use audit::MAX_AUDIT_LIMIT;
 pub use db::{DB_FILE_NAME, DEFAULT_DATA_DIR, INTERRUPTED_REASON, Store, StoreHealth};
-pub use error::{Result, StoreError};
+pub use error::{Result, StoreError, StoreErrorKind};
 pub use export::{ChunkWriter, csv_header};
 pub use model::{
     AuditEntry, AuditRecord, Deletion, Page, RunEvent, RunFilter, RunId, RunRecord, RunStart,

@@ -192,9 +192,7 @@ impl Store {
                 )
                 .map_err(&err)?;
             if changed == 0 {
-                return Err(StoreError::InvalidArgument(format!(
-                    "run {run} is already deleted"
-                )));
+                return Err(StoreError::AlreadyDeleted(run));
             }
             insert_audit(&tx, &entry("ok".into())).map_err(&err)?;
             tx.commit().map_err(&err)?;

@@ -276,3 +276,77 @@ async fn health_and_metrics_are_open() {
     assert!(text.contains("biax_loop_rate_hz 100"));
     d.shutdown().await.unwrap();
 }
+
+/// The short test protocol with its final hold lengthened to `hold_s`.
+fn long_protocol(hold_s: f64) -> String {
+    let mut p = common::json(&common::short_protocol(1.0));
+    p["steps"][2]["hold"]["duration_s"] = hold_s.into();
+    p.to_string()
+}
+
+/// A viewer may not occupy the machine with dry runs: past a cap of simulated rig time the
+/// answer is a 403 naming the cap; an operator's dry run of the same protocol runs to its end.
+#[tokio::test]
+async fn a_viewers_dry_run_is_capped_in_rig_time() {
+    let d = common::start("api-dry-run-cap").await;
+    let st = &d.state;
+    let long = long_protocol(900.0);
+    let (s, v) = send(st, "POST", "/api/v1/protocols/dry-run", Some(VIEWER), &long).await;
+    assert_eq!(s, StatusCode::FORBIDDEN, "{v}");
+    assert_eq!(v["error"]["code"], "dry_run_too_long", "{v}");
+    assert!(
+        v["error"]["message"].as_str().unwrap().contains("operator"),
+        "{v}"
+    );
+    let (s, v) = send(
+        st,
+        "POST",
+        "/api/v1/protocols/dry-run",
+        Some(OPERATOR),
+        &long,
+    )
+    .await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["final_state"], "done", "{v}");
+    assert!(v["duration_s"].as_f64().unwrap() > 900.0, "{v}");
+    d.shutdown().await.unwrap();
+}
+
+/// However many dry runs are posted at once, only a few simulate at a time: the others are
+/// refused at once with 429 `dry_runs_busy`, not queued behind them.
+#[tokio::test]
+async fn dry_runs_posted_at_once_are_bounded_in_number() {
+    let d = common::start("api-dry-run-busy").await;
+    let protocol = common::short_protocol(1.0);
+    let mut posts = tokio::task::JoinSet::new();
+    for _ in 0..8 {
+        let state = d.state.clone();
+        let protocol = protocol.clone();
+        posts.spawn(async move {
+            send(
+                &state,
+                "POST",
+                "/api/v1/protocols/dry-run",
+                Some(OPERATOR),
+                &protocol,
+            )
+            .await
+        });
+    }
+    let answers = posts.join_all().await;
+    let ok = answers.iter().filter(|(s, _)| *s == StatusCode::OK).count();
+    let busy: Vec<_> = answers
+        .iter()
+        .filter(|(s, _)| *s == StatusCode::TOO_MANY_REQUESTS)
+        .collect();
+    assert!(ok >= 1, "{answers:?}");
+    assert!(
+        !busy.is_empty(),
+        "8 dry runs at once, none refused: {answers:?}"
+    );
+    assert_eq!(ok + busy.len(), 8, "{answers:?}");
+    for (_, v) in busy {
+        assert_eq!(v["error"]["code"], "dry_runs_busy", "{v}");
+    }
+    d.shutdown().await.unwrap();
+}

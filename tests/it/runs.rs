@@ -346,3 +346,40 @@ async fn shutdown_closes_the_running_run_as_aborted() {
     assert_eq!(rec.stop.unwrap().reason, "shutdown");
     assert!(rec.sample_count > 10);
 }
+
+/// A run deleted once is gone from the lists; deleting it again is the documented 409 (the
+/// store's "already deleted" is a conflict with the run's state, not a store failure).
+#[tokio::test]
+async fn deleting_a_deleted_run_again_is_a_conflict() {
+    let d = common::start("runs-delete-twice").await;
+    let start = biax::store::RunStart {
+        name: "finished".into(),
+        operator: "ada".into(),
+        tags: vec!["test".into()],
+        backend: "kinematic".into(),
+        software_version: "test".into(),
+        protocol: serde_json::json!({}),
+        rig_description: serde_json::json!({}),
+        calibration_ids: Vec::new(),
+        specimen: serde_json::json!({}),
+    };
+    let id = d.store.create_run(&start).unwrap();
+    d.store
+        .stop_run(
+            id,
+            &biax::store::RunStop {
+                state: biax::store::RunState::Done,
+                reason: "test".into(),
+                fault: None,
+            },
+        )
+        .unwrap();
+    let uri = format!("/api/v1/runs/{}?reason=test", id.0);
+    let (s, b) = common::oneshot(&d.state, "DELETE", &uri, Some(ADMIN), "").await;
+    assert_eq!(s, 200, "{b}");
+    let (s, b) = common::oneshot(&d.state, "DELETE", &uri, Some(ADMIN), "").await;
+    assert_eq!(s, 409, "{b}");
+    assert_eq!(json(&b)["error"]["code"], "conflict", "{b}");
+    assert!(b.contains("already deleted"), "{b}");
+    d.shutdown().await.unwrap();
+}

@@ -130,3 +130,34 @@ async fn the_stream_needs_a_token_and_checks_its_rate() {
     .unwrap();
     d.shutdown().await.unwrap();
 }
+
+/// The dashboard URL-encodes the token it puts in the stream's query: a token with `+`, `/`,
+/// `%` or `=` must be decoded before it is looked up.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_query_token_is_percent_decoded() {
+    const ODD: &str = "viewer+with/odd%chars=0001";
+    let mut cfg = common::config("stream-odd-token");
+    cfg.tokens.push(biax::config::TokenConfig {
+        name: "odd".into(),
+        token: ODD.into(),
+        role: biax::auth::Role::Viewer,
+    });
+    let d = common::start_with(cfg).await;
+    let base = format!("http://{}", d.local_addr);
+    tokio::task::spawn_blocking(move || {
+        // As the dashboard's encodeURIComponent sends it.
+        let encoded = "viewer%2Bwith%2Fodd%25chars%3D0001";
+        let resp = common::agent()
+            .get(format!(
+                "{base}/api/v1/stream?rate_hz=5&access_token={encoded}"
+            ))
+            .call()
+            .unwrap();
+        assert_eq!(resp.status().as_u16(), 200);
+        let mut lines = BufReader::new(resp.into_body().into_reader()).lines();
+        assert_eq!(lines.next().unwrap().unwrap(), "event: hello");
+    })
+    .await
+    .unwrap();
+    d.shutdown().await.unwrap();
+}
