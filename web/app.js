@@ -1167,39 +1167,20 @@ async function download(format) {
   return a.download;
 }
 
-// E at stress x on a run's loading branch: linear in ln σ between the neighbouring points;
-// null outside the branch (never the nearest point of some other part of the run).
-function eAt(c, x) {
-  const { xs, ys } = c;
-  for (let i = 1; i < xs.length; i++) {
-    if (xs[i - 1] <= x && x <= xs[i]) {
-      const f = xs[i] === xs[i - 1] ? 0 : Math.log(x / xs[i - 1]) / Math.log(xs[i] / xs[i - 1]);
-      return ys[i - 1] + f * (ys[i] - ys[i - 1]);
-    }
-  }
-  return null;
-}
-
 // The loading branch of a run (compaction samples, by σx): the branch the paper compares.
 function loadingBranch(c) {
   const ps = c.points.filter((p) => p.cls === 'loading').sort((a, b) => a.x - b.x);
   return { ...c, xs: ps.map((p) => p.x), ys: ps.map((p) => p.y) };
 }
 
-// The stress range every curve covers, [lo, hi], or null when they share none.
-function commonRange(curves) {
-  const lo = Math.max(...curves.map((c) => c.xs[0]));
-  const hi = Math.min(...curves.map((c) => c.xs[c.xs.length - 1]));
-  return lo < hi ? [lo, hi] : null;
-}
-
 function selectedIds() {
   return $$('#runtable input[type=checkbox]:checked').map((c) => Number(c.dataset.id));
 }
 
-// Overlay E(σx) of several runs' loading branches; optionally shift each curve in E so that
-// all agree at a high stress that every one of them reached (the paper: the preparation
-// history shifts E by an offset).
+// Overlay E(σx) of several runs' loading branches; optionally shift each curve in E by the
+// history offset of the server's analysis (GET /api/v1/analysis: E − E_ref at high pressure,
+// against the first run of the same powder — the paper: the preparation history shifts E by
+// an offset), so that the dashboard shows the numbers the analysis reports.
 async function compare() {
   const ids = selectedIds();
   const note = $('#cmpnote');
@@ -1209,26 +1190,50 @@ async function compare() {
   const empty = all.filter((c) => c.xs.length < 2);
   const curves = all.filter((c) => c.xs.length >= 2);
   const notes = empty.length ? [`no compaction data in run ${empty.map((c) => c.rec.id).join(', ')}`] : [];
-  const range = curves.length >= 2 ? commonRange(curves) : null;
-  // Near the top of the common range (95 % of it in ln σ), where the offset has settled.
-  const at = range ? Math.exp(Math.log(range[0]) + 0.95 * (Math.log(range[1]) - Math.log(range[0]))) : null;
-  const align = $('#align').checked && at != null;
-  const ref = align ? eAt(curves[0], at) : 0;
+  const wanted = $('#align').checked;
+  const aligned = wanted && curves.length >= 2 ? await historyOffsets(curves.map((c) => c.rec.id)) : null;
   const shifted = curves.map((c) => {
-    const off = align ? ref - eAt(c, at) : 0;
-    return { ...c, off, ys: c.ys.map((y) => y + off) };
+    const h = aligned && aligned.byRun.get(c.rec.id);
+    const off = h ? -h.offset : 0;
+    return { ...c, off, h, ys: c.ys.map((y) => y + off) };
   });
   drawCompare(shifted);
-  if ($('#align').checked && at == null) {
-    notes.unshift(curves.length < 2 ? 'not aligned: fewer than two runs with compaction data'
-      : `not aligned: the runs share no stress range (${curves.map((c) => `run ${c.rec.id} ${c.xs[0].toPrecision(3)}–${c.xs[c.xs.length - 1].toPrecision(3)} kPa`).join(', ')})`);
-  } else if (align) {
-    notes.unshift(`E offsets aligned at σx = ${at.toPrecision(3)} kPa (common range ${range[0].toPrecision(3)}–${range[1].toPrecision(3)} kPa): ${shifted.map((c) => `run ${c.rec.id} ${c.off >= 0 ? '+' : ''}${c.off.toFixed(4)}`).join(', ')}`);
+  let bad = empty.length > 0;
+  if (wanted && curves.length < 2) {
+    notes.unshift('not aligned: fewer than two runs with compaction data');
+    bad = true;
+  } else if (wanted && aligned.error) {
+    notes.unshift(`not aligned: ${aligned.error}`);
+    bad = true;
+  } else if (wanted) {
+    const alone = shifted.filter((c) => !c.h && !aligned.references.has(c.rec.id));
+    const moved = shifted.filter((c) => c.h);
+    notes.unshift(moved.length
+      ? `E offsets of the analysis, aligned on the reference run: ${moved.map((c) => `run ${c.rec.id} ${c.off >= 0 ? '+' : ''}${c.off.toFixed(4)} ± ${c.h.offset_se.toFixed(4)} (against ${c.h.reference}, constant above ${c.h.constant_above_pa == null ? '—' : `${(c.h.constant_above_pa / 1e3).toPrecision(3)} kPa`})`).join(', ')}`
+      : 'not aligned: the analysis found no history offset (no two runs of one powder with a common stress range)');
+    if (alone.length) notes.push(`not aligned (no offset in the analysis): run ${alone.map((c) => c.rec.id).join(', ')}`);
+    bad = bad || moved.length === 0;
   } else {
     notes.unshift(`${curves.length} runs (loading branches), no alignment.`);
   }
-  say(note, notes.join('; '), empty.length > 0 || ($('#align').checked && at == null));
+  say(note, notes.join('; '), bad);
   return `${curves.length} runs compared (below).`;
+}
+
+// The server's history offsets of runs `ids`, by run: { byRun: Map(run → HistoryOffset),
+// references: Set(run) }, or { error } saying why the analysis gave none.
+async function historyOffsets(ids) {
+  let r;
+  try {
+    r = await api('GET', `/api/v1/analysis?${new URLSearchParams({ runs: ids.join(',') })}`);
+  } catch (e) {
+    if (e instanceof ApiError) return { error: e.message };
+    throw e;
+  }
+  const runOf = new Map(r.curves.map((c) => [c.label, c.run]));
+  const byRun = new Map(r.history.map((h) => [runOf.get(h.curve), h]));
+  const references = new Set(r.history.map((h) => runOf.get(h.reference)));
+  return { byRun, references };
 }
 
 function drawCompare(curves) {

@@ -6,15 +6,25 @@ use axum::http::{StatusCode, Uri, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::json;
+use utoipa::IntoParams;
 
 use super::AppState;
 use super::error::ApiError;
+use super::responses::{AuthErrors, BadInput, Unavailable};
 use super::runs::blocking;
 use crate::auth::Admin;
 
 /// `GET /healthz`: 200 while the control loop produces samples and the store can be
 /// written; 503 otherwise, saying which (`rig_not_ready`, `store_failing`).
-#[utoipa::path(get, path = "/healthz", tag = "admin", responses((status = 200, description = "The control loop is producing samples and the store can be written (503 otherwise)", body = Object), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)))]
+#[utoipa::path(
+    get,
+    path = "/healthz",
+    tag = "admin",
+    responses(
+        (status = 200, description = "The control loop is producing samples and the store can be written (503 otherwise)", body = Object),
+        Unavailable,
+    ),
+)]
 pub async fn healthz(State(state): State<AppState>) -> Response {
     let snap = state.control.snapshot.borrow().clone();
     let rig_ok = snap.sample.is_some() && snap.last_error.is_none();
@@ -39,7 +49,14 @@ pub async fn healthz(State(state): State<AppState>) -> Response {
 }
 
 /// `GET /metrics`: Prometheus text.
-#[utoipa::path(get, path = "/metrics", tag = "admin", responses((status = 200, description = "Prometheus text", content_type = "text/plain", body = String)))]
+#[utoipa::path(
+    get,
+    path = "/metrics",
+    tag = "admin",
+    responses(
+        (status = 200, description = "Prometheus text", content_type = "text/plain", body = String),
+    ),
+)]
 pub async fn metrics(State(state): State<AppState>) -> Response {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
@@ -51,15 +68,32 @@ pub async fn metrics(State(state): State<AppState>) -> Response {
 }
 
 /// Query of `GET /audit`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct AuditQuery {
+    /// Entries per page.
+    #[param(minimum = 1, maximum = 1000)]
     limit: Option<u32>,
+    /// Entries to skip.
+    #[param(minimum = 0)]
     offset: Option<i64>,
 }
 
 /// `GET /audit` (admin): the append-only audit log, newest first.
-#[utoipa::path(get, path = "/api/v1/audit", tag = "admin", responses((status = 200, description = "The audit log, newest first", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("limit" = Option<u32>, Query, minimum = 1, maximum = 1000), ("offset" = Option<i64>, Query, minimum = 0)))]
+#[utoipa::path(
+    get,
+    path = "/audit",
+    tag = "admin",
+    params(AuditQuery),
+    responses(
+        (status = 200, description = "The audit log, newest first", body = Object),
+        BadInput,
+        AuthErrors,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn audit(
     State(state): State<AppState>,
     Admin(_): Admin,

@@ -5,9 +5,11 @@ use axum::Json;
 use axum::extract::{Query, State};
 use axum::http::StatusCode;
 use serde::Deserialize;
+use utoipa::IntoParams;
 
 use super::AppState;
-use super::error::ApiError;
+use super::error::{ApiError, ErrorEnvelope};
+use super::responses::AuthErrors;
 use crate::analysis::{
     AnalysisError, AnalysisOptions, AnalysisReport, GFamily, PressureScale, StressAxis,
     analyze_runs,
@@ -18,29 +20,44 @@ use crate::store::RunId;
 /// The most runs one request may compare.
 pub const MAX_RUNS: usize = 12;
 
-/// Query of `GET /analysis`.
-#[derive(Debug, Deserialize)]
+/// Query of `GET /analysis`. Its constraints are the handler's own, so generated requests
+/// reach the analysis rather than the parameter checks.
+#[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct AnalysisQuery {
-    /// Comma-separated run ids.
+    /// Comma-separated run ids, at most 12, e.g. `3,4`.
+    #[param(
+        value_type = String,
+        required = true,
+        pattern = r"^[1-9][0-9]{0,17}(,[1-9][0-9]{0,17}){0,11}$"
+    )]
     pub runs: Option<String>,
-    /// x, y or z.
+    /// The stress axis: x (default), y or z.
+    #[param(value_type = Option<StressAxis>)]
     pub axis: Option<String>,
-    /// Kernel half-width (decades).
+    /// Kernel half-width of the smooth in decades of σ, in (0, 3]; default 0.2.
+    #[param(exclusive_minimum = 0, maximum = 3)]
     pub bandwidth_decades: Option<f64>,
-    /// inverse, rational or exponential.
+    /// g family of the fit: inverse (default, 1/(1+s)), rational ((1+s)^-a), exponential (e^-s).
+    #[param(value_type = Option<GFamily>)]
     pub family: Option<String>,
-    /// σ* (Pa) for the abscissa of the collapse.
+    /// Rescale σ by this σ* (Pa, in [1e-9, 1e12]) in the collapse.
+    #[param(minimum = 1e-9, maximum = 1e12)]
     pub characteristic_pressure_pa: Option<f64>,
-    /// Rescale σ by σ0 = F_C/r^(d−1) per curve.
+    /// Rescale σ by σ0 = F_C/r^(d−1) per run (needs the cohesion force).
     pub sigma0: Option<bool>,
-    /// Only σ at or above this enter the collapse score and the fit (Pa).
+    /// Only σ ≥ this (Pa, > 0) enter the collapse score and the fit.
+    #[param(exclusive_minimum = 0)]
     pub min_stress_pa: Option<f64>,
-    /// 2 or 3.
+    /// d in F_C/(σ r^(d−1)): 2 or 3 (default).
+    #[param(minimum = 2, maximum = 3)]
     pub dimension: Option<u8>,
-    /// F_C (N) for runs whose specimen gives none.
+    /// F_C (N, in [1e-15, 1e6]) for runs whose specimen gives none.
+    #[param(minimum = 1e-15, maximum = 1e6)]
     pub cohesion_force_n: Option<f64>,
-    /// The collapse threshold (relative spread).
+    /// Relative spread below which curves count as collapsed, in (0, 5); default 0.1.
+    #[param(exclusive_minimum = 0, exclusive_maximum = 5)]
     pub collapse_threshold: Option<f64>,
 }
 
@@ -131,7 +148,37 @@ fn from_analysis(e: AnalysisError) -> ApiError {
 }
 
 /// `GET /analysis`.
-#[utoipa::path(get, path = "/api/v1/analysis", tag = "analysis", responses((status = 200, description = "The analysis: per run the loading branch (E, porosity against σ), the smoothed E and dE/dσ with standard errors, the rescaled r·(−dE/dσ); the collapse score of the raw and rescaled derivatives; the fit of −dE/dσ = λ/(r σ_l)·g(σ/σ_l) with 95 % intervals; the history offsets", body = crate::analysis::AnalysisReport), (status = 400, description = "Bad query: a malformed or missing `runs`, an unknown parameter, an option out of range (the `field` names it)", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "A run does not exist (the message names it)", body = crate::api::error::ErrorEnvelope), (status = 422, description = "A run cannot be analysed: no specimen mass or particle density, too few loading points (the message names the run)", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("runs" = String, Query, pattern = r"^[1-9][0-9]{0,17}(,[1-9][0-9]{0,17}){0,11}$", description = "Comma-separated run ids, at most 12, e.g. `3,4`"), ("axis" = Option<crate::analysis::StressAxis>, Query, description = "The stress axis: x (default), y or z"), ("bandwidth_decades" = Option<f64>, Query, exclusive_minimum = 0, maximum = 3, description = "Kernel half-width of the smooth in decades of σ, in (0, 3]; default 0.2"), ("family" = Option<crate::analysis::GFamily>, Query, description = "g family of the fit: inverse (default, 1/(1+s)), rational ((1+s)^-a), exponential (e^-s)"), ("characteristic_pressure_pa" = Option<f64>, Query, minimum = 1e-9, maximum = 1e12, description = "Rescale σ by this σ* (Pa, in [1e-9, 1e12]) in the collapse"), ("sigma0" = Option<bool>, Query, description = "Rescale σ by σ0 = F_C/r^(d−1) per run (needs the cohesion force)"), ("min_stress_pa" = Option<f64>, Query, exclusive_minimum = 0, description = "Only σ ≥ this (Pa, > 0) enter the collapse score and the fit"), ("dimension" = Option<u8>, Query, minimum = 2, maximum = 3, description = "d in F_C/(σ r^(d−1)): 2 or 3 (default)"), ("cohesion_force_n" = Option<f64>, Query, minimum = 1e-15, maximum = 1e6, description = "F_C (N, in [1e-15, 1e6]) for runs whose specimen gives none"), ("collapse_threshold" = Option<f64>, Query, exclusive_minimum = 0, exclusive_maximum = 5, description = "Relative spread below which curves count as collapsed, in (0, 5); default 0.1")))]
+#[utoipa::path(
+    get,
+    path = "/analysis",
+    tag = "analysis",
+    params(AnalysisQuery),
+    responses(
+        (
+            status = 200,
+            description = "The analysis: per run the loading branch (E, porosity against σ), the smoothed E and dE/dσ with standard errors, the rescaled r·(−dE/dσ); the collapse score of the raw and rescaled derivatives; the fit of −dE/dσ = λ/(r σ_l)·g(σ/σ_l) with 95 % intervals; the history offsets",
+            body = AnalysisReport,
+        ),
+        (
+            status = 400,
+            description = "Bad query: a malformed or missing `runs`, an unknown parameter, an option out of range (the `field` names it)",
+            body = ErrorEnvelope,
+        ),
+        AuthErrors,
+        (
+            status = 404,
+            description = "A run does not exist (the message names it)",
+            body = ErrorEnvelope,
+        ),
+        (
+            status = 422,
+            description = "A run cannot be analysed: no specimen mass or particle density, too few loading points (the message names the run)",
+            body = ErrorEnvelope,
+        ),
+        (status = 503, description = "Store unavailable", body = ErrorEnvelope),
+    ),
+    security(("token" = [])),
+)]
 pub async fn analysis(
     State(state): State<AppState>,
     Viewer(_): Viewer,

@@ -5,8 +5,10 @@ pub mod admin;
 pub mod analysis;
 pub mod error;
 pub mod protocols;
+pub mod responses;
 pub mod rig;
 pub mod runs;
+pub mod samples;
 pub mod stream;
 
 use std::sync::Arc;
@@ -21,6 +23,9 @@ use axum::routing::{get, post};
 use biax_hardware::ValidRig;
 use biax_hardware::description::Backend;
 use biax_protocols::plan::RigContext;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use crate::auth::{ControlLease, HasTokens, Tokens};
 use crate::config::DaemonConfig;
@@ -138,47 +143,54 @@ impl HasTokens for AppState {
     }
 }
 
-/// Build the router.
+/// Every documented route, each declared once: the router serves them and its OpenAPI half
+/// is the description ([`crate::openapi`]). Paths under `/api/v1` are written relative to it.
+pub fn routes() -> OpenApiRouter<AppState> {
+    let api = OpenApiRouter::new()
+        .routes(routes!(rig::get_rig))
+        .routes(routes!(rig::estop))
+        .routes(routes!(rig::reset))
+        .routes(routes!(rig::jog))
+        .routes(routes!(rig::stop))
+        .routes(routes!(rig::tare))
+        .routes(routes!(
+            rig::take_control,
+            rig::release_control,
+            rig::get_control
+        ))
+        .routes(routes!(runs::new_specimen))
+        .routes(routes!(runs::create, runs::list))
+        .routes(routes!(runs::get_one, runs::delete))
+        .routes(routes!(runs::pause))
+        .routes(routes!(runs::resume))
+        .routes(routes!(runs::abort))
+        .routes(routes!(samples::samples))
+        .routes(routes!(runs::events))
+        .routes(routes!(protocols::list, protocols::save))
+        .routes(routes!(protocols::validate))
+        .routes(routes!(protocols::dry_run))
+        .routes(routes!(protocols::schema))
+        .routes(routes!(analysis::analysis))
+        .routes(routes!(stream::stream))
+        .routes(routes!(admin::audit))
+        .routes(routes!(crate::openapi::openapi_json));
+    OpenApiRouter::with_openapi(crate::openapi::ApiDoc::openapi())
+        .routes(routes!(admin::healthz))
+        .routes(routes!(admin::metrics))
+        .nest("/api/v1", api)
+}
+
+/// Build the router: the documented routes, the dashboard's files, the error envelopes for
+/// unknown routes and methods, the audit log and the body limit.
 pub fn app(state: AppState) -> Router {
     let limit = state.config.max_body_bytes;
-    let api = Router::new()
-        .route("/rig", get(rig::get_rig))
-        .route("/rig/estop", post(rig::estop))
-        .route("/rig/reset", post(rig::reset))
-        .route("/rig/jog", post(rig::jog))
-        .route("/rig/stop", post(rig::stop))
-        .route("/rig/tare", post(rig::tare))
-        .route("/rig/specimen", post(runs::new_specimen))
-        .route(
-            "/rig/control",
-            post(rig::take_control)
-                .delete(rig::release_control)
-                .get(rig::get_control),
-        )
-        .route("/runs", post(runs::create).get(runs::list))
-        .route("/runs/{id}", get(runs::get_one).delete(runs::delete))
-        .route("/runs/{id}/pause", post(runs::pause))
-        .route("/runs/{id}/resume", post(runs::resume))
-        .route("/runs/{id}/abort", post(runs::abort))
-        .route("/runs/{id}/samples", get(runs::samples))
-        .route("/runs/{id}/events", get(runs::events))
-        .route("/protocols", get(protocols::list).post(protocols::save))
-        .route("/protocols/validate", post(protocols::validate))
-        .route("/protocols/dry-run", post(protocols::dry_run))
-        .route("/protocols/schema", get(protocols::schema))
-        .route("/analysis", get(analysis::analysis))
-        .route("/stream", get(stream::stream))
-        .route("/audit", get(admin::audit))
-        .route("/openapi.json", get(crate::openapi::openapi_json));
-    Router::new()
-        .route("/healthz", get(admin::healthz))
-        .route("/metrics", get(admin::metrics))
+    let (documented, _) = routes().split_for_parts();
+    documented
         .route("/", get(crate::web::serve))
         .route("/index.html", get(crate::web::serve))
         .route("/app.js", get(crate::web::serve))
         .route("/style.css", get(crate::web::serve))
         .route("/vendor/{file}", get(crate::web::serve))
-        .nest("/api/v1", api)
         .fallback(admin::not_found)
         .method_not_allowed_fallback(admin::method_not_allowed)
         .layer(middleware::from_fn_with_state(state.clone(), audit_layer))

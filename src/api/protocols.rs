@@ -7,7 +7,10 @@ use axum::response::{IntoResponse, Response};
 use serde_json::{Value, json};
 
 use super::AppState;
-use super::error::{ApiError, body_text};
+use super::error::{ApiError, ErrorEnvelope, body_text};
+use super::responses::{
+    AuthErrors, BadInput, BodyErrors, Conflict, Refused, Unauthenticated, Unavailable,
+};
 use super::runs::validate_protocol;
 use biax_protocols::executor::ExecState;
 
@@ -34,9 +37,11 @@ pub const EXAMPLES: [(&str, &str); 4] = [
 ];
 
 /// Query of `POST /protocols`.
-#[derive(Debug, serde::Deserialize)]
+#[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct SaveQuery {
-    /// The name to save under.
+    /// 1-64 letters, digits, _ or -.
+    #[param(value_type = String, required = true, pattern = "^[A-Za-z0-9_-]{1,64}$")]
     name: Option<String>,
 }
 
@@ -45,7 +50,16 @@ fn saved_dir(state: &AppState) -> std::path::PathBuf {
 }
 
 /// `GET /protocols`: the examples plus saved ones.
-#[utoipa::path(get, path = "/api/v1/protocols", tag = "protocols", responses((status = 200, description = "Examples and saved protocols", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
+#[utoipa::path(
+    get,
+    path = "/protocols",
+    tag = "protocols",
+    responses(
+        (status = 200, description = "Examples and saved protocols", body = Object),
+        AuthErrors,
+    ),
+    security(("token" = [])),
+)]
 pub async fn list(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -82,7 +96,27 @@ pub async fn list(
 }
 
 /// `POST /protocols?name=NAME`: validate and save a protocol under a name.
-#[utoipa::path(post, path = "/api/v1/protocols", tag = "protocols", responses((status = 201, description = "Saved", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("name" = String, Query, pattern = "^[A-Za-z0-9_-]{1,64}$", description = "1-64 letters, digits, _ or -")), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
+#[utoipa::path(
+    post,
+    path = "/protocols",
+    tag = "protocols",
+    params(SaveQuery),
+    request_body(
+        content = crate::openapi::ProtocolBody,
+        description = crate::openapi::PROTOCOL_BODY,
+        content_type = "application/json",
+    ),
+    responses(
+        (status = 201, description = "Saved", body = Object),
+        BadInput,
+        AuthErrors,
+        Conflict,
+        BodyErrors,
+        Refused,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn save(
     State(state): State<AppState>,
     Operator(_): Operator,
@@ -140,7 +174,24 @@ pub async fn save(
 }
 
 /// `POST /protocols/validate`: 200 with a summary, or the errors (400/422).
-#[utoipa::path(post, path = "/api/v1/protocols/validate", tag = "protocols", responses((status = 200, description = "Valid", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
+#[utoipa::path(
+    post,
+    path = "/protocols/validate",
+    tag = "protocols",
+    request_body(
+        content = crate::openapi::ProtocolBody,
+        description = crate::openapi::PROTOCOL_BODY,
+        content_type = "application/json",
+    ),
+    responses(
+        (status = 200, description = "Valid", body = Object),
+        BadInput,
+        AuthErrors,
+        BodyErrors,
+        Refused,
+    ),
+    security(("token" = [])),
+)]
 pub async fn validate(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -159,7 +210,38 @@ pub async fn validate(
 
 /// `POST /protocols/dry-run`: run it on the kinematic simulator (stepped clock) and report
 /// predicted duration, peak stresses, final void ratio and limit hits.
-#[utoipa::path(post, path = "/api/v1/protocols/dry-run", tag = "protocols", responses((status = 200, description = "Predicted outcome on the kinematic simulator", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
+#[utoipa::path(
+    post,
+    path = "/protocols/dry-run",
+    tag = "protocols",
+    request_body(
+        content = crate::openapi::ProtocolBody,
+        description = crate::openapi::PROTOCOL_BODY,
+        content_type = "application/json",
+    ),
+    responses(
+        (
+            status = 200,
+            description = "Predicted outcome on the kinematic simulator",
+            body = Object,
+        ),
+        BadInput,
+        Unauthenticated,
+        (
+            status = 403,
+            description = "The token's role is not enough, or (`dry_run_too_long`) a caller below operator asked for a dry run longer than 600 s of rig time",
+            body = ErrorEnvelope,
+        ),
+        BodyErrors,
+        Refused,
+        (
+            status = 429,
+            description = "`dry_runs_busy`: 2 dry runs are simulating already; retry when one has finished",
+            body = ErrorEnvelope,
+        ),
+    ),
+    security(("token" = [])),
+)]
 pub async fn dry_run(
     State(state): State<AppState>,
     Viewer(caller): Viewer,
@@ -231,7 +313,16 @@ fn dry_run_max_s(role: Role) -> f64 {
 }
 
 /// `GET /protocols/schema`: the JSON Schema of the protocol language.
-#[utoipa::path(get, path = "/api/v1/protocols/schema", tag = "protocols", responses((status = 200, description = "JSON Schema of the protocol language", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
+#[utoipa::path(
+    get,
+    path = "/protocols/schema",
+    tag = "protocols",
+    responses(
+        (status = 200, description = "JSON Schema of the protocol language", body = Object),
+        AuthErrors,
+    ),
+    security(("token" = [])),
+)]
 pub async fn schema(Viewer(_): Viewer) -> Json<Value> {
     Json(biax_protocols::spec::json_schema())
 }

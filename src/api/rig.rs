@@ -13,12 +13,23 @@ use serde_json::json;
 
 use super::AppState;
 use super::error::{ApiError, ApiJson, optional_json};
+use super::responses::{AuthErrors, BadInput, BodyErrors, Conflict, Refused, Unavailable};
 use crate::auth::{Operator, Viewer};
 use crate::control::Request;
 
 /// `GET /rig`: description summary with provenance, the live sample, supervisor state, who
 /// holds control, the active run.
-#[utoipa::path(get, path = "/api/v1/rig", tag = "rig", responses((status = 200, description = "Rig summary with provenance and the live sample", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
+#[utoipa::path(
+    get,
+    path = "/rig",
+    tag = "rig",
+    responses(
+        (status = 200, description = "Rig summary with provenance and the live sample", body = Object),
+        AuthErrors,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn get_rig(
     State(state): State<AppState>,
     Viewer(caller): Viewer,
@@ -152,7 +163,15 @@ fn links(state: &AppState) -> Vec<serde_json::Value> {
 }
 
 /// `POST /rig/estop`: anyone may press it; no token needed. Bypasses every queue.
-#[utoipa::path(post, path = "/api/v1/rig/estop", tag = "rig", responses((status = 200, description = "Stopped (202: requested, not yet confirmed)", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope)))]
+#[utoipa::path(
+    post,
+    path = "/rig/estop",
+    tag = "rig",
+    responses(
+        (status = 200, description = "Stopped (202: requested, not yet confirmed)", body = Object),
+        BadInput,
+    ),
+)]
 pub async fn estop(State(state): State<AppState>) -> Response {
     let done = state.control.estop.trigger(Duration::from_secs(2)).await;
     if done {
@@ -168,7 +187,19 @@ pub async fn estop(State(state): State<AppState>) -> Response {
 }
 
 /// `POST /rig/reset`: clear an e-stop or a supervisor trip (operator holding control).
-#[utoipa::path(post, path = "/api/v1/rig/reset", tag = "rig", responses((status = 200, description = "Reset", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
+#[utoipa::path(
+    post,
+    path = "/rig/reset",
+    tag = "rig",
+    responses(
+        (status = 200, description = "Reset", body = Object),
+        AuthErrors,
+        Conflict,
+        Refused,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn reset(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -196,7 +227,22 @@ pub struct JogBody {
 pub const MAX_JOG_S: f64 = 10.0;
 
 /// `POST /rig/jog`: one plate, a velocity, a bounded duration.
-#[utoipa::path(post, path = "/api/v1/rig/jog", tag = "rig", responses((status = 200, description = "Jogging", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body = JogBody)]
+#[utoipa::path(
+    post,
+    path = "/rig/jog",
+    tag = "rig",
+    request_body = JogBody,
+    responses(
+        (status = 200, description = "Jogging", body = Object),
+        BadInput,
+        AuthErrors,
+        Conflict,
+        BodyErrors,
+        Refused,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn jog(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -239,7 +285,18 @@ pub async fn jog(
 /// stop, lease or not — stopping is a safety action, like the e-stop (which anyone may
 /// press), and one operator must be able to stop another's run that they see going wrong.
 /// It is audited with the caller's name, and the run's abort reason names them.
-#[utoipa::path(post, path = "/api/v1/rig/stop", tag = "rig", responses((status = 200, description = "Stopped", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
+#[utoipa::path(
+    post,
+    path = "/rig/stop",
+    tag = "rig",
+    responses(
+        (status = 200, description = "Stopped", body = Object),
+        AuthErrors,
+        Refused,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn stop(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -265,7 +322,22 @@ pub struct TareBody {
 }
 
 /// `POST /rig/tare`: zero the load cells (recorded in the audit log and the run).
-#[utoipa::path(post, path = "/api/v1/rig/tare", tag = "rig", responses((status = 200, description = "Tared", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Option<TareBody>, content_type = "application/json"))]
+#[utoipa::path(
+    post,
+    path = "/rig/tare",
+    tag = "rig",
+    request_body(content = Option<TareBody>, content_type = "application/json"),
+    responses(
+        (status = 200, description = "Tared", body = Object),
+        BadInput,
+        AuthErrors,
+        Conflict,
+        BodyErrors,
+        Refused,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn tare(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -289,7 +361,21 @@ pub struct ControlBody {
 }
 
 /// `POST /rig/control`: take (or renew) control; 409 naming the holder if someone else has it.
-#[utoipa::path(post, path = "/api/v1/rig/control", tag = "rig", responses((status = 200, description = "Control taken or renewed", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Option<ControlBody>, content_type = "application/json"))]
+#[utoipa::path(
+    post,
+    path = "/rig/control",
+    tag = "rig",
+    request_body(content = Option<ControlBody>, content_type = "application/json"),
+    responses(
+        (status = 200, description = "Control taken or renewed", body = Object),
+        BadInput,
+        AuthErrors,
+        Conflict,
+        BodyErrors,
+        Refused,
+    ),
+    security(("token" = [])),
+)]
 pub async fn take_control(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -312,7 +398,17 @@ pub async fn take_control(
 }
 
 /// `DELETE /rig/control`: give control back.
-#[utoipa::path(delete, path = "/api/v1/rig/control", tag = "rig", responses((status = 200, description = "Released", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
+#[utoipa::path(
+    delete,
+    path = "/rig/control",
+    tag = "rig",
+    responses(
+        (status = 200, description = "Released", body = Object),
+        AuthErrors,
+        Conflict,
+    ),
+    security(("token" = [])),
+)]
 pub async fn release_control(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -322,7 +418,16 @@ pub async fn release_control(
 }
 
 /// `GET /rig/control`: who holds control.
-#[utoipa::path(get, path = "/api/v1/rig/control", tag = "rig", responses((status = 200, description = "Who holds control", body = Object), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope)), security(("token" = [])))]
+#[utoipa::path(
+    get,
+    path = "/rig/control",
+    tag = "rig",
+    responses(
+        (status = 200, description = "Who holds control", body = Object),
+        AuthErrors,
+    ),
+    security(("token" = [])),
+)]
 pub async fn get_control(
     State(state): State<AppState>,
     Viewer(_): Viewer,

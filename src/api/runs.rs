@@ -1,23 +1,23 @@
-//! `/runs`: start or queue a protocol, list and read runs, control the running one, stream
-//! stored samples (CSV or JSON, never buffered whole), events, soft delete.
-
-use std::io::Write;
+//! `/runs`: start or queue a protocol, list and read runs, control the running one, events,
+//! soft delete (the samples' export is [`super::samples`]).
 
 use axum::Json;
-use axum::body::Body;
 use axum::extract::{Path, Query, Request, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use biax_protocols::plan::parse_and_validate;
 use serde::Deserialize;
 use serde_json::json;
-use tokio::sync::mpsc;
+use utoipa::IntoParams;
 
 use super::AppState;
-use super::error::{ApiError, body_text, to_json};
+use super::error::{ApiError, ErrorEnvelope, body_text, to_json};
+use super::responses::{
+    AuthErrors, BadInput, BodyErrors, Conflict, NoSuchRun, Refused, Unavailable,
+};
 use crate::auth::{Admin, Operator, Viewer};
 use crate::control::{Request as ControlRequest, RunAction};
-use crate::store::{RunFilter, RunId, RunStart, RunState, SampleRange};
+use crate::store::{RunFilter, RunId, RunStart, RunState};
 
 /// Run a blocking store call off the async threads.
 pub async fn blocking<T: Send + 'static>(
@@ -67,7 +67,26 @@ pub fn check_protocol(
 
 /// `POST /runs`: the body is a protocol; it is validated, stored and started (or queued
 /// behind the running one). 201 with the run's id.
-#[utoipa::path(post, path = "/api/v1/runs", tag = "runs", responses((status = 201, description = "Run created and queued", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "Understood but refused: the protocol or command violates the rig's limits", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "A protocol (JSON; its schema is at /api/v1/protocols/schema)", content_type = "application/json"))]
+#[utoipa::path(
+    post,
+    path = "/runs",
+    tag = "runs",
+    request_body(
+        content = crate::openapi::ProtocolBody,
+        description = crate::openapi::PROTOCOL_BODY,
+        content_type = "application/json",
+    ),
+    responses(
+        (status = 201, description = "Run created and queued", body = Object),
+        BadInput,
+        AuthErrors,
+        Conflict,
+        BodyErrors,
+        Refused,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn create(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -226,7 +245,34 @@ async fn last_protocol(state: &AppState) -> Result<biax_protocols::spec::Protoco
 /// the load cells and fills the box (the simulated backends do both and make the protocol's
 /// specimen; on the real rig the run pauses for the operator to empty the box, then to fill
 /// it, each time going on with Resume).
-#[utoipa::path(post, path = "/api/v1/rig/specimen", tag = "rig", responses((status = 201, description = "The new-specimen run, queued first", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, the rig stopped", body = crate::api::error::ErrorEnvelope), (status = 413, description = "Body too large", body = crate::api::error::ErrorEnvelope), (status = 415, description = "Not JSON", body = crate::api::error::ErrorEnvelope), (status = 422, description = "The protocol is invalid, or there is no protocol to take the specimen from", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), request_body(content = Object, description = "Optional: a protocol (JSON) whose specimen to fill", content_type = "application/json"))]
+#[utoipa::path(
+    post,
+    path = "/rig/specimen",
+    tag = "rig",
+    request_body(
+        content = Object,
+        description = "Optional: a protocol (JSON) whose specimen to fill",
+        content_type = "application/json",
+    ),
+    responses(
+        (status = 201, description = "The new-specimen run, queued first", body = Object),
+        (status = 400, description = "Bad input: malformed JSON, unknown field", body = ErrorEnvelope),
+        AuthErrors,
+        (
+            status = 409,
+            description = "Conflict: control held by someone else or not taken, the rig stopped",
+            body = ErrorEnvelope,
+        ),
+        BodyErrors,
+        (
+            status = 422,
+            description = "The protocol is invalid, or there is no protocol to take the specimen from",
+            body = ErrorEnvelope,
+        ),
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn new_specimen(
     State(state): State<AppState>,
     Operator(caller): Operator,
@@ -267,49 +313,38 @@ pub async fn new_specimen(
 }
 
 /// Query of `GET /runs`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct ListQuery {
+    /// Only runs in this state.
+    #[param(value_type = Option<RunState>)]
     state: Option<String>,
+    /// Only runs with this tag.
     tag: Option<String>,
+    /// Substring of the powder name.
     specimen: Option<String>,
-    /// Created at or after (RFC 3339 or YYYY-MM-DD).
+    /// Created at or after (YYYY-MM-DD or RFC 3339).
     from: Option<String>,
-    /// Created before (RFC 3339 or YYYY-MM-DD).
+    /// Created before (YYYY-MM-DD or RFC 3339).
     to: Option<String>,
+    /// Runs per page.
+    #[param(minimum = 1, maximum = 1000)]
     limit: Option<u32>,
+    /// Runs to skip.
+    #[param(minimum = 0)]
     offset: Option<i64>,
+    /// Deleted runs too.
     include_deleted: Option<bool>,
 }
 
-/// Run states, as the `state` query parameter takes them.
-#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
-#[serde(rename_all = "snake_case")]
-#[allow(dead_code)]
-pub enum RunStateParam {
-    /// Created, waiting.
-    Queued,
-    /// Acquiring.
-    Running,
-    /// Finished as planned.
-    Done,
-    /// Stopped by an operator.
-    Aborted,
-    /// Stopped by a fault.
-    Faulted,
-    /// The daemon stopped without closing it.
-    Interrupted,
-}
-
-/// Export formats.
-#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
-#[serde(rename_all = "snake_case")]
-#[allow(dead_code)]
-pub enum FormatParam {
-    /// CSV with units in the header.
-    Csv,
-    /// One JSON document.
-    Json,
+/// The run id in a path (`/runs/{id}`); checked by [`run_id`], which names the field.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Path)]
+pub struct RunPath {
+    /// Run id.
+    #[param(value_type = i64, minimum = 1)]
+    pub(super) id: String,
 }
 
 fn parse_time(field: &str, s: &str) -> Result<chrono::DateTime<chrono::Utc>, ApiError> {
@@ -328,7 +363,19 @@ fn parse_time(field: &str, s: &str) -> Result<chrono::DateTime<chrono::Utc>, Api
 }
 
 /// `GET /runs`: filter by state, tag, specimen, date; paginated.
-#[utoipa::path(get, path = "/api/v1/runs", tag = "runs", responses((status = 200, description = "A page of runs", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("state" = Option<RunStateParam>, Query, description = "Only runs in this state"), ("tag" = Option<String>, Query), ("specimen" = Option<String>, Query, description = "Substring of the powder name"), ("from" = Option<String>, Query, description = "Created at or after (YYYY-MM-DD or RFC 3339)"), ("to" = Option<String>, Query, description = "Created before"), ("limit" = Option<u32>, Query, minimum = 1, maximum = 1000), ("offset" = Option<i64>, Query, minimum = 0), ("include_deleted" = Option<bool>, Query)))]
+#[utoipa::path(
+    get,
+    path = "/runs",
+    tag = "runs",
+    params(ListQuery),
+    responses(
+        (status = 200, description = "A page of runs", body = Object),
+        BadInput,
+        AuthErrors,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn list(
     State(state): State<AppState>,
     Viewer(_): Viewer,
@@ -378,7 +425,7 @@ pub async fn list(
     Ok(Json(to_json("the page of runs", &page)?))
 }
 
-fn run_id(id: &str) -> Result<RunId, ApiError> {
+pub(super) fn run_id(id: &str) -> Result<RunId, ApiError> {
     id.parse::<i64>()
         .ok()
         .filter(|v| *v > 0)
@@ -390,11 +437,24 @@ fn run_id(id: &str) -> Result<RunId, ApiError> {
 }
 
 /// `GET /runs/{id}`.
-#[utoipa::path(get, path = "/api/v1/runs/{id}", tag = "runs", responses((status = 200, description = "The run", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
+#[utoipa::path(
+    get,
+    path = "/runs/{id}",
+    tag = "runs",
+    params(RunPath),
+    responses(
+        (status = 200, description = "The run", body = Object),
+        BadInput,
+        AuthErrors,
+        NoSuchRun,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn get_one(
     State(state): State<AppState>,
     Viewer(_): Viewer,
-    Path(id): Path<String>,
+    Path(RunPath { id }): Path<RunPath>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     let id = run_id(&id)?;
     let store = state.store.clone();
@@ -433,166 +493,96 @@ async fn control_run(
 }
 
 /// `POST /runs/{id}/pause`.
-#[utoipa::path(post, path = "/api/v1/runs/{id}/pause", tag = "runs", responses((status = 200, description = "Pause requested", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
+#[utoipa::path(
+    post,
+    path = "/runs/{id}/pause",
+    tag = "runs",
+    params(RunPath),
+    responses(
+        (status = 200, description = "Pause requested", body = Object),
+        BadInput,
+        AuthErrors,
+        NoSuchRun,
+        Conflict,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn pause(
     State(state): State<AppState>,
     Operator(c): Operator,
-    Path(id): Path<String>,
+    Path(RunPath { id }): Path<RunPath>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     control_run(state, c, id, RunAction::Pause).await
 }
 
 /// `POST /runs/{id}/resume`.
-#[utoipa::path(post, path = "/api/v1/runs/{id}/resume", tag = "runs", responses((status = 200, description = "Resume requested", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
+#[utoipa::path(
+    post,
+    path = "/runs/{id}/resume",
+    tag = "runs",
+    params(RunPath),
+    responses(
+        (status = 200, description = "Resume requested", body = Object),
+        BadInput,
+        AuthErrors,
+        NoSuchRun,
+        Conflict,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn resume(
     State(state): State<AppState>,
     Operator(c): Operator,
-    Path(id): Path<String>,
+    Path(RunPath { id }): Path<RunPath>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     control_run(state, c, id, RunAction::Resume).await
 }
 
 /// `POST /runs/{id}/abort`.
-#[utoipa::path(post, path = "/api/v1/runs/{id}/abort", tag = "runs", responses((status = 200, description = "Abort requested", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
+#[utoipa::path(
+    post,
+    path = "/runs/{id}/abort",
+    tag = "runs",
+    params(RunPath),
+    responses(
+        (status = 200, description = "Abort requested", body = Object),
+        BadInput,
+        AuthErrors,
+        NoSuchRun,
+        Conflict,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn abort(
     State(state): State<AppState>,
     Operator(c): Operator,
-    Path(id): Path<String>,
+    Path(RunPath { id }): Path<RunPath>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     control_run(state, c, id, RunAction::Abort).await
 }
 
-/// Query of `GET /runs/{id}/samples`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SamplesQuery {
-    /// `csv` (default) or `json`.
-    format: Option<String>,
-    /// From this time into the run (s, relative to its first sample).
-    from: Option<f64>,
-    /// To this time into the run (s).
-    to: Option<f64>,
-    /// Keep every n-th sample.
-    every: Option<i64>,
-}
-
-/// A `Write` that sends chunks into a channel: the response body streams while the store
-/// reads, so an export of any length uses constant memory.
-struct ChannelWriter {
-    tx: mpsc::Sender<Result<Vec<u8>, std::io::Error>>,
-    buf: Vec<u8>,
-}
-
-impl Write for ChannelWriter {
-    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
-        self.buf.extend_from_slice(data);
-        if self.buf.len() >= 64 * 1024 {
-            self.flush()?;
-        }
-        Ok(data.len())
-    }
-
-    fn flush(&mut self) -> std::io::Result<()> {
-        if !self.buf.is_empty() {
-            let chunk = std::mem::take(&mut self.buf);
-            self.tx.blocking_send(Ok(chunk)).map_err(|_| {
-                std::io::Error::new(std::io::ErrorKind::BrokenPipe, "client went away")
-            })?;
-        }
-        Ok(())
-    }
-}
-
-/// `GET /runs/{id}/samples?format=csv|json&from=&to=&every=`: streamed.
-#[utoipa::path(get, path = "/api/v1/runs/{id}/samples", tag = "runs", responses((status = 200, description = "The samples, streamed (CSV with units in the header, or JSON)", content_type = "text/csv", body = String), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id"), ("format" = Option<FormatParam>, Query, description = "csv (default) or json"), ("from" = Option<f64>, Query, description = "From this time into the run (s)"), ("to" = Option<f64>, Query, description = "To this time into the run (s)"), ("every" = Option<i64>, Query, minimum = 1, description = "Keep every n-th sample")))]
-pub async fn samples(
-    State(state): State<AppState>,
-    Viewer(_): Viewer,
-    Path(id): Path<String>,
-    q: Result<Query<SamplesQuery>, axum::extract::rejection::QueryRejection>,
-) -> Result<Response, ApiError> {
-    let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;
-    let id = run_id(&id)?;
-    let format = q.format.as_deref().unwrap_or("csv");
-    if format != "csv" && format != "json" {
-        return Err(
-            ApiError::bad_request(format!("format = `{format}`: expected csv or json"))
-                .field("format"),
-        );
-    }
-    let every = q.every.unwrap_or(1);
-    let Ok(every) = u64::try_from(every) else {
-        return Err(ApiError::bad_request("every must be ≥ 1").field("every"));
-    };
-    if every == 0 {
-        return Err(
-            ApiError::bad_request("every = 0: keep every n-th sample, n ≥ 1").field("every"),
-        );
-    }
-    for (name, v) in [("from", q.from), ("to", q.to)] {
-        if let Some(v) = v
-            && !v.is_finite()
-        {
-            return Err(
-                ApiError::bad_request(format!("{name} = {v} is not a number of seconds"))
-                    .field(name),
-            );
-        }
-    }
-    let store = state.store.clone();
-    let record = blocking(move || store.get_run(id)).await?;
-    let t0 = record.first_sample_time_s.unwrap_or(0.0);
-    let range = SampleRange {
-        from_time_s: q.from.map(|f| t0 + f),
-        to_time_s: q.to.map(|t| t0 + t),
-        from_sequence: None,
-        to_sequence: None,
-    };
-    let (tx, rx) = mpsc::channel::<Result<Vec<u8>, std::io::Error>>(8);
-    let store = state.store.clone();
-    let json = format == "json";
-    tokio::task::spawn_blocking(move || {
-        let mut w = ChannelWriter {
-            tx: tx.clone(),
-            buf: Vec::with_capacity(64 * 1024),
-        };
-        let r = if json {
-            store.write_json(id, range, every, &mut w)
-        } else {
-            store.write_csv(id, range, every, &mut w)
-        };
-        let r = r
-            .map_err(|e| std::io::Error::other(e.to_string()))
-            .and_then(|_| w.flush());
-        if let Err(e) = r {
-            let _ = tx.blocking_send(Err(e));
-        }
-    });
-    let stream = tokio_stream::wrappers::ReceiverStream::new(rx);
-    let (ctype, ext) = if json {
-        ("application/json", "json")
-    } else {
-        ("text/csv; charset=utf-8", "csv")
-    };
-    Ok((
-        [
-            (header::CONTENT_TYPE, ctype.to_string()),
-            (
-                header::CONTENT_DISPOSITION,
-                format!("attachment; filename=\"run-{}.{ext}\"", id.0),
-            ),
-        ],
-        Body::from_stream(stream),
-    )
-        .into_response())
-}
-
 /// `GET /runs/{id}/events`.
-#[utoipa::path(get, path = "/api/v1/runs/{id}/events", tag = "runs", responses((status = 200, description = "The run's events", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id")))]
+#[utoipa::path(
+    get,
+    path = "/runs/{id}/events",
+    tag = "runs",
+    params(RunPath),
+    responses(
+        (status = 200, description = "The run's events", body = Object),
+        BadInput,
+        AuthErrors,
+        NoSuchRun,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn events(
     State(state): State<AppState>,
     Viewer(_): Viewer,
-    Path(id): Path<String>,
+    Path(RunPath { id }): Path<RunPath>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     let id = run_id(&id)?;
     let store = state.store.clone();
@@ -619,18 +609,34 @@ pub async fn events(
 }
 
 /// Query of `DELETE /runs/{id}`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct DeleteQuery {
+    /// Why, for the audit log.
     reason: Option<String>,
 }
 
 /// `DELETE /runs/{id}` (admin): soft delete, audited; the data stays.
-#[utoipa::path(delete, path = "/api/v1/runs/{id}", tag = "runs", responses((status = 200, description = "Soft-deleted (audited)", body = Object), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope), (status = 404, description = "No such run", body = crate::api::error::ErrorEnvelope), (status = 409, description = "Conflict: control held by someone else or not taken, run not active", body = crate::api::error::ErrorEnvelope), (status = 503, description = "Rig not ready or store unavailable", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("id" = i64, Path, minimum = 1, description = "Run id"), ("reason" = Option<String>, Query)))]
+#[utoipa::path(
+    delete,
+    path = "/runs/{id}",
+    tag = "runs",
+    params(RunPath, DeleteQuery),
+    responses(
+        (status = 200, description = "Soft-deleted (audited)", body = Object),
+        BadInput,
+        AuthErrors,
+        NoSuchRun,
+        Conflict,
+        Unavailable,
+    ),
+    security(("token" = [])),
+)]
 pub async fn delete(
     State(state): State<AppState>,
     Admin(caller): Admin,
-    Path(id): Path<String>,
+    Path(RunPath { id }): Path<RunPath>,
     q: Result<Query<DeleteQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
     let Query(q) = q.map_err(|e| ApiError::bad_request(e.body_text()))?;

@@ -13,19 +13,24 @@ use serde::Deserialize;
 use tokio_stream::StreamExt;
 use tokio_stream::wrappers::BroadcastStream;
 use tokio_stream::wrappers::errors::BroadcastStreamRecvError;
+use utoipa::IntoParams;
 
 use super::AppState;
 use super::error::ApiError;
+use super::responses::{AuthErrors, BadInput};
 use crate::auth::Viewer;
 use crate::metrics::Metrics;
 use crate::stream::StreamBody;
 
 /// Query of `GET /stream`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
 pub struct StreamQuery {
-    /// Largest sample rate to forward (Hz, 0 < rate ≤ 1000; default 10).
+    /// Largest sample rate forwarded (Hz, 0 < rate ≤ 1000; default 10).
+    #[param(exclusive_minimum = 0, maximum = 1000)]
     rate_hz: Option<f64>,
-    /// Token, for clients that cannot set headers (EventSource).
+    /// Token, for EventSource (which cannot set headers).
+    // Read by the authentication (`crate::auth::secret_of`) before the handler runs.
     #[allow(dead_code)]
     access_token: Option<String>,
 }
@@ -40,7 +45,23 @@ impl Drop for ClientGuard {
 }
 
 /// `GET /stream`.
-#[utoipa::path(get, path = "/api/v1/stream", tag = "stream", responses((status = 200, description = "Server-sent events: hello, sample, run, supervisor, alarm, dropped", content_type = "text/event-stream", body = String), (status = 400, description = "Bad input: malformed JSON, unknown field, bad query", body = crate::api::error::ErrorEnvelope), (status = 401, description = "No token, or an unknown one", body = crate::api::error::ErrorEnvelope), (status = 403, description = "The token's role is not enough", body = crate::api::error::ErrorEnvelope)), security(("token" = [])), params(("rate_hz" = Option<f64>, Query, exclusive_minimum = 0, maximum = 1000, description = "Largest sample rate forwarded (Hz)"), ("access_token" = Option<String>, Query, description = "Token, for EventSource")))]
+#[utoipa::path(
+    get,
+    path = "/stream",
+    tag = "stream",
+    params(StreamQuery),
+    responses(
+        (
+            status = 200,
+            description = "Server-sent events: hello, sample, run, supervisor, alarm, dropped",
+            content_type = "text/event-stream",
+            body = String,
+        ),
+        BadInput,
+        AuthErrors,
+    ),
+    security(("token" = [])),
+)]
 pub async fn stream(
     State(state): State<AppState>,
     Viewer(_): Viewer,

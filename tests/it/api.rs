@@ -350,3 +350,36 @@ async fn dry_runs_posted_at_once_are_bounded_in_number() {
     }
     d.shutdown().await.unwrap();
 }
+
+/// Every `$ref` of the OpenAPI description names a schema it has (the parameters' enums, the
+/// protocol language's definitions), so clients and schemathesis can resolve it.
+#[test]
+fn every_reference_in_the_openapi_description_resolves() {
+    fn refs<'a>(v: &'a serde_json::Value, out: &mut Vec<&'a str>) {
+        match v {
+            serde_json::Value::Object(o) => {
+                for (k, x) in o {
+                    match (k.as_str(), x.as_str()) {
+                        ("$ref", Some(r)) => out.push(r),
+                        _ => refs(x, out),
+                    }
+                }
+            }
+            serde_json::Value::Array(a) => a.iter().for_each(|x| refs(x, out)),
+            _ => {}
+        }
+    }
+    let doc = biax::openapi::document();
+    let mut found = Vec::new();
+    refs(&doc, &mut found);
+    assert!(found.len() > 20, "{found:?}");
+    for r in found {
+        let name = r
+            .strip_prefix("#/components/schemas/")
+            .unwrap_or_else(|| panic!("{r}: not a schema reference"));
+        assert!(
+            doc["components"]["schemas"][name].is_object(),
+            "{r} does not resolve"
+        );
+    }
+}
