@@ -383,3 +383,29 @@ fn every_reference_in_the_openapi_description_resolves() {
         );
     }
 }
+
+/// The dry run's refusals are in the OpenAPI description with their codes and limits.
+#[test]
+fn the_dry_runs_refusals_are_described() {
+    use biax::api::protocols::{DRY_RUN_CONCURRENCY, VIEWER_DRY_RUN_MAX_S};
+    let doc = biax::openapi::document();
+    let responses = &doc["paths"]["/api/v1/protocols/dry-run"]["post"]["responses"];
+    let said = |status: &str| {
+        responses[status]["description"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    assert!(said("403").contains("dry_run_too_long"), "{}", said("403"));
+    assert!(
+        said("403").contains(&format!("{VIEWER_DRY_RUN_MAX_S} s")),
+        "{}",
+        said("403")
+    );
+    assert!(said("429").contains("dry_runs_busy"), "{}", said("429"));
+    assert!(
+        said("429").contains(&format!("{DRY_RUN_CONCURRENCY} dry runs")),
+        "{}",
+        said("429")
+    );
+}
