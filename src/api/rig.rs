@@ -176,8 +176,14 @@ fn links(state: &AppState) -> Vec<serde_json::Value> {
     path = "/rig/estop",
     tag = "rig",
     responses(
-        (status = 200, description = "Stopped (202: requested, not yet confirmed)", body = Object),
+        (status = 200, description = "Stopped", body = Object),
+        (status = 202, description = "Requested, not yet confirmed by the control loop", body = Object),
         BadInput,
+        (
+            status = 503,
+            description = "estop_failed: the stop did not reach the drives (motion is refused from now on); use the hardware e-stop",
+            body = super::error::ErrorEnvelope
+        ),
     ),
 )]
 pub async fn estop(State(state): State<AppState>) -> Response {
@@ -306,6 +312,7 @@ pub async fn jog(
     responses(
         (status = 200, description = "Stopped", body = Object),
         AuthErrors,
+        Conflict,
         Refused,
         Unavailable,
     ),

@@ -283,7 +283,7 @@ impl<R: Rig> ControlLoop<R> {
         for ev in self.rig.take_events() {
             self.stream.send(StreamBody::Event(
                 "supervisor",
-                Arc::new(serde_json::to_value(&ev).unwrap_or_default()),
+                Arc::new(super::event_details("the supervisor's intervention", &ev)),
             ));
             let trips = ev.kind.stops_the_rig();
             if trips {
@@ -298,7 +298,7 @@ impl<R: Rig> ControlLoop<R> {
                     ev.time_s,
                     "supervisor",
                     ev.reason.clone(),
-                    serde_json::to_value(&ev).unwrap_or_default(),
+                    super::event_details("the supervisor's intervention", &ev),
                 ));
                 if trips {
                     run.exec.fault(format!("safety supervisor: {}", ev.reason));

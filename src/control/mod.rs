@@ -41,6 +41,19 @@ pub use health::LoopHealth;
 pub use snapshot::{RunStatus, Snapshot};
 pub use specimen::{Filling, NEW_SPECIMEN_PREFIX, PreparedRun, RunPrepare, SpecimenInBox};
 
+/// An event's details as JSON for the stream and the run's events. A value serde cannot encode
+/// is logged and recorded as such, never as a silent `null`: the control loop must go on.
+pub(crate) fn event_details<T: serde::Serialize + ?Sized>(
+    what: &str,
+    value: &T,
+) -> serde_json::Value {
+    serde_json::to_value(value).unwrap_or_else(|e| {
+        let message = format!("{what} cannot be encoded as JSON: {e}");
+        error!(message = %message, "An event's details were lost.");
+        serde_json::json!({ "encoding_error": message })
+    })
+}
+
 /// What an operator can do to a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RunAction {
@@ -176,4 +189,21 @@ pub fn spawn<R: Rig + 'static>(
         })
         .unwrap_or_else(|e| panic!("cannot start the control thread: {e}"));
     (handle, task)
+}
+
+#[cfg(test)]
+mod details_tests {
+    #[test]
+    fn details_serde_cannot_encode_are_recorded_as_such_not_as_null() {
+        let mut map = std::collections::BTreeMap::new();
+        map.insert((1, 2), "a tuple as a key");
+        let v = super::event_details("a map", &map);
+        let message = v["encoding_error"].as_str().unwrap_or_default();
+        assert!(
+            message.starts_with("a map cannot be encoded as JSON"),
+            "{v}"
+        );
+        let ok = super::event_details("a number", &1.5);
+        assert_eq!(ok, serde_json::json!(1.5));
+    }
 }

@@ -180,7 +180,7 @@ impl<R: Rig> ControlLoop<R> {
             t,
             "specimen",
             &message,
-            serde_json::to_value(held).unwrap_or_default(),
+            super::event_details("the specimen in the box", &held),
         ));
     }
 

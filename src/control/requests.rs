@@ -172,7 +172,7 @@ impl<R: Rig> ControlLoop<R> {
                     "tared {}",
                     cells.iter().map(|c| c.key()).collect::<Vec<_>>().join(", ")
                 ),
-                serde_json::to_value(records).unwrap_or_default(),
+                super::event_details("the tare records", &records),
             ));
         }
         r

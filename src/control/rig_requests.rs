@@ -61,7 +61,7 @@ pub(super) async fn rig_request<R: Rig>(
                 t,
                 "tare",
                 "tared lc1, lc2, lc3 with the box empty (new specimen)",
-                serde_json::to_value(&records).unwrap_or_default(),
+                super::event_details("the tare records", &records),
             ));
             Ok(())
         }

@@ -105,7 +105,7 @@ impl<R: Rig> ControlLoop<R> {
         {
             run.used_specimen = true;
         }
-        let value = serde_json::to_value(ev).unwrap_or_default();
+        let value = super::event_details("the executor's event", ev);
         let (kind, message, t) = describe(ev);
         let _ = run
             .writer

@@ -187,7 +187,7 @@ pub(super) fn announce_specimen(
         t,
         "specimen",
         &message,
-        serde_json::to_value(&now).unwrap_or_default(),
+        super::event_details("the specimen in the box", &now),
     ));
     info!(message = "A fresh specimen is in the box.", specimen = %now.summary);
     stream.send(StreamBody::Event(
