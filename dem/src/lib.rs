@@ -56,6 +56,7 @@ pub mod experiment;
 pub mod generators;
 pub mod measure;
 pub mod params;
+pub(crate) mod pipeline;
 pub(crate) mod team;
 pub mod wall;
 pub mod world;

@@ -1,71 +1,20 @@
 //! The world: discs (structure of arrays), walls, periodicity, material and solver parameters,
 //! plus the persistent contact impulses. The caller owns it; [`World::step`] runs the pipeline
-//! (neighbour search → contact update → solve → integrate) and returns its counters.
+//! of [`crate::pipeline`] (neighbour search → contact update → warm start and solve → stored
+//! impulses → integration → walls) and returns its counters.
 
 use std::time::Instant;
 
-use rand::SeedableRng;
-use rand::seq::SliceRandom;
-use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::broadphase::{CellList, Period};
-use crate::candidates::ContactBuild;
-use crate::contact::{
-    PairContact, SolverBody, SolverWall, StoredImpulse, SweepNorms, WallContact, contact_disc_wall,
-    sweep_pairs,
-};
+use crate::broadphase::Period;
+use crate::contact::{PairContact, SolverBody, StoredImpulse, WallContact};
 use crate::error::{DemError, Result, finite, positive};
 use crate::measure::StaticCriteria;
-use crate::params::{ContactLaw, SolverParams, SweepOrder, VelocityNorm, WallLaw};
-use crate::team::{self, StripContacts, TeamPolicy, TeamStep, warm_pairs, warm_walls};
+use crate::params::{ContactLaw, SolverParams, WallLaw};
+use crate::pipeline::convergence::Judge;
+use crate::pipeline::{Scratch, contacts, impulses, integrate, neighbours, solve, walls};
 use crate::wall::{Side, Wall, WallContactForce, WallForces, WallKind};
-
-/// Sort impulses by key in O(m): a counting sort by the key's high half (the lower disc of a
-/// pair; every wall key lands in the last bucket), then each small bucket by the full key. The
-/// keys are unique, so this is exactly the order a comparison sort gives.
-fn sort_by_key_buckets(
-    v: &mut Vec<StoredImpulse>,
-    buffer: &mut Vec<StoredImpulse>,
-    counts: &mut Vec<u32>,
-    n: usize,
-) {
-    let bucket = |p: &StoredImpulse| ((p.key >> 32) as usize).min(n);
-    counts.clear();
-    counts.resize(n + 2, 0);
-    for p in v.iter() {
-        counts[bucket(p) + 1] += 1;
-    }
-    for b in 0..=n {
-        counts[b + 1] += counts[b];
-    }
-    buffer.clear();
-    buffer.resize(
-        v.len(),
-        StoredImpulse {
-            key: 0,
-            normal: 0.0,
-            tangential: 0.0,
-            rolling: 0.0,
-        },
-    );
-    for p in v.iter() {
-        let b = bucket(p);
-        buffer[counts[b] as usize] = *p;
-        counts[b] += 1;
-    }
-    // counts[b] is now the end of bucket b (and the start of b + 1).
-    let mut start = 0;
-    for b in 0..=n {
-        let end = counts[b] as usize;
-        if end - start > 1 {
-            buffer[start..end].sort_unstable_by_key(|p| p.key);
-        }
-        start = end;
-    }
-    std::mem::swap(v, buffer);
-}
 
 /// Periodic boundary in x: the box is `[x_min, x_min + length)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -247,6 +196,34 @@ pub struct StepStats {
     pub threads: usize,
 }
 
+impl StepStats {
+    /// The counters of a step from its solve, its alert distance and the instants at which
+    /// its stages began: neighbours, contacts, sweeps, bookkeeping, and when it ended.
+    fn of(solved: &solve::Report, alert_distance: f64, t: [Instant; 5]) -> Self {
+        let mut stats = StepStats {
+            pair_contacts: solved.pair_contacts,
+            wall_contacts: solved.wall_contacts,
+            iterations: solved.iterations,
+            converged: solved.converged,
+            contact_updates: solved.contact_updates,
+            alert_distance,
+            time_neighbour_s: (t[1] - t[0]).as_secs_f64(),
+            time_contacts_s: (t[2] - t[1]).as_secs_f64(),
+            time_solve_s: (t[3] - t[2]).as_secs_f64(),
+            time_integrate_s: (t[4] - t[3]).as_secs_f64(),
+            threads: solved.threads,
+            ..Default::default()
+        };
+        if let Some(v) = solved.verdict {
+            stats.impulse_change = v.impulse_change;
+            stats.mean_overlap = v.mean_overlap;
+            stats.quad_norm = v.quad_norm;
+            stats.max_norm = v.max_norm;
+        }
+        stats
+    }
+}
+
 /// Counters summed over all steps since the world was built or loaded.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct StepTotals {
@@ -269,6 +246,20 @@ pub struct StepTotals {
     pub team_steps: u64,
 }
 
+impl StepTotals {
+    /// Add one step's counters.
+    fn add(&mut self, stats: &StepStats) {
+        self.steps += 1;
+        self.iterations += stats.iterations as u64;
+        self.contact_updates += stats.contact_updates;
+        self.time_neighbour_s += stats.time_neighbour_s;
+        self.time_contacts_s += stats.time_contacts_s;
+        self.time_solve_s += stats.time_solve_s;
+        self.time_integrate_s += stats.time_integrate_s;
+        self.team_steps += u64::from(stats.threads > 1);
+    }
+}
+
 /// Outcome of [`World::run_until_static`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RunReport {
@@ -282,28 +273,6 @@ pub struct RunReport {
     pub contact_updates: u64,
     /// Wall time (s).
     pub wall_time_s: f64,
-}
-
-#[derive(Debug, Default, Clone)]
-struct Scratch {
-    cells: CellList,
-    bodies: Vec<SolverBody>,
-    /// Each strip's contacts (one strip when the domain is not split).
-    strip_contacts: Vec<StripContacts>,
-    /// Cell-column bounds of the strips (strips + 1).
-    strip_columns: Vec<usize>,
-    /// Solver-body bounds of the strips (strips + 1).
-    strip_bodies: Vec<usize>,
-    /// Contacts with pistons when the domain is split (swept on one thread).
-    pistons: Vec<WallContact>,
-    /// Scatter buffer of the impulse sort.
-    sort_buffer: Vec<StoredImpulse>,
-    /// Where each disc's stored pair impulses start (see `ContactBuild::impulse_start`).
-    impulse_start: Vec<u32>,
-    last_dt: f64,
-    solver_walls: Vec<SolverWall>,
-    /// When the split step uses a team of threads.
-    policy: TeamPolicy,
 }
 
 /// A 2D contact-dynamics world.
@@ -440,10 +409,9 @@ impl World {
         .map(|v| v.capacity() * f)
         .sum::<usize>();
         let sc = &self.scratch;
-        let cells =
-            (sc.cells.order.capacity() + sc.cells.rank.capacity() + sc.cells.cell_start.capacity())
-                * 4
-                + sc.cells.scratch_bytes();
+        let c = &sc.grid.cells;
+        let cells = (c.order.capacity() + c.rank.capacity() + c.cell_start.capacity()) * 4
+            + c.scratch_bytes();
         let contacts = sc
             .strip_contacts
             .iter()
@@ -455,7 +423,7 @@ impl World {
             + sc.pistons.capacity() * size_of::<WallContact>();
         discs
             + cells
-            + sc.bodies.capacity() * size_of::<SolverBody>()
+            + sc.contacts.bodies.capacity() * size_of::<SolverBody>()
             + contacts
             + self.impulses.capacity() * size_of::<StoredImpulse>()
             + self.wall_contact_forces.capacity() * size_of::<WallContactForce>()
@@ -634,418 +602,133 @@ impl World {
         self.scratch.policy.always = always;
     }
 
-    /// Advance by one time step.
+    /// Load length of each wall: the box extent along a piston (0 for the other walls).
+    fn load_lengths(&self) -> Result<Vec<f64>> {
+        self.walls
+            .iter()
+            .map(|w| match w.kind {
+                WallKind::Piston { .. } => self.load_length(w.side),
+                _ => Ok(0.0),
+            })
+            .collect()
+    }
+
+    /// Advance by one time step: the stages of [`crate::pipeline`] in order.
     pub fn step(&mut self) -> Result<StepStats> {
         self.validate_parameters()?;
         self.discs.check_lengths()?;
         let t0 = Instant::now();
         let n = self.discs.len();
         let dt = self.solver.time_step;
-        let law = self.contact_law;
-        let wl = self.wall_law;
         let period = self.periodic.map(|p| Period {
             x_min: p.x_min,
             length: p.length,
         });
-        let mut stats = StepStats::default();
-
-        // Stage 1: neighbour search.
-        let mut vmax: f64 = 0.0;
-        let mut rmax: f64 = 0.0;
-        let mut rsum = 0.0;
-        for i in 0..n {
-            let v2 = self.discs.vx[i].powi(2) + self.discs.vy[i].powi(2);
-            vmax = vmax.max(v2);
-            rmax = rmax.max(self.discs.radius[i]);
-            rsum += self.discs.radius[i];
-        }
-        let mut vmax = vmax.sqrt();
-        for w in &self.walls {
-            vmax = vmax.max(w.velocity.abs());
-        }
-        let rmean = if n > 0 { rsum / n as f64 } else { 1.0 };
-        let alert = self
-            .solver
-            .alert_distance
-            .max(law.cohesion_range + 4.0 * vmax * dt + 1e-9 * rmax);
-        stats.alert_distance = alert;
-        let strips_wanted = self.solver.strips as usize;
-        let mut load_lengths = Vec::with_capacity(self.walls.len());
-        for w in &self.walls {
-            load_lengths.push(match w.kind {
-                WallKind::Piston { .. } => self.load_length(w.side)?,
-                _ => 0.0,
-            });
-        }
+        let load_lengths = self.load_lengths()?;
         let sc = &mut self.scratch;
-        let reach = 2.0 * rmax + alert;
-        sc.cells.build(&self.discs.x, &self.discs.y, reach, period);
-        let nx = sc.cells.nx;
-        let strips = strips_wanted.min(nx).max(1);
-        // Strip bounds in cell columns, balanced by disc count (a pure function of the state,
-        // so the split is the same on any number of threads); every strip keeps one column.
-        sc.strip_columns.clear();
-        sc.strip_columns.push(0);
-        for k in 1..strips {
-            let target = k * n / strips;
-            let mut c = sc.strip_columns[k - 1] + 1;
-            while c < nx - (strips - k) && sc.cells.column_range(c, c).0 < target {
-                c += 1;
-            }
-            sc.strip_columns.push(c);
-        }
-        sc.strip_columns.push(nx);
-        sc.strip_bodies.clear();
-        for &c in &sc.strip_columns {
-            sc.strip_bodies.push(sc.cells.column_range(c, c).0);
-        }
+
+        let near = neighbours::find(
+            &self.discs,
+            &self.walls,
+            &self.solver,
+            self.contact_law.cohesion_range,
+            period,
+            &mut sc.grid,
+        );
         let t1 = Instant::now();
 
-        // Stage 2: contact update (solver bodies, candidates, local frames, warm start).
-        let d = &self.discs;
         sc.last_dt = dt;
-        sc.solver_walls.clear();
-        for (k, w) in self.walls.iter().enumerate() {
-            let mut velocity = w.velocity;
-            let mut inv_m = 0.0;
-            if let WallKind::Piston { mass, stress } = w.kind {
-                let len = load_lengths[k];
-                let n_axis = if w.side.is_vertical() {
-                    w.side.normal()[0]
-                } else {
-                    w.side.normal()[1]
-                };
-                velocity += dt * stress * len * n_axis / mass;
-                inv_m = 1.0 / mass;
-            }
-            sc.solver_walls.push(SolverWall {
-                velocity,
-                inv_m,
-                vertical: w.side.is_vertical(),
-            });
-        }
-        // Index the stored impulses by their lower disc (pair keys are `lo << 32 | hi`, sorted;
-        // wall keys sort after every pair).
-        sc.impulse_start.clear();
-        sc.impulse_start.resize(n + 1, 0);
-        for p in &self.impulses {
-            let lo = (p.key >> 32) as usize;
-            if lo >= n {
-                break;
-            }
-            sc.impulse_start[lo + 1] += 1;
-        }
-        for i in 0..n {
-            sc.impulse_start[i + 1] += sc.impulse_start[i];
-        }
-        // The contact update reads the walls as they start the step; the sweeps move pistons.
-        let walls_at_start = sc.solver_walls.clone();
-        sc.bodies.resize_with(n, SolverBody::default);
-        sc.strip_contacts.truncate(strips);
-        sc.strip_contacts
-            .resize_with(strips, StripContacts::default);
-        let build = ContactBuild {
-            discs: d,
-            cells: &sc.cells,
-            bodies: &sc.bodies,
-            strip_columns: &sc.strip_columns,
-            strip_bodies: &sc.strip_bodies,
-            impulses: &self.impulses,
-            impulse_start: &sc.impulse_start,
+        let inputs = contacts::Inputs {
+            discs: &self.discs,
             walls: &self.walls,
-            solver_walls: &walls_at_start,
-            law,
-            wall_law: wl,
+            load_lengths: &load_lengths,
+            impulses: &self.impulses,
+            law: self.contact_law,
+            wall_law: self.wall_law,
             dt,
             gravity: self.solver.gravity,
-            alert,
-            reach,
             period,
-            single: strips == 1,
         };
-
-        // Sweep order: one generator per strip interior (index k), per boundary (strips + 1 + k)
-        // and one for the walls (strips + 1 with one strip, strips with several).
-        let seed = self.solver.seed;
-        let step_index = self.steps;
-        let rng = |g: usize| {
-            let mut r = ChaCha8Rng::seed_from_u64(
-                seed ^ (g as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            );
-            r.set_stream(step_index);
-            r
+        let build = contacts::prepare(
+            inputs,
+            &near,
+            &sc.grid,
+            &mut sc.contacts,
+            &mut sc.solver_walls,
+            &mut sc.strip_contacts,
+        );
+        let setup = solve::Setup {
+            judge: Judge {
+                convergence: self.solver.convergence,
+                mean_radius: near.mean_radius,
+            },
+            order: self.solver.sweep_order,
+            max_iterations: self.solver.max_iterations,
+            seed: self.solver.seed,
+            step_index: self.steps,
+            periodic: period.is_some(),
+            started: t1,
         };
-        let order = self.solver.sweep_order;
-        let conv = self.solver.convergence;
-        let max_iterations = self.solver.max_iterations;
-        let c2 = conv.velocity_norm != VelocityNorm::Off;
-        let judge = |iterations: u32, norms: &SweepNorms| {
-            let cnt = norms.count.max(1) as f64;
-            let impulse_change = if norms.sum_p > 0.0 {
-                norms.sum_dp / norms.sum_p
-            } else {
-                0.0
-            };
-            let mean_overlap = norms.sum_overlap / cnt / rmean;
-            let vf2 = conv.velocity_floor * conv.velocity_floor;
-            let quad_norm = (norms.sum_du2 / (norms.sum_u2 + cnt * vf2)).sqrt();
-            let max_norm = (norms.max_du2 / (norms.sum_u2 / cnt + vf2)).sqrt();
-            let c1 =
-                impulse_change < conv.impulse_tolerance && mean_overlap < conv.overlap_tolerance;
-            let c2 = match conv.velocity_norm {
-                VelocityNorm::Off => true,
-                VelocityNorm::Quad => quad_norm < conv.velocity_tolerance,
-                VelocityNorm::Maxm => max_norm < conv.velocity_tolerance,
-            };
-            let converged = iterations >= conv.min_iterations && c1 && c2;
-            (impulse_change, mean_overlap, quad_norm, max_norm, converged)
+        let lists = solve::Lists {
+            strips: &mut sc.strip_contacts,
+            pistons: &mut sc.pistons,
+            solver_walls: &mut sc.solver_walls,
         };
-        let mut iterations = 0u32;
-        let mut last = SweepNorms::default();
-        let mut team_threads = 1;
-        let t2;
-        if strips == 1 {
-            // One strip: the plain serial step, every wall contact after the discs.
-            build.init_bodies(0, n);
-            let lists = &mut sc.strip_contacts[0];
-            build.strip(0, lists);
-            warm_pairs(&lists.interior, &sc.bodies);
-            warm_walls(&lists.walls, &sc.bodies, Some(&mut sc.solver_walls));
-            t2 = Instant::now();
-
-            // Stage 3: nonlinear Gauss–Seidel.
-            let (mut pair_rng, mut wall_rng) = (rng(0), rng(2));
-            let StripContacts {
-                interior, walls, ..
-            } = lists;
-            let mut converged = interior.is_empty() && walls.is_empty();
-            while !converged && iterations < max_iterations {
-                let shuffle = match order {
-                    SweepOrder::Spatial => false,
-                    SweepOrder::ShuffledPerStep => iterations == 0,
-                    SweepOrder::ShuffledPerIteration => true,
-                };
-                if shuffle {
-                    interior.shuffle(&mut pair_rng);
-                    walls.shuffle(&mut wall_rng);
-                }
-                let mut norms = SweepNorms::default();
-                sweep_pairs(interior, &sc.bodies, dt, c2, &mut norms);
-                for c in walls.iter_mut() {
-                    contact_disc_wall(c, &sc.bodies, &mut sc.solver_walls, dt, &mut norms);
-                }
-                iterations += 1;
-                converged = judge(iterations, &norms).4;
-                last = norms;
-            }
-        } else {
-            // Several strips: a team of threads does the bodies, the contacts, the warm start
-            // and the sweeps (see `team`).
-            let mut rngs: Vec<ChaCha8Rng> = (0..strips)
-                .map(rng)
-                .chain((0..strips).map(|k| rng(strips + 1 + k)))
-                .chain(std::iter::once(rng(strips)))
-                .collect();
-            let done = |it: u32, norms: &SweepNorms| judge(it, norms).4 || it >= max_iterations;
-            team_threads = sc.policy.threads(rayon::current_num_threads()).min(strips);
-            let report = team::run_step(
-                TeamStep {
-                    build: &build,
-                    strips: &mut sc.strip_contacts,
-                    pistons: &mut sc.pistons,
-                    solver_walls: &mut sc.solver_walls,
-                    rngs: &mut rngs,
-                    periodic: period.is_some(),
-                    velocity_norms: c2,
-                    shuffle_first: order != SweepOrder::Spatial,
-                    shuffle_every_iteration: order == SweepOrder::ShuffledPerIteration,
-                    threads: team_threads,
-                },
-                &done,
-            );
-            iterations = report.iterations;
-            last = report.norms;
-            t2 = t1 + std::time::Duration::from_secs_f64(report.contact_update_s);
-        }
-        if strips == 1 {
-            // (left over from a split step)
-            sc.pistons.clear();
-        }
-        let (mut pair_count, mut wall_count) = (0, sc.pistons.len());
-        for s in &sc.strip_contacts {
-            pair_count += s.interior.len() + s.boundary.len();
-            wall_count += s.walls.len();
-        }
-        stats.pair_contacts = pair_count;
-        stats.wall_contacts = wall_count;
-        let total_contacts = pair_count + wall_count;
-        let converged = total_contacts == 0 || (iterations > 0 && judge(iterations, &last).4);
-        if iterations > 0 {
-            let (ic, mo, qn, mn, _) = judge(iterations, &last);
-            stats.impulse_change = ic;
-            stats.mean_overlap = mo;
-            stats.quad_norm = qn;
-            stats.max_norm = mn;
-        }
-        stats.iterations = iterations;
-        stats.converged = converged;
-        stats.contact_updates = iterations as u64 * total_contacts as u64;
+        let solved = solve::run(&build, lists, &setup, &mut sc.policy);
+        let t2 = solved.sweeps_started;
         let t3 = Instant::now();
 
-        // Stage 4: integrate and book-keep.
         // The last step's impulses are read: reuse their buffer.
         let mut stored = std::mem::take(&mut self.impulses);
-        stored.clear();
-        for s in &sc.strip_contacts {
-            for c in s.interior.iter().chain(&s.boundary) {
-                let pn = c.pn - c.shift;
-                if pn != 0.0 || c.pt != 0.0 || c.mr != 0.0 {
-                    stored.push(StoredImpulse {
-                        key: c.key,
-                        normal: pn,
-                        tangential: c.pt,
-                        rolling: c.mr,
-                    });
-                }
-            }
-        }
-        self.wall_forces.clear();
-        self.wall_forces
-            .resize(self.walls.len(), WallForces::default());
-        self.wall_contact_forces.clear();
-        let wall_lists = sc
-            .strip_contacts
-            .iter()
-            .map(|s| &s.walls)
-            .chain(std::iter::once(&sc.pistons));
-        for c in wall_lists.flatten() {
-            let pn = c.pn - c.shift;
-            if pn == 0.0 && c.pt == 0.0 && c.mr == 0.0 {
-                continue;
-            }
-            stored.push(StoredImpulse {
-                key: c.key,
-                normal: pn,
-                tangential: c.pt,
-                rolling: c.mr,
-            });
-            let fx = -(pn * c.nx - c.pt * c.ny) / dt;
-            let fy = -(pn * c.ny + c.pt * c.nx) / dt;
-            let torque = -c.mr / dt;
-            let wf = &mut self.wall_forces[c.wall as usize];
-            wf.force[0] += fx;
-            wf.force[1] += fy;
-            wf.moment_about_origin += c.point[0] * fy - c.point[1] * fx + torque;
-            wf.contacts += 1;
-            self.wall_contact_forces.push(WallContactForce {
-                wall: c.wall as usize,
-                disc: sc.cells.order[c.disc as usize] as usize,
-                point: c.point,
-                force: [fx, fy],
-                torque,
-            });
-        }
-        for (k, w) in self.walls.iter().enumerate() {
-            let nrm = w.side.normal();
-            let wf = &mut self.wall_forces[k];
-            wf.normal_force = -(wf.force[0] * nrm[0] + wf.force[1] * nrm[1]);
-            wf.tangential_force = -wf.force[0] * nrm[1] + wf.force[1] * nrm[0];
-        }
-        // The impulse index was only needed by the contact update: its buffer counts the sort
-        // (the next step indexes the sorted impulses afresh).
-        sort_by_key_buckets(&mut stored, &mut sc.sort_buffer, &mut sc.impulse_start, n);
+        impulses::store(
+            &sc.strip_contacts,
+            &sc.pistons,
+            n,
+            &mut stored,
+            &mut sc.sort_buffer,
+            &mut sc.contacts.impulse_start,
+        );
         self.impulses = stored;
-
-        let dd = &mut self.discs;
-        let rank = &sc.cells.rank;
-        let bodies = &sc.bodies;
-        let integrate = |i: usize,
-                         (x, y, vx, vy, angle, omega): (
-            &mut f64,
-            &mut f64,
-            &mut f64,
-            &mut f64,
-            &mut f64,
-            &mut f64,
-        )| {
-            let (bvx, bvy, bw) = bodies[rank[i] as usize].velocity();
-            *vx = bvx;
-            *vy = bvy;
-            *omega = bw;
-            *x += dt * bvx;
-            *y += dt * bvy;
-            *angle += dt * bw;
-            if let Some(p) = period {
-                let u = *x - p.x_min;
-                if !(0.0..p.length).contains(&u) {
-                    *x = p.x_min + u.rem_euclid(p.length);
-                }
-            }
+        integrate::discs(
+            &mut self.discs,
+            &sc.contacts.bodies,
+            &sc.grid.cells.rank,
+            dt,
+            period,
+            near.strips > 1,
+        );
+        let wall_state = walls::Solved {
+            strips: &sc.strip_contacts,
+            pistons: &sc.pistons,
+            solver_walls: &sc.solver_walls,
+            order: &sc.grid.cells.order,
+            dt,
         };
-        if strips == 1 {
-            let arrays =
-                dd.x.iter_mut()
-                    .zip(dd.y.iter_mut())
-                    .zip(dd.vx.iter_mut())
-                    .zip(dd.vy.iter_mut())
-                    .zip(dd.angle.iter_mut())
-                    .zip(dd.omega.iter_mut());
-            for (i, (((((x, y), vx), vy), angle), omega)) in arrays.enumerate() {
-                integrate(i, (x, y, vx, vy, angle, omega));
-            }
-        } else {
-            (
-                dd.x.par_iter_mut(),
-                dd.y.par_iter_mut(),
-                dd.vx.par_iter_mut(),
-                dd.vy.par_iter_mut(),
-                dd.angle.par_iter_mut(),
-                dd.omega.par_iter_mut(),
-            )
-                .into_par_iter()
-                .enumerate()
-                .for_each(|(i, arrays)| integrate(i, arrays));
-        }
-        for (k, w) in self.walls.iter_mut().enumerate() {
-            match w.kind {
-                WallKind::Fixed => {}
-                WallKind::Kinematic => w.position += dt * w.velocity,
-                WallKind::Piston { .. } => {
-                    w.velocity = sc.solver_walls[k].velocity;
-                    w.position += dt * w.velocity;
-                }
-            }
-        }
+        let reactions = walls::Reactions {
+            forces: &mut self.wall_forces,
+            contact_forces: &mut self.wall_contact_forces,
+        };
+        walls::update(&mut self.walls, &wall_state, reactions);
         self.time += dt;
         self.steps += 1;
         let t4 = Instant::now();
-        stats.time_neighbour_s = (t1 - t0).as_secs_f64();
-        stats.time_contacts_s = (t2 - t1).as_secs_f64();
-        stats.time_solve_s = (t3 - t2).as_secs_f64();
-        stats.time_integrate_s = (t4 - t3).as_secs_f64();
-        stats.threads = team_threads;
-        if strips > 1 && stats.contact_updates > 0 {
+
+        let stats = StepStats::of(&solved, near.alert, [t0, t1, t2, t3, t4]);
+        if near.strips > 1 && stats.contact_updates > 0 {
             sc.policy.record(
-                team_threads,
+                stats.threads,
                 (t4 - t1).as_secs_f64() / stats.contact_updates as f64,
             );
         }
-        if !dd.x.iter().chain(dd.y.iter()).all(|v| v.is_finite()) {
+        let d = &self.discs;
+        if !d.x.iter().chain(d.y.iter()).all(|v| v.is_finite()) {
             return Err(DemError::InvalidConfiguration(format!(
                 "the state became non-finite at step {}: check the time step and loads",
                 self.steps
             )));
         }
         self.last_stats = stats;
-        let t = &mut self.totals;
-        t.steps += 1;
-        t.iterations += stats.iterations as u64;
-        t.contact_updates += stats.contact_updates;
-        t.time_neighbour_s += stats.time_neighbour_s;
-        t.time_contacts_s += stats.time_contacts_s;
-        t.time_solve_s += stats.time_solve_s;
-        t.time_integrate_s += stats.time_integrate_s;
-        t.team_steps += u64::from(stats.threads > 1);
+        self.totals.add(&stats);
         Ok(stats)
     }
 
