@@ -306,29 +306,37 @@ pub fn sweep(
 /// Header of [`csv_rows`].
 pub const CSV_HEADER: &str = "series,x,stress,cohesion_force,porosity,void_ratio,coordination,sliding_fraction,rolling_fraction,height,steps,mean_iterations,contact_updates,reached_static,wall_time_s";
 
-/// CSV rows (no header) of one series.
+/// CSV rows (no header) of one series. The label is quoted where CSV needs it (a comma, a
+/// quote or a line break in it); the numbers keep their fixed formats.
 pub fn csv_rows(series: &str, results: &[CompactionResult]) -> String {
-    let mut s = String::new();
+    let mut out = csv::WriterBuilder::new()
+        .has_headers(false)
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
     for r in results {
-        s.push_str(&format!(
-            "{series},{:.6e},{:.6e},{:.6e},{:.6},{:.6},{:.4},{:.4},{:.4},{:.4},{},{:.2},{},{},{:.3}\n",
-            r.x,
-            r.stress,
-            r.cohesion_force,
-            r.porosity,
-            r.void_ratio,
-            r.coordination,
-            r.sliding_fraction,
-            r.rolling_fraction,
-            r.height,
-            r.steps,
-            r.mean_iterations,
-            r.contact_updates,
-            r.reached_static,
-            r.wall_time_s
-        ));
+        out.write_record([
+            series.to_string(),
+            format!("{:.6e}", r.x),
+            format!("{:.6e}", r.stress),
+            format!("{:.6e}", r.cohesion_force),
+            format!("{:.6}", r.porosity),
+            format!("{:.6}", r.void_ratio),
+            format!("{:.4}", r.coordination),
+            format!("{:.4}", r.sliding_fraction),
+            format!("{:.4}", r.rolling_fraction),
+            format!("{:.4}", r.height),
+            r.steps.to_string(),
+            format!("{:.2}", r.mean_iterations),
+            r.contact_updates.to_string(),
+            r.reached_static.to_string(),
+            format!("{:.3}", r.wall_time_s),
+        ])
+        .expect("writing CSV to memory cannot fail");
     }
-    s
+    let bytes = out
+        .into_inner()
+        .expect("flushing CSV to memory cannot fail");
+    String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
 }
 
 /// One curve of the figure.

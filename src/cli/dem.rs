@@ -652,7 +652,7 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
                 ));
             };
             let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
-            csv.push_str(&csv_rows(&name.replace(',', ";"), &results));
+            csv.push_str(&csv_rows(&name, &results));
             std::fs::write(a.out_dir.join("sweep.csv"), &csv)?;
             series.push(Series {
                 label: name,
