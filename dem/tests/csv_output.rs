@@ -36,7 +36,10 @@ fn ordinary_labels_keep_the_same_bytes() {
 #[test]
 fn labels_with_commas_and_quotes_survive_a_csv_reader() {
     let label = r#"deposit, "loose" (ramp)"#;
-    let text = format!("{CSV_HEADER}\n{}", csv_rows(label, &[result(0.5), result(4.0)]));
+    let text = format!(
+        "{CSV_HEADER}\n{}",
+        csv_rows(label, &[result(0.5), result(4.0)])
+    );
     let mut reader = csv::Reader::from_reader(text.as_bytes());
     let header = reader.headers().expect("header").clone();
     assert_eq!(header.len(), 15);
