@@ -57,6 +57,7 @@ pub mod generators;
 pub mod measure;
 pub mod params;
 pub(crate) mod pipeline;
+pub(crate) mod stats;
 pub(crate) mod team;
 pub mod wall;
 pub mod world;

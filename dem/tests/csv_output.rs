@@ -10,7 +10,7 @@ fn result(x: f64) -> CompactionResult {
         cohesion_force: 1.0,
         porosity: 0.214_285_714,
         void_ratio: 0.272_727_27,
-        coordination: 3.141_59,
+        coordination: 3.456_78,
         sliding_fraction: 0.125,
         rolling_fraction: 0.062_5,
         height: 41.25,
@@ -27,8 +27,8 @@ fn ordinary_labels_keep_the_same_bytes() {
     let rows = csv_rows("hexagonal (ramp)", &[result(0.5), result(4.0)]);
     assert_eq!(
         rows,
-        "hexagonal (ramp),5.000000e-1,4.000000e0,1.000000e0,0.214286,0.272727,3.1416,0.1250,0.0625,41.2500,1234,17.46,987654,true,0.123\n\
-         hexagonal (ramp),4.000000e0,5.000000e-1,1.000000e0,0.214286,0.272727,3.1416,0.1250,0.0625,41.2500,1234,17.46,987654,false,0.123\n"
+        "hexagonal (ramp),5.000000e-1,4.000000e0,1.000000e0,0.214286,0.272727,3.4568,0.1250,0.0625,41.2500,1234,17.46,987654,true,0.123\n\
+         hexagonal (ramp),4.000000e0,5.000000e-1,1.000000e0,0.214286,0.272727,3.4568,0.1250,0.0625,41.2500,1234,17.46,987654,false,0.123\n"
     );
     assert_eq!(csv_rows("none", &[]), "");
 }
