@@ -539,17 +539,15 @@ impl World {
         let t2 = solved.sweeps_started;
         let t3 = Instant::now();
 
-        // The last step's impulses are read: reuse their buffer.
-        let mut stored = std::mem::take(&mut self.impulses);
+        // The last step's impulses are read: their buffer takes this step's.
         impulses::store(
             &sc.strip_contacts,
             &sc.pistons,
             n,
-            &mut stored,
+            &mut self.impulses,
             &mut sc.sort_buffer,
             &mut sc.contacts.impulse_start,
         );
-        self.impulses = stored;
         integrate::discs(
             &mut self.discs,
             &sc.contacts.bodies,
