@@ -134,7 +134,7 @@ impl StepTotals {
     }
 }
 
-/// Outcome of [`World::run_until_static`].
+/// Outcome of [`World::run_until_static`](crate::World::run_until_static).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RunReport {
     /// Steps done.

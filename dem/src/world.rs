@@ -1,7 +1,7 @@
 //! The world: discs (structure of arrays), walls, periodicity, material and solver parameters,
-//! plus the persistent contact impulses. The caller owns it; [`World::step`] runs the pipeline
-//! of [`crate::pipeline`] (neighbour search → contact update → warm start and solve → stored
-//! impulses → integration → walls) and returns its counters.
+//! plus the persistent contact impulses. The caller owns it; [`World::step`] runs the stages of
+//! the private `pipeline` module (neighbour search → contact update → warm start and solve →
+//! stored impulses → integration → walls) and returns its counters.
 
 use std::time::Instant;
 
@@ -474,7 +474,7 @@ impl World {
             .collect()
     }
 
-    /// Advance by one time step: the stages of [`crate::pipeline`] in order.
+    /// Advance by one time step: the stages of the `pipeline` module, in order.
     pub fn step(&mut self) -> Result<StepStats> {
         self.validate_parameters()?;
         self.discs.check_lengths()?;
