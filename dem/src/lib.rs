@@ -56,6 +56,8 @@ pub mod experiment;
 pub mod generators;
 pub mod measure;
 pub mod params;
+pub(crate) mod pipeline;
+pub(crate) mod stats;
 pub(crate) mod team;
 pub mod wall;
 pub mod world;
