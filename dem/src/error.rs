@@ -20,9 +20,6 @@ pub enum DemError {
     /// Reading or writing a saved world or configuration failed.
     #[error("(de)serialisation failed: {0}")]
     Serialization(#[from] serde_json::Error),
-    /// Drawing the figure failed.
-    #[error("plotting failed: {0}")]
-    Plot(String),
 }
 
 /// Result with [`DemError`].

@@ -1,6 +1,6 @@
 //! The compaction experiment of Fig. 4 of the paper (DEM.md section 7): a configuration under a
 //! pressure-controlled piston, run to static for each `x = F_C / (σ r)`, by independent runs or
-//! an incremental ramp; CSV and SVG output.
+//! an incremental ramp; CSV output (the figure is drawn by the `biax` crate's figures).
 
 use std::time::Instant;
 
@@ -329,94 +329,4 @@ pub fn csv_rows(series: &str, results: &[CompactionResult]) -> String {
         ));
     }
     s
-}
-
-/// One curve of the figure.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Series {
-    /// Legend label.
-    pub label: String,
-    /// Points `(x, ε)`.
-    pub points: Vec<(f64, f64)>,
-}
-
-/// Draw ε against F_C / (σ r) on a log axis, several series in one figure, as SVG text.
-pub fn plot_svg(series: &[Series], title: &str) -> Result<String> {
-    use plotters::prelude::*;
-    let pts = series.iter().flat_map(|s| s.points.iter());
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for &(x, y) in pts {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    if !(x0.is_finite() && x1.is_finite() && x0 > 0.0) {
-        return Err(DemError::Plot("no positive x values to plot".into()));
-    }
-    let (x0, x1) = (x0 / 1.5, x1 * 1.5);
-    let pad = 0.05 * (y1 - y0).max(0.05);
-    let (y0, y1) = ((y0 - pad).max(0.0), (y1 + pad).min(1.0));
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (900, 620)).into_drawing_area();
-        let err = |e: &dyn std::fmt::Display| DemError::Plot(e.to_string());
-        root.fill(&WHITE).map_err(|e| err(&e))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 22))
-            .margin(15)
-            .x_label_area_size(50)
-            .y_label_area_size(60)
-            .build_cartesian_2d((x0..x1).log_scale(), y0..y1)
-            .map_err(|e| err(&e))?;
-        chart
-            .configure_mesh()
-            .x_desc("F_C / (σ r)")
-            .y_desc("porosity ε")
-            .x_label_formatter(&|v| format!("{v:.0e}"))
-            .draw()
-            .map_err(|e| err(&e))?;
-        let palette = [
-            RGBColor(31, 119, 180),
-            RGBColor(255, 127, 14),
-            RGBColor(44, 160, 44),
-            RGBColor(214, 39, 40),
-            RGBColor(148, 103, 189),
-            RGBColor(140, 86, 75),
-            RGBColor(227, 119, 194),
-            RGBColor(127, 127, 127),
-        ];
-        for (k, s) in series.iter().enumerate() {
-            let color = palette[k % palette.len()];
-            let mut p = s.points.clone();
-            p.sort_by(|a, b| a.0.total_cmp(&b.0));
-            chart
-                .draw_series(LineSeries::new(p.iter().copied(), color.stroke_width(2)))
-                .map_err(|e| err(&e))?
-                .label(s.label.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-            chart
-                .draw_series(
-                    p.iter()
-                        .map(|&(x, y)| Circle::new((x, y), 4, color.filled())),
-                )
-                .map_err(|e| err(&e))?;
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()
-            .map_err(|e| err(&e))?;
-        root.present().map_err(|e| err(&e))?;
-    }
-    Ok(svg)
 }

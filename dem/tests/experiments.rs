@@ -3,7 +3,7 @@
 #![allow(clippy::field_reassign_with_default)]
 
 use biax_dem::experiment::{
-    CompactionParams, Series, SweepMode, compact, compact_world, compaction_world, plot_svg, sweep,
+    CompactionParams, SweepMode, compact, compact_world, compaction_world, sweep,
 };
 use biax_dem::generators::{BallisticDeposition, Configuration, Precompaction, Sides};
 use biax_dem::{ContactLaw, World};
@@ -236,18 +236,8 @@ fn ramp_and_independent_sweeps_and_the_svg() {
     assert!(ramp[1].porosity < ramp[0].porosity, "{ramp:?}");
     // The first ramp stage is an independent run.
     assert_eq!(ramp[0].porosity, ind[0].porosity);
-    let series = vec![
-        Series {
-            label: "independent".into(),
-            points: ind.iter().map(|r| (r.x, r.porosity)).collect(),
-        },
-        Series {
-            label: "ramp".into(),
-            points: ramp.iter().map(|r| (r.x, r.porosity)).collect(),
-        },
-    ];
-    let svg = plot_svg(&series, "test").unwrap();
-    assert!(svg.starts_with("<svg") && svg.contains("independent") && svg.contains("ramp"));
+    // The sweep's SVG is drawn by biax's figures now (biax-dem has no plotting): the check
+    // moved to `sweep_figure_is_drawn_like_the_analysis_figures` in src/analysis/figures.
     let mut w = compaction_world(&c, 1.0, &p).unwrap();
     let r = compact_world(&mut w, 1.0, &p).unwrap();
     assert!(r.reached_static);

@@ -400,66 +400,12 @@ pub fn analyze_curves(
 
     let history = history::offsets(&binned, &smooths, options.offset_tolerance);
 
-    let mut reports = Vec::with_capacity(binned.len());
-    for ((c, s), sc) in binned.iter().zip(&smooths).zip(&scales) {
-        let sigma0 = match (c.cohesion_force_n, c.radius_m) {
-            (Some(f), Some(r)) => Some(f / r.powi(d - 1)),
-            _ => None,
-        };
-        let (factor, divisor) = sc.unwrap_or((1.0, 1.0));
-        let derivative = s
-            .points
-            .iter()
-            .map(|p| {
-                let fitted = match (&fit, c.radius_m) {
-                    (Some(f), Some(r)) => {
-                        // The fit gives r·(−dE/dσ); turn it into this curve's ordinate.
-                        Some(f.rescaled_compressibility(p.stress_pa) / r * factor)
-                    }
-                    _ => None,
-                };
-                DerivativePoint {
-                    stress_pa: p.stress_pa,
-                    void_ratio: p.void_ratio,
-                    void_ratio_se: p.void_ratio_se,
-                    de_dsigma_per_pa: p.de_dsigma_per_pa,
-                    de_dsigma_se_per_pa: p.de_dsigma_se_per_pa,
-                    scaled_stress: p.stress_pa / divisor,
-                    scaled_compressibility: -p.de_dsigma_per_pa * factor,
-                    scaled_compressibility_se: p.de_dsigma_se_per_pa * factor,
-                    fitted_scaled_compressibility: fitted,
-                }
-            })
-            .collect();
-        let loading = c
-            .points
-            .iter()
-            .map(|p| LoadingPoint {
-                stress_pa: p.stress_pa,
-                void_ratio: p.void_ratio,
-                porosity: p.porosity(),
-                cohesion_ratio: sigma0.map(|s0| s0 / p.stress_pa),
-                samples: p.weight,
-            })
-            .collect();
-        reports.push(CurveReport {
-            label: c.label.clone(),
-            run: c.run,
-            backend: c.backend.clone(),
-            powder: c.powder.clone(),
-            preparation: c.preparation.clone(),
-            radius_m: c.radius_m,
-            cohesion_force_n: c.cohesion_force_n,
-            sigma0_pa: sigma0,
-            stress_range_pa: c.stress_range_pa(),
-            samples: c.points.iter().map(|p| p.weight).sum::<f64>().round() as usize,
-            dropped: c.dropped,
-            noise_sd: s.noise_sd,
-            final_void_ratio: s.points.last().map_or(f64::NAN, |p| p.void_ratio),
-            loading,
-            derivative,
-        });
-    }
+    let reports = binned
+        .iter()
+        .zip(&smooths)
+        .zip(&scales)
+        .map(|((c, s), sc)| curve_report(c, s, *sc, fit.as_ref(), d))
+        .collect();
     Ok(AnalysisReport {
         options: options.clone(),
         curves: reports,
@@ -470,4 +416,73 @@ pub fn analyze_curves(
         fit_note,
         history,
     })
+}
+
+/// One curve's part of the report: its loading branch, and its smooth with the rescaled
+/// ordinate (`factor`) and abscissa (`divisor`) of `scale` and the fit's value, in `d`
+/// dimensions.
+fn curve_report(
+    c: &Curve,
+    s: &smooth::Smooth,
+    scale: Option<(f64, f64)>,
+    fit: Option<&Fit>,
+    d: i32,
+) -> CurveReport {
+    let sigma0 = match (c.cohesion_force_n, c.radius_m) {
+        (Some(f), Some(r)) => Some(f / r.powi(d - 1)),
+        _ => None,
+    };
+    let (factor, divisor) = scale.unwrap_or((1.0, 1.0));
+    let derivative = s
+        .points
+        .iter()
+        .map(|p| {
+            let fitted = match (fit, c.radius_m) {
+                (Some(f), Some(r)) => {
+                    // The fit gives r·(−dE/dσ); turn it into this curve's ordinate.
+                    Some(f.rescaled_compressibility(p.stress_pa) / r * factor)
+                }
+                _ => None,
+            };
+            DerivativePoint {
+                stress_pa: p.stress_pa,
+                void_ratio: p.void_ratio,
+                void_ratio_se: p.void_ratio_se,
+                de_dsigma_per_pa: p.de_dsigma_per_pa,
+                de_dsigma_se_per_pa: p.de_dsigma_se_per_pa,
+                scaled_stress: p.stress_pa / divisor,
+                scaled_compressibility: -p.de_dsigma_per_pa * factor,
+                scaled_compressibility_se: p.de_dsigma_se_per_pa * factor,
+                fitted_scaled_compressibility: fitted,
+            }
+        })
+        .collect();
+    let loading = c
+        .points
+        .iter()
+        .map(|p| LoadingPoint {
+            stress_pa: p.stress_pa,
+            void_ratio: p.void_ratio,
+            porosity: p.porosity(),
+            cohesion_ratio: sigma0.map(|s0| s0 / p.stress_pa),
+            samples: p.weight,
+        })
+        .collect();
+    CurveReport {
+        label: c.label.clone(),
+        run: c.run,
+        backend: c.backend.clone(),
+        powder: c.powder.clone(),
+        preparation: c.preparation.clone(),
+        radius_m: c.radius_m,
+        cohesion_force_n: c.cohesion_force_n,
+        sigma0_pa: sigma0,
+        stress_range_pa: c.stress_range_pa(),
+        samples: c.points.iter().map(|p| p.weight).sum::<f64>().round() as usize,
+        dropped: c.dropped,
+        noise_sd: s.noise_sd,
+        final_void_ratio: s.points.last().map_or(f64::NAN, |p| p.void_ratio),
+        loading,
+        derivative,
+    }
 }

@@ -23,7 +23,7 @@ use serde_json::Value;
 
 use super::curve::{Curve, CurvePoint, Dropped};
 use super::error::AnalysisError;
-use crate::store::{RunId, SampleRange, Store};
+use crate::store::{RunEvent, RunId, SampleRange, Store};
 
 /// Which axis's normal stress is the abscissa.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, utoipa::ToSchema)]
@@ -120,6 +120,36 @@ fn preparation_summary(specimen: &Value) -> Option<String> {
     })
 }
 
+/// When each step (or state change) began and whether samples from then on are loading:
+/// those of a `compact` step while running. Events are stored in time order; a pause (or any
+/// state but running) interrupts the step in progress, a resume returns to it.
+fn loading_spans(events: &[RunEvent], protocol: &Value) -> Vec<Span> {
+    let mut spans: Vec<Span> = Vec::new();
+    let mut step_loading = false;
+    for e in events {
+        match e.kind.as_str() {
+            "step_started" => {
+                let path = e.data.get("path").and_then(Value::as_str).unwrap_or("");
+                step_loading =
+                    at_path(protocol, path).is_some_and(|step| step.get("compact").is_some());
+                spans.push(Span {
+                    start_s: e.time_s,
+                    loading: step_loading,
+                });
+            }
+            "state" => {
+                let running = e.data.get("to").and_then(Value::as_str) == Some("running");
+                spans.push(Span {
+                    start_s: e.time_s,
+                    loading: running && step_loading,
+                });
+            }
+            _ => {}
+        }
+    }
+    spans
+}
+
 /// The run's loading branch on `axis` as a curve.
 pub fn curve_from_run(store: &Store, run: RunId, axis: StressAxis) -> Result<Curve, AnalysisError> {
     let record = store.get_run(run)?;
@@ -165,31 +195,7 @@ pub fn curve_from_run(store: &Store, run: RunId, axis: StressAxis) -> Result<Cur
             .map(|d| d / 2.0)
     });
 
-    // Events are stored in time order. A pause (or any state but running) interrupts the
-    // step in progress; a resume returns to it.
-    let mut spans: Vec<Span> = Vec::new();
-    let mut step_loading = false;
-    for e in &events {
-        match e.kind.as_str() {
-            "step_started" => {
-                let path = e.data.get("path").and_then(Value::as_str).unwrap_or("");
-                step_loading = at_path(&record.start.protocol, path)
-                    .is_some_and(|step| step.get("compact").is_some());
-                spans.push(Span {
-                    start_s: e.time_s,
-                    loading: step_loading,
-                });
-            }
-            "state" => {
-                let running = e.data.get("to").and_then(Value::as_str) == Some("running");
-                spans.push(Span {
-                    start_s: e.time_s,
-                    loading: running && step_loading,
-                });
-            }
-            _ => {}
-        }
-    }
+    let spans = loading_spans(&events, &record.start.protocol);
     let use_steps = events.iter().any(|e| e.kind == "step_started");
 
     let mut dropped = Dropped::default();

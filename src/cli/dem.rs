@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 use biax_dem::bench::{self, BenchProblem};
 use biax_dem::experiment::{
-    self, CSV_HEADER, CompactionParams, Series, SweepMode, csv_rows, log_spaced, mean_radius,
+    self, CSV_HEADER, CompactionParams, SweepMode, csv_rows, log_spaced, mean_radius,
 };
 use biax_dem::generators::{
     BallisticDeposition, Configuration, Fractal, PrecompactTarget, Precompaction,
@@ -15,6 +15,8 @@ use biax_dem::generators::{
 use biax_dem::measure::SlabRules;
 use biax_dem::{ContactLaw, SolverParams, SweepOrder};
 use clap::{Args, Subcommand, ValueEnum};
+
+use crate::analysis::figures::{SweepCurve, sweep_svg};
 
 /// DEM subcommands.
 #[derive(Debug, Subcommand)]
@@ -442,76 +444,81 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
             std::fs::write(&a.out, world.to_json()?)
                 .with_context(|| format!("writing {}", a.out.display()))?;
         }
-        DemCommand::Bench(a) => {
-            let mut problem = BenchProblem::default();
-            problem.deposit.count = a.count;
-            problem.deposit.width = a.width;
-            problem.x = a.x;
-            problem.params.solver.strips = a.strips;
-            problem.params.solver.max_iterations = a.max_iterations;
-            problem.params.max_steps = a.max_steps;
-            problem.params.solver.sweep_order = match a.sweep_order {
-                OrderArg::Shuffled => SweepOrder::ShuffledPerStep,
-                OrderArg::ShuffledPerIteration => SweepOrder::ShuffledPerIteration,
-                OrderArg::Spatial => SweepOrder::Spatial,
-            };
-            let all = a.threads.unwrap_or_else(|| {
-                std::thread::available_parallelism()
-                    .map(|n| n.get())
-                    .unwrap_or(1)
-            });
+        DemCommand::Bench(a) => run_bench(a)?,
+    }
+    Ok(())
+}
+
+/// `biax dem bench`: the benchmark problem on one thread and on all, with the speed-up and
+/// whether both gave the same result.
+fn run_bench(a: BenchArgs) -> anyhow::Result<()> {
+    let mut problem = BenchProblem::default();
+    problem.deposit.count = a.count;
+    problem.deposit.width = a.width;
+    problem.x = a.x;
+    problem.params.solver.strips = a.strips;
+    problem.params.solver.max_iterations = a.max_iterations;
+    problem.params.max_steps = a.max_steps;
+    problem.params.solver.sweep_order = match a.sweep_order {
+        OrderArg::Shuffled => SweepOrder::ShuffledPerStep,
+        OrderArg::ShuffledPerIteration => SweepOrder::ShuffledPerIteration,
+        OrderArg::Spatial => SweepOrder::Spatial,
+    };
+    let all = a.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    println!(
+        "bench: {} discs, width {}, plain ballistic deposit, x = {}, strips {}, it_max {}",
+        a.count, a.width, a.x, a.strips, a.max_iterations
+    );
+    let mut reports = Vec::new();
+    for threads in [1, all] {
+        let cpu0 = process_cpu_s();
+        let r = bench::run(&problem, threads)?;
+        let cpu = process_cpu_s().zip(cpu0).map(|(b, a)| b - a);
+        println!(
+            "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1}, updates {:.3e}, \
+             updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4}, {:.0} B/disc, hash {}",
+            r.threads,
+            r.wall_time_s,
+            r.steps,
+            r.reached_static,
+            r.mean_iterations,
+            r.contact_updates as f64,
+            r.updates_per_s_solver,
+            r.updates_per_s_total,
+            r.porosity,
+            r.bytes_per_disc,
+            &r.state_hash[..16]
+        );
+        let [ns, cu, so, it] = r.stage_times_s;
+        println!(
+            "            stages: neighbour search {ns:.2} s, contact update {cu:.2} s, solve {so:.2} s, integrate {it:.2} s; \
+             {} of {} steps on {} threads",
+            r.team_steps, r.steps, r.threads
+        );
+        if let Some(cpu) = cpu {
+            // CPU time is robust against other load on a shared machine; wall time is not.
             println!(
-                "bench: {} discs, width {}, plain ballistic deposit, x = {}, strips {}, it_max {}",
-                a.count, a.width, a.x, a.strips, a.max_iterations
+                "            process CPU {:8.2} s, updates per CPU-second {:.3e}",
+                cpu,
+                r.contact_updates as f64 / cpu.max(1e-9)
             );
-            let mut reports = Vec::new();
-            for threads in [1, all] {
-                let cpu0 = process_cpu_s();
-                let r = bench::run(&problem, threads)?;
-                let cpu = process_cpu_s().zip(cpu0).map(|(b, a)| b - a);
-                println!(
-                    "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1}, updates {:.3e}, \
-                     updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4}, {:.0} B/disc, hash {}",
-                    r.threads,
-                    r.wall_time_s,
-                    r.steps,
-                    r.reached_static,
-                    r.mean_iterations,
-                    r.contact_updates as f64,
-                    r.updates_per_s_solver,
-                    r.updates_per_s_total,
-                    r.porosity,
-                    r.bytes_per_disc,
-                    &r.state_hash[..16]
-                );
-                let [ns, cu, so, it] = r.stage_times_s;
-                println!(
-                    "            stages: neighbour search {ns:.2} s, contact update {cu:.2} s, solve {so:.2} s, integrate {it:.2} s; \
-                     {} of {} steps on {} threads",
-                    r.team_steps, r.steps, r.threads
-                );
-                if let Some(cpu) = cpu {
-                    // CPU time is robust against other load on a shared machine; wall time is not.
-                    println!(
-                        "            process CPU {:8.2} s, updates per CPU-second {:.3e}",
-                        cpu,
-                        r.contact_updates as f64 / cpu.max(1e-9)
-                    );
-                }
-                reports.push(r);
-                if all == 1 {
-                    break;
-                }
-            }
-            if let [one, many] = &reports[..] {
-                println!(
-                    "speed-up {:.2}x on {} threads; identical results: {}",
-                    one.wall_time_s / many.wall_time_s,
-                    many.threads,
-                    one.state_hash == many.state_hash
-                );
-            }
         }
+        reports.push(r);
+        if all == 1 {
+            break;
+        }
+    }
+    if let [one, many] = &reports[..] {
+        println!(
+            "speed-up {:.2}x on {} threads; identical results: {}",
+            one.wall_time_s / many.wall_time_s,
+            many.threads,
+            one.state_hash == many.state_hash
+        );
     }
     Ok(())
 }
@@ -654,11 +661,11 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
             let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
             csv.push_str(&csv_rows(&name.replace(',', ";"), &results));
             std::fs::write(a.out_dir.join("sweep.csv"), &csv)?;
-            series.push(Series {
+            series.push(SweepCurve {
                 label: name,
                 points: results.iter().map(|r| (r.x, r.porosity)).collect(),
             });
-            let svg = experiment::plot_svg(
+            let svg = sweep_svg(
                 &series,
                 "Porosity after uniaxial compaction (2D contact dynamics)",
             )?;
