@@ -24,9 +24,8 @@
 //!
 //! **Method.** A grid search over ln σ_l (and a) with the linear parameters (λ, C_k) solved
 //! exactly gives the start; Levenberg–Marquardt on all parameters (ln λ, ln σ_l, a, C_k)
-//! refines it. Written here on nalgebra (a few dozen lines) rather than taken from the
-//! `levenberg-marquardt` crate, which pins its own nalgebra version and would build a second
-//! copy of it.
+//! refines it, by the `levenberg-marquardt` crate (MINPACK's trust-region algorithm, on our
+//! nalgebra); the Jacobian is central differences of the model.
 //!
 //! **Intervals.** The covariance s² (JᵀWJ)⁻¹ at the optimum with s² = RSS/(N − p), and Student t
 //! quantiles with N − p degrees of freedom. λ and σ_l are fitted as logarithms, so their
@@ -36,7 +35,9 @@
 //! little under the nominal 95 %, as Wald intervals of a nonlinear fit tend to be). They cover the noise only: if the family is wrong, they are
 //! not intervals for anything.
 
-use nalgebra::{DMatrix, DVector};
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationReason};
+use nalgebra::storage::Owned;
+use nalgebra::{DMatrix, DVector, Dyn};
 use serde::{Deserialize, Serialize};
 
 use super::curve::Curve;
@@ -155,9 +156,10 @@ pub struct Fit {
     pub samples: f64,
     /// Residual degrees of freedom (samples − parameters).
     pub dof: f64,
-    /// Levenberg–Marquardt iterations.
+    /// Residual evaluations Levenberg–Marquardt took (the start's grid not counted).
     pub iterations: usize,
-    /// Whether the relative change of the residual sum of squares fell below 1e-10.
+    /// Whether Levenberg–Marquardt converged: the relative decrease of the residual sum of
+    /// squares fell below 1e-10, or no step could lower it any more.
     pub converged: bool,
 }
 
@@ -413,51 +415,63 @@ fn invert_scaled(jtj: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     out.iter().all(|v| v.is_finite()).then_some(out)
 }
 
-fn levenberg_marquardt(data: &Data, family: GFamily, start: Vec<f64>) -> (Vec<f64>, usize, bool) {
-    let mut theta = start;
-    let mut rss = data.residuals(family, &theta).norm_squared();
-    let mut mu: f64 = 1e-3;
-    for iteration in 1..=200 {
-        let r = data.residuals(family, &theta);
-        let jac = jacobian(data, family, &theta);
-        let jtj = jac.transpose() * &jac;
-        let jtr = jac.transpose() * &r;
-        let mut improved = false;
-        for _ in 0..30 {
-            let mut a = jtj.clone();
-            for j in 0..a.nrows() {
-                a[(j, j)] += mu * jtj[(j, j)].max(1e-300);
-            }
-            let Some(chol) = a.cholesky() else {
-                mu *= 10.0;
-                continue;
-            };
-            // residual = y − f, so the Gauss–Newton step on f is +(JᵀJ)⁻¹Jᵀr.
-            let step = chol.solve(&jtr);
-            let mut trial: Vec<f64> = theta.iter().zip(step.iter()).map(|(t, s)| t + s).collect();
-            if family.has_exponent() {
-                trial[2] = trial[2].clamp(0.05, 20.0);
-            }
-            let trial_rss = data.residuals(family, &trial).norm_squared();
-            if trial_rss.is_finite() && trial_rss <= rss {
-                let change = (rss - trial_rss) / rss.max(1e-300);
-                theta = trial;
-                rss = trial_rss;
-                mu = (mu / 10.0).max(1e-12);
-                improved = true;
-                if change < 1e-10 {
-                    return (theta, iteration, true);
-                }
-                break;
-            }
-            mu *= 10.0;
-        }
-        if !improved {
-            // No step lowers the sum of squares: at a minimum (to rounding).
-            return (theta, iteration, true);
+/// The fit as a least-squares problem for the `levenberg-marquardt` crate: θ, and the
+/// weighted residuals √w (y − f(θ)) with their Jacobian.
+struct Problem<'a> {
+    data: &'a Data,
+    family: GFamily,
+    theta: DVector<f64>,
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, theta: &DVector<f64>) {
+        self.theta.copy_from(theta);
+        if self.family.has_exponent() {
+            // The exponent stays where g is a compressibility that can be computed: a trial
+            // step beyond is evaluated at the bound.
+            self.theta[2] = self.theta[2].clamp(0.05, 20.0);
         }
     }
-    (theta, 200, false)
+
+    fn params(&self) -> DVector<f64> {
+        self.theta.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        Some(self.data.residuals(self.family, self.theta.as_slice()))
+    }
+
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        // The residual is y − f: its derivative is −∂f/∂θ.
+        Some(-jacobian(self.data, self.family, self.theta.as_slice()))
+    }
+}
+
+/// Refines `start` by Levenberg–Marquardt; returns θ, the residual evaluations it took, and
+/// whether it converged: the relative decrease of the sum of squares fell below 1e-10 (or the
+/// parameters' step or the gradient to nothing), or no step could lower it any more (a minimum
+/// to rounding). Running out of evaluations, or non-finite numbers, is not converged.
+fn levenberg_marquardt(data: &Data, family: GFamily, start: Vec<f64>) -> (Vec<f64>, usize, bool) {
+    let problem = Problem {
+        data,
+        family,
+        theta: DVector::from_vec(start),
+    };
+    let (problem, report) = LevenbergMarquardt::new().with_ftol(1e-10).minimize(problem);
+    let converged = report.termination.was_successful()
+        || matches!(
+            report.termination,
+            TerminationReason::NoImprovementPossible(_)
+        );
+    (
+        problem.theta.as_slice().to_vec(),
+        report.number_of_evaluations,
+        converged,
+    )
 }
 
 #[cfg(test)]
