@@ -314,7 +314,10 @@ pub fn fit(
         iterations,
         converged,
     };
-    // An interval that overflows (a parameter the data barely constrain) is no interval.
+    // An interval that overflows (a parameter the data barely constrain) is no interval: the
+    // fit is degenerate as surely as when JᵀJ cannot be inverted. (Levenberg–Marquardt's trust
+    // region stops where a flat direction stops paying, often before JᵀJ is singular to
+    // rounding, so a curve that fixes only λ/σ_l ends here.)
     let estimates = [Some(fit.lambda_m), Some(fit.sigma_l_pa), fit.exponent]
         .into_iter()
         .flatten()
@@ -325,8 +328,8 @@ pub fn fit(
             .all(|v| v.is_finite())
         {
             return Err(AnalysisError::FitFailed(format!(
-                "the `{}` fit leaves a parameter unbounded on {lo:.3e}–{hi:.3e} Pa (its interval \
-                 is not finite); widen the stress range or choose another family",
+                "the `{}` fit is degenerate: it leaves a parameter unbounded on {lo:.3e}–{hi:.3e} \
+                 Pa (its interval is not finite); widen the stress range or choose another family",
                 family.key()
             )));
         }
@@ -558,5 +561,34 @@ mod tests {
         c.radius_m = None;
         let err = fit(&[c], GFamily::Inverse, None).unwrap_err();
         assert!(err.to_string().contains("no radius"), "{err}");
+    }
+
+    /// E linear in σ over a quarter decade (as the kinematic simulator's runs): only λ/σ_l is
+    /// determined, σ_l runs off to infinity, and the fit must say it is degenerate rather than
+    /// give an interval (the verdict `biax analyze` prints).
+    #[test]
+    fn a_linear_curve_is_called_degenerate() {
+        let curves: Vec<Curve> = [1e-6, 2e-6]
+            .iter()
+            .enumerate()
+            .map(|(k, &r)| {
+                let n = 400;
+                let (stress, void): (Vec<f64>, Vec<f64>) = (0..n)
+                    .map(|i| {
+                        let s = 2.0e4 + 1.5e4 * i as f64 / (n - 1) as f64;
+                        // A deterministic noise of about 6e-6, as the simulator's.
+                        let noise = 6e-6 * (1.7 * i as f64 + k as f64).sin();
+                        (s, 6.9 - 3e-6 * s + noise)
+                    })
+                    .unzip();
+                let mut c = Curve::from_points(format!("run {k}"), &stress, &void).unwrap();
+                c.radius_m = Some(r);
+                c
+            })
+            .collect();
+        let err = fit(&curves, GFamily::Inverse, None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("degenerate") && err.contains("Pa"), "{err}");
     }
 }
