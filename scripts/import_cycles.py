@@ -2,7 +2,7 @@
 """Lists import circles between the top-level modules of each crate (`use crate::a` in module
 b and `use crate::b` in module a, or longer loops), from the `crate::` paths in non-test code.
 
-Usage: scripts/import_cycles.py [crate_src_dir ...]   (default: every crate's src/)
+Usage: scripts/import_cycles.py [crate_src_dir ...]   (default: every crate's src/, the root's too)
 Exits 1 when a crate has a circle.
 """
 import os
@@ -64,8 +64,11 @@ def cycles(graph):
 
 
 def main():
+    # The workspace root is a crate too (the daemon): "." is listed with its members.
     dirs = sys.argv[1:] or sorted(
-        os.path.join(c, "src") for c in os.listdir(".") if os.path.isfile(os.path.join(c, "Cargo.toml")) and os.path.isdir(os.path.join(c, "src"))
+        os.path.join(c, "src")
+        for c in ["."] + os.listdir(".")
+        if os.path.isfile(os.path.join(c, "Cargo.toml")) and os.path.isdir(os.path.join(c, "src"))
     )
     bad = False
     for d in dirs:

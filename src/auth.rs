@@ -12,20 +12,10 @@ use axum::http::StatusCode;
 use axum::http::request::Parts;
 use serde::{Deserialize, Serialize};
 
-use crate::api::error::ApiError;
 use crate::config::TokenConfig;
+use crate::http_error::ApiError;
 
-/// What a token may do; each role includes the ones before it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Role {
-    /// Read everything, follow the stream.
-    Viewer,
-    /// Also run protocols, jog, tare, take control.
-    Operator,
-    /// Also delete runs, read the audit log.
-    Admin,
-}
+pub use crate::role::Role;
 
 /// Who is calling, from their token.
 #[derive(Debug, Clone, PartialEq, Eq)]

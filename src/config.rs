@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::auth::Role;
+use crate::role::Role;
 
 /// The daemon configuration file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

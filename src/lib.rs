@@ -10,11 +10,15 @@ pub mod cli;
 pub mod config;
 pub mod control;
 pub mod daemon;
+pub mod http_error;
 pub mod metrics;
-pub mod openapi;
 pub mod realtime;
 pub mod rig_file;
+pub mod role;
 pub mod store;
 pub mod stream;
 pub mod twin;
 pub mod web;
+
+// The API's description is part of the API; this keeps its short path.
+pub use api::openapi;

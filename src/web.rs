@@ -32,7 +32,7 @@ pub async fn serve(uri: Uri) -> Response {
             f.data.into_owned(),
         )
             .into_response(),
-        None => crate::api::ApiError::new(
+        None => crate::http_error::ApiError::new(
             StatusCode::NOT_FOUND,
             "not_found",
             format!("no such resource: /{path}"),

@@ -6,10 +6,21 @@ use crate::broadphase::{CellList, Period};
 use crate::contact::{
     PairContact, SolverBody, SolverWall, StoredImpulse, WallContact, pair_key, wall_key,
 };
+use crate::discs::Discs;
 use crate::params::{ContactLaw, RollingLever, RollingLoad, WallLaw};
-use crate::team::StripContacts;
 use crate::wall::Wall;
-use crate::world::Discs;
+
+/// The contacts of one strip, as the contact update leaves them.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct StripContacts {
+    /// Disc–disc contacts with both discs in the strip.
+    pub interior: Vec<PairContact>,
+    /// Disc–disc contacts with the next strip (`k+1`, or strip 0 across the periodic wrap).
+    pub boundary: Vec<PairContact>,
+    /// Contacts of the strip's discs with walls that have no mass (fixed, kinematic). With a
+    /// single strip, every wall contact (pistons too).
+    pub walls: Vec<WallContact>,
+}
 
 /// Everything the contact update reads (shared by the strips).
 pub(crate) struct ContactBuild<'a> {

@@ -32,7 +32,7 @@ use crossbeam_utils::Backoff;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use crate::candidates::ContactBuild;
+use crate::candidates::{ContactBuild, StripContacts};
 use crate::contact::{
     PairContact, SolverBody, SolverWall, SweepNorms, WallContact, contact_disc_wall, sweep_pairs,
 };
@@ -92,18 +92,6 @@ impl Drop for PoisonOnPanic<'_> {
             self.0.poisoned.store(true, Ordering::Relaxed);
         }
     }
-}
-
-/// The contacts of one strip, as the contact update leaves them.
-#[derive(Debug, Default, Clone)]
-pub(crate) struct StripContacts {
-    /// Disc–disc contacts with both discs in the strip.
-    pub interior: Vec<PairContact>,
-    /// Disc–disc contacts with the next strip (`k+1`, or strip 0 across the periodic wrap).
-    pub boundary: Vec<PairContact>,
-    /// Contacts of the strip's discs with walls that have no mass (fixed, kinematic). With a
-    /// single strip, every wall contact (pistons too).
-    pub walls: Vec<WallContact>,
 }
 
 /// What the convergence test needs from one sweep.

@@ -5,7 +5,7 @@
 //! plan's memory: an expanded step takes about 650 bytes (the step, its path and label), a point
 //! 40, so a plan at both limits takes about 55 MB.
 
-use crate::plan::ValidationError;
+use crate::error::ValidationError;
 use crate::spec::Step;
 
 /// Most steps a protocol may expand to (repeats multiplied out). A 10 000-step protocol (the

@@ -20,7 +20,8 @@ use std::sync::OnceLock;
 use serde::de::{DeserializeSeed, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde_json::Value;
 
-use crate::plan::ValidationError;
+use crate::error::{ValidationError, ValidationErrors};
+use crate::spec::Protocol;
 
 /// Deepest nesting of JSON objects and arrays accepted. The deepest valid protocol — four
 /// repeats inside each other around a path step — nests about 20 levels.
@@ -292,4 +293,24 @@ fn item_schema(s: &'static Value) -> Vec<&'static Value> {
         .into_iter()
         .filter_map(|b| b.get("items"))
         .collect()
+}
+
+/// Parse protocol JSON, with the path of the offending field in the error. The document's
+/// shape is checked first ([`check`]: duplicate keys, arrays where objects belong,
+/// nesting depth), since serde would accept the first two silently.
+pub fn parse(json: &str) -> Result<Protocol, ValidationErrors> {
+    check(json).map_err(|e| ValidationErrors(vec![e]))?;
+    let de = &mut serde_json::Deserializer::from_str(json);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        ValidationErrors::one(
+            if path == "." {
+                "(document)".into()
+            } else {
+                path
+            },
+            format!("{inner}"),
+        )
+    })
 }

@@ -13,15 +13,16 @@
 //! `value_checks` single values, `specimen` the specimen, `box_checks` and `time_checks` the
 //! box and the run time.
 
-use biax_rig::limits::Limits;
-use biax_rig::{BoxAxis, LoadCellId, PlateId, ValidRig};
+use biax_rig::{BoxAxis, PlateId};
 
 use crate::reach::Plates;
 use crate::run_time::{MAX_RUN_TIME_S, describe_s, limit_text};
-use crate::spec::{Protocol, Sides, Step, StopConditions};
+use crate::spec::{Protocol, Step, StopConditions};
 
 pub use crate::cost::{MAX_EXPANDED_POINTS, MAX_EXPANDED_STEPS};
 
+pub use crate::error::{ValidationError, ValidationErrors};
+pub use crate::rig_context::RigContext;
 pub use action::Action;
 
 mod action;
@@ -37,107 +38,6 @@ pub const MAX_REPEAT_DEPTH: usize = 4;
 /// Most errors one report lists: a document under the body limit can hold hundreds of
 /// thousands of bad values, and a report of them all would cost more than the document.
 pub const MAX_REPORTED_ERRORS: usize = 100;
-
-/// One problem with a protocol.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
-pub struct ValidationError {
-    /// Where: `steps[2].compact.drive.target_stress_pa`, `specimen.mass_kg`, ...
-    pub path: String,
-    /// What is wrong and what is allowed.
-    pub message: String,
-}
-
-/// Every problem found in a protocol.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error, serde::Serialize)]
-pub struct ValidationErrors(pub Vec<ValidationError>);
-
-impl ValidationErrors {
-    /// A single error.
-    pub fn one(path: String, message: String) -> Self {
-        ValidationErrors(vec![ValidationError { path, message }])
-    }
-}
-
-impl std::fmt::Display for ValidationErrors {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        for (i, e) in self.0.iter().enumerate() {
-            if i > 0 {
-                writeln!(f)?;
-            }
-            write!(f, "{} {}", e.path, e.message)?;
-        }
-        Ok(())
-    }
-}
-
-/// What validation needs to know of the rig.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RigContext {
-    /// The rig's limits.
-    pub limits: Limits,
-    /// Distance of the fixed bottom and top plates (m).
-    pub lz_m: f64,
-    /// Where the plates are when a run starts from home (m).
-    pub home_positions_m: [f64; 4],
-    /// Control loop rate (Hz).
-    pub control_rate_hz: f64,
-    /// Largest normal stress each axis's load cell can measure over the largest plate area
-    /// (Pa), for x (LC2) and y (LC3); and z (LC1).
-    pub max_stress_pa: [f64; 3],
-    /// Gains of the stress controller.
-    pub pid: biax_rig::description::StressPid,
-}
-
-impl RigContext {
-    /// From a validated rig description.
-    pub fn from_rig(rig: &ValidRig) -> Self {
-        let limits = Limits::from_rig(rig);
-        let lz = rig.lz_m();
-        let lmax = limits.max_opposite_distance_m;
-        let f = |c: LoadCellId| rig.load_cell(c).0.max_normal_force_n.value;
-        RigContext {
-            max_stress_pa: [
-                f(LoadCellId::Lc2) / (lmax * lz),
-                f(LoadCellId::Lc3) / (lmax * lz),
-                f(LoadCellId::Lc1) / (lmax * lmax),
-            ],
-            lz_m: lz,
-            home_positions_m: rig.home_positions_m(),
-            control_rate_hz: rig.description.control.control_rate_hz,
-            pid: rig.description.control.stress_pid,
-            limits,
-        }
-    }
-
-    fn max_stress(&self, axis: BoxAxis) -> f64 {
-        match axis {
-            BoxAxis::X => self.max_stress_pa[0],
-            BoxAxis::Y => self.max_stress_pa[1],
-        }
-    }
-
-    /// Fastest a single plate may move (m/s).
-    pub fn max_plate_speed(&self, plate: PlateId) -> f64 {
-        self.limits.plate(plate).max_speed_m_per_s
-    }
-
-    /// The two plates of an axis, negative side first.
-    pub fn axis_plates(axis: BoxAxis) -> [PlateId; 2] {
-        match axis {
-            BoxAxis::X => [PlateId::XMinus, PlateId::XPlus],
-            BoxAxis::Y => [PlateId::YMinus, PlateId::YPlus],
-        }
-    }
-
-    /// Fastest the box length along an axis may close with these sides (m/s).
-    pub fn max_closing_speed(&self, axis: BoxAxis, sides: Sides) -> f64 {
-        let [a, b] = Self::axis_plates(axis);
-        match sides {
-            Sides::Symmetric => 2.0 * self.max_plate_speed(a).min(self.max_plate_speed(b)),
-            Sides::OneSided { plate } => self.max_plate_speed(plate),
-        }
-    }
-}
 
 /// One step of a plan: a leaf step (never a `repeat`), with where it came from.
 #[derive(Debug, Clone, PartialEq)]
@@ -304,5 +204,5 @@ pub fn validate(protocol: Protocol, rig: &RigContext) -> Result<Plan, Validation
 
 /// Parse and validate protocol JSON in one go.
 pub fn parse_and_validate(json: &str, rig: &RigContext) -> Result<Plan, ValidationErrors> {
-    validate(crate::spec::parse(json)?, rig)
+    validate(crate::document::parse(json)?, rig)
 }

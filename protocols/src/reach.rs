@@ -15,7 +15,7 @@
 use biax_rig::limits::GEOMETRY_TOLERANCE_M;
 use biax_rig::{BoxAxis, PlateId};
 
-use crate::plan::RigContext;
+use crate::rig_context::RigContext;
 
 /// A closed interval (m).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -462,26 +462,6 @@ pub struct Repeat {
     pub steps: Vec<Step>,
 }
 
-/// Parse protocol JSON, with the path of the offending field in the error. The document's
-/// shape is checked first ([`crate::document`]: duplicate keys, arrays where objects belong,
-/// nesting depth), since serde would accept the first two silently.
-pub fn parse(json: &str) -> Result<Protocol, crate::plan::ValidationErrors> {
-    crate::document::check(json).map_err(|e| crate::plan::ValidationErrors(vec![e]))?;
-    let de = &mut serde_json::Deserializer::from_str(json);
-    serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner();
-        crate::plan::ValidationErrors::one(
-            if path == "." {
-                "(document)".into()
-            } else {
-                path
-            },
-            format!("{inner}"),
-        )
-    })
-}
-
 /// The JSON Schema of the protocol language.
 pub fn json_schema() -> serde_json::Value {
     serde_json::to_value(schemars::schema_for!(Protocol)).unwrap_or(serde_json::Value::Null)

@@ -9,10 +9,10 @@ use serde_json::json;
 use utoipa::IntoParams;
 
 use super::AppState;
-use super::error::ApiError;
 use super::responses::{AuthErrors, BadInput, Unavailable};
 use super::runs::blocking;
 use crate::auth::Admin;
+use crate::http_error::ApiError;
 
 /// `GET /healthz`: 200 while the control loop produces samples and the store can be
 /// written; 503 otherwise, saying which (`rig_not_ready`, `store_failing`).
@@ -112,7 +112,7 @@ pub async fn audit(
     let offset = u64::try_from(q.offset.unwrap_or(0))
         .map_err(|_| ApiError::bad_request("offset must be ≥ 0").field("offset"))?;
     let page = blocking(move || store.audit_list(limit, offset)).await?;
-    Ok(Json(super::error::to_json(
+    Ok(Json(crate::http_error::to_json(
         "the page of the audit log",
         &page,
     )?))

@@ -8,13 +8,13 @@ use serde::Deserialize;
 use utoipa::IntoParams;
 
 use super::AppState;
-use super::error::{ApiError, ErrorEnvelope};
 use super::responses::AuthErrors;
 use crate::analysis::{
     AnalysisError, AnalysisOptions, AnalysisReport, GFamily, PressureScale, StressAxis,
     analyze_runs,
 };
 use crate::auth::Viewer;
+use crate::http_error::{ApiError, ErrorEnvelope};
 use crate::store::RunId;
 
 /// The most runs one request may compare.

@@ -3,7 +3,7 @@
 
 pub mod admin;
 pub mod analysis;
-pub mod error;
+pub mod openapi;
 pub mod protocols;
 pub mod responses;
 pub mod rig;
@@ -33,7 +33,7 @@ use crate::control::ControlHandle;
 use crate::metrics::Metrics;
 use crate::store::{AuditEntry, Store};
 
-pub use error::ApiError;
+pub use crate::http_error::ApiError;
 
 /// Shared state of the handlers.
 #[derive(Debug, Clone)]
@@ -144,7 +144,7 @@ impl HasTokens for AppState {
 }
 
 /// Every documented route, each declared once: the router serves them and its OpenAPI half
-/// is the description ([`crate::openapi`]). Paths under `/api/v1` are written relative to it.
+/// is the description ([`openapi`]). Paths under `/api/v1` are written relative to it.
 pub fn routes() -> OpenApiRouter<AppState> {
     let api = OpenApiRouter::new()
         .routes(routes!(rig::get_rig))
@@ -173,8 +173,8 @@ pub fn routes() -> OpenApiRouter<AppState> {
         .routes(routes!(analysis::analysis))
         .routes(routes!(stream::stream))
         .routes(routes!(admin::audit))
-        .routes(routes!(crate::openapi::openapi_json));
-    OpenApiRouter::with_openapi(crate::openapi::ApiDoc::openapi())
+        .routes(routes!(openapi::openapi_json));
+    OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
         .routes(routes!(admin::healthz))
         .routes(routes!(admin::metrics))
         .nest("/api/v1", api)

@@ -7,11 +7,11 @@ use axum::response::{IntoResponse, Response};
 use serde_json::{Value, json};
 
 use super::AppState;
-use super::error::{ApiError, ErrorEnvelope, body_text};
 use super::responses::{
     AuthErrors, BadInput, BodyErrors, Conflict, Refused, Unauthenticated, Unavailable,
 };
 use super::runs::validate_protocol;
+use crate::http_error::{ApiError, ErrorEnvelope, body_text};
 use biax_protocols::executor::ExecState;
 
 use crate::auth::{Operator, Role, Viewer};
@@ -102,8 +102,8 @@ pub async fn list(
     tag = "protocols",
     params(SaveQuery),
     request_body(
-        content = crate::openapi::ProtocolBody,
-        description = crate::openapi::PROTOCOL_BODY,
+        content = super::openapi::ProtocolBody,
+        description = super::openapi::PROTOCOL_BODY,
         content_type = "application/json",
     ),
     responses(
@@ -179,8 +179,8 @@ pub async fn save(
     path = "/protocols/validate",
     tag = "protocols",
     request_body(
-        content = crate::openapi::ProtocolBody,
-        description = crate::openapi::PROTOCOL_BODY,
+        content = super::openapi::ProtocolBody,
+        description = super::openapi::PROTOCOL_BODY,
         content_type = "application/json",
     ),
     responses(
@@ -215,8 +215,8 @@ pub async fn validate(
     path = "/protocols/dry-run",
     tag = "protocols",
     request_body(
-        content = crate::openapi::ProtocolBody,
-        description = crate::openapi::PROTOCOL_BODY,
+        content = super::openapi::ProtocolBody,
+        description = super::openapi::PROTOCOL_BODY,
         content_type = "application/json",
     ),
     responses(
@@ -286,7 +286,7 @@ pub async fn dry_run(
             ),
         ));
     }
-    Ok(Json(super::error::to_json(
+    Ok(Json(crate::http_error::to_json(
         "the dry run's report",
         &report,
     )?))

@@ -4,7 +4,7 @@
 
 use utoipa::IntoResponses;
 
-use super::error::ErrorEnvelope;
+use crate::http_error::ErrorEnvelope;
 
 /// 401 and 403: every operation that needs a token.
 #[derive(Debug, IntoResponses)]

@@ -12,10 +12,10 @@ use serde::Deserialize;
 use serde_json::json;
 
 use super::AppState;
-use super::error::{ApiError, ApiJson, optional_json};
 use super::responses::{AuthErrors, BadInput, BodyErrors, Conflict, Refused, Unavailable};
 use crate::auth::{Operator, Viewer};
 use crate::control::Request;
+use crate::http_error::{ApiError, ApiJson, optional_json};
 
 /// `GET /rig`: description summary with provenance, the live sample, supervisor state, who
 /// holds control, the active run.
@@ -182,7 +182,7 @@ fn links(state: &AppState) -> Vec<serde_json::Value> {
         (
             status = 503,
             description = "estop_failed: the stop did not reach the drives (motion is refused from now on); use the hardware e-stop",
-            body = super::error::ErrorEnvelope
+            body = crate::http_error::ErrorEnvelope
         ),
     ),
 )]
@@ -454,19 +454,4 @@ pub async fn get_control(
     Viewer(_): Viewer,
 ) -> Json<serde_json::Value> {
     Json(json!({ "control": state.lease.current() }))
-}
-
-/// A refusal or failure of the rig, by its kind: a dead or garbled link is 503 (the rig is
-/// unreachable: try again once it answers), a drive in fault 409 (the rig's state forbids it:
-/// reset first), a command the rig refused (a limit, a malformed command, an e-stopped rig,
-/// a device's "no") 422.
-pub fn rig_error(kind: biax_rig::ErrorKind, message: String) -> ApiError {
-    use biax_rig::ErrorKind;
-    match kind {
-        ErrorKind::Timeout | ErrorKind::Disconnected | ErrorKind::Garbled => {
-            ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "rig_unreachable", message)
-        }
-        ErrorKind::Fault => ApiError::new(StatusCode::CONFLICT, "rig_fault", message),
-        _ => ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "rig_refused", message),
-    }
 }

@@ -11,12 +11,12 @@ use serde_json::json;
 use utoipa::IntoParams;
 
 use super::AppState;
-use super::error::{ApiError, ErrorEnvelope, body_text, to_json};
 use super::responses::{
     AuthErrors, BadInput, BodyErrors, Conflict, NoSuchRun, Refused, Unavailable,
 };
 use crate::auth::{Admin, Operator, Viewer};
 use crate::control::{Request as ControlRequest, RunAction};
+use crate::http_error::{ApiError, ErrorEnvelope, body_text, to_json};
 use crate::store::{RunFilter, RunId, RunStart, RunState};
 
 /// Run a blocking store call off the async threads.
@@ -47,7 +47,7 @@ pub fn check_protocol(
 ) -> Result<biax_protocols::plan::Plan, ApiError> {
     parse_and_validate(text, &state.ctx).map_err(|errors| {
         let first = errors.0.first().cloned();
-        let syntax = biax_protocols::spec::parse(text).is_err();
+        let syntax = biax_protocols::document::parse(text).is_err();
         let (status, code) = if syntax {
             (StatusCode::BAD_REQUEST, "invalid_protocol")
         } else {
@@ -72,8 +72,8 @@ pub fn check_protocol(
     path = "/runs",
     tag = "runs",
     request_body(
-        content = crate::openapi::ProtocolBody,
-        description = crate::openapi::PROTOCOL_BODY,
+        content = super::openapi::ProtocolBody,
+        description = super::openapi::PROTOCOL_BODY,
         content_type = "application/json",
     ),
     responses(

@@ -12,10 +12,10 @@ use tokio::sync::mpsc;
 use utoipa::IntoParams;
 
 use super::AppState;
-use super::error::ApiError;
 use super::responses::{AuthErrors, BadInput, NoSuchRun, Unavailable};
 use super::runs::{RunPath, blocking, run_id};
 use crate::auth::Viewer;
+use crate::http_error::ApiError;
 use crate::store::SampleRange;
 
 /// Export formats of `GET /runs/{id}/samples`.

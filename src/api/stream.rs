@@ -16,9 +16,9 @@ use tokio_stream::wrappers::errors::BroadcastStreamRecvError;
 use utoipa::IntoParams;
 
 use super::AppState;
-use super::error::ApiError;
 use super::responses::{AuthErrors, BadInput};
 use crate::auth::Viewer;
+use crate::http_error::ApiError;
 use crate::metrics::Metrics;
 use crate::stream::StreamBody;
 

@@ -189,8 +189,8 @@ impl Configuration {
         area / (self.width * (top - self.floor))
     }
 
-    fn discs(&self) -> crate::world::Discs {
-        let mut d = crate::world::Discs::default();
+    fn discs(&self) -> crate::discs::Discs {
+        let mut d = crate::discs::Discs::default();
         for i in 0..self.len() {
             // Validated geometry: push cannot fail on it; skip silently otherwise.
             let _ = d.push(

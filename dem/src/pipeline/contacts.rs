@@ -5,12 +5,12 @@
 
 use crate::broadphase::Period;
 use crate::candidates::ContactBuild;
+use crate::candidates::StripContacts;
 use crate::contact::{SolverBody, SolverWall, StoredImpulse};
+use crate::discs::Discs;
 use crate::params::{ContactLaw, WallLaw};
 use crate::pipeline::neighbours::{Grid, Neighbourhood};
-use crate::team::StripContacts;
 use crate::wall::{Wall, WallKind};
-use crate::world::Discs;
 
 /// The buffers the contact update reads, kept from step to step.
 #[derive(Debug, Default, Clone)]

@@ -2,8 +2,8 @@
 //! with a non-zero impulse is stored under its key, sorted, so the next contact update finds a
 //! persisting contact's impulses by its pair (or wall and disc).
 
+use crate::candidates::StripContacts;
 use crate::contact::{StoredImpulse, WallContact};
-use crate::team::StripContacts;
 
 /// Replace `stored` by the impulses of this step's contacts (disc pairs of every strip, then
 /// wall contacts of every strip, then the pistons), sorted by key. `sort_buffer` and `counts`

@@ -5,7 +5,7 @@ use rayon::prelude::*;
 
 use crate::broadphase::Period;
 use crate::contact::SolverBody;
-use crate::world::Discs;
+use crate::discs::Discs;
 
 /// Move every disc by `dt` with its solved velocity; `rank` maps a disc to its solver body.
 /// `parallel` spreads the discs over rayon's pool (each disc is independent, so the result is

@@ -26,8 +26,9 @@ pub(crate) mod neighbours;
 pub(crate) mod solve;
 pub(crate) mod walls;
 
+use crate::candidates::StripContacts;
 use crate::contact::{SolverWall, StoredImpulse, WallContact};
-use crate::team::{StripContacts, TeamPolicy};
+use crate::team::TeamPolicy;
 
 /// The buffers a step reuses from one step to the next (not saved with the world).
 #[derive(Debug, Default, Clone)]

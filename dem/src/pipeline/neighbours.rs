@@ -3,9 +3,9 @@
 //! solver's body order), and the cell columns are split into strips balanced by disc count.
 
 use crate::broadphase::{CellList, Period};
+use crate::discs::Discs;
 use crate::params::SolverParams;
 use crate::wall::Wall;
-use crate::world::Discs;
 
 /// The cell list and the strips cut from it.
 #[derive(Debug, Default, Clone)]

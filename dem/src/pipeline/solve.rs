@@ -10,10 +10,11 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::candidates::ContactBuild;
+use crate::candidates::StripContacts;
 use crate::contact::{SolverWall, SweepNorms, WallContact, contact_disc_wall, sweep_pairs};
 use crate::params::SweepOrder;
 use crate::pipeline::convergence::{Judge, Verdict};
-use crate::team::{self, StripContacts, TeamPolicy, TeamStep, warm_pairs, warm_walls};
+use crate::team::{self, TeamPolicy, TeamStep, warm_pairs, warm_walls};
 
 /// How the sweeps run this step.
 #[derive(Debug, Clone, Copy)]

@@ -2,8 +2,8 @@
 //! from this step's contact impulses), then their motion: a kinematic wall at its prescribed
 //! velocity, a piston at the velocity the solve gave it.
 
+use crate::candidates::StripContacts;
 use crate::contact::{SolverWall, WallContact};
-use crate::team::StripContacts;
 use crate::wall::{Wall, WallContactForce, WallForces, WallKind};
 
 /// This step's wall contacts and what the solve made of the walls.

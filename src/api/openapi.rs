@@ -1,6 +1,6 @@
 //! The OpenAPI 3 description of the API, served at `/api/v1/openapi.json`: the operations
 //! come from the handlers' annotations through the router that serves them
-//! ([`crate::api::routes`]), so each route is declared once; the protocol bodies carry the
+//! ([`super::routes`]), so each route is declared once; the protocol bodies carry the
 //! protocol language's own JSON Schema (schemars).
 
 use std::borrow::Cow;
@@ -11,7 +11,7 @@ use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::openapi::{ObjectBuilder, RefOr, Schema};
 use utoipa::{Modify, OpenApi, PartialSchema, ToSchema};
 
-use crate::api::ApiError;
+use crate::http_error::ApiError;
 
 /// What the router's operations do not say: the title, the token scheme, the parameters' enums.
 #[derive(Debug, OpenApi)]
@@ -101,9 +101,9 @@ pub fn document() -> Value {
 
 /// The router's description, with this crate's version and the protocol language's schema.
 fn build() -> Result<Value, ApiError> {
-    let (_, mut doc) = crate::api::routes().split_for_parts();
+    let (_, mut doc) = super::routes().split_for_parts();
     doc.info.version = env!("CARGO_PKG_VERSION").to_string();
-    let mut v = crate::api::error::to_json("the OpenAPI description", &doc)?;
+    let mut v = crate::http_error::to_json("the OpenAPI description", &doc)?;
     let schemas = v
         .pointer_mut("/components/schemas")
         .and_then(|s| s.as_object_mut())

@@ -105,7 +105,7 @@ impl From<ControlError> for ApiError {
         match e {
             ControlError::Conflict(m) => ApiError::new(StatusCode::CONFLICT, "conflict", m),
             ControlError::NotFound(m) => ApiError::not_found(m),
-            ControlError::Rig { kind, message } => crate::api::rig::rig_error(kind, message),
+            ControlError::Rig { kind, message } => rig_error(kind, message),
             ControlError::Unavailable => ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
                 "rig_not_ready",
@@ -221,6 +221,21 @@ pub async fn body_text(req: Request, limit: usize) -> Result<String, ApiError> {
         })?;
     String::from_utf8(bytes.to_vec())
         .map_err(|_| ApiError::bad_request("the body is not UTF-8 text"))
+}
+
+/// A refusal or failure of the rig, by its kind: a dead or garbled link is 503 (the rig is
+/// unreachable: try again once it answers), a drive in fault 409 (the rig's state forbids it:
+/// reset first), a command the rig refused (a limit, a malformed command, an e-stopped rig,
+/// a device's "no") 422.
+pub fn rig_error(kind: biax_rig::ErrorKind, message: String) -> ApiError {
+    use biax_rig::ErrorKind;
+    match kind {
+        ErrorKind::Timeout | ErrorKind::Disconnected | ErrorKind::Garbled => {
+            ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "rig_unreachable", message)
+        }
+        ErrorKind::Fault => ApiError::new(StatusCode::CONFLICT, "rig_fault", message),
+        _ => ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "rig_refused", message),
+    }
 }
 
 #[cfg(test)]

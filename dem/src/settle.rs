@@ -1,0 +1,144 @@
+//! When a packing counts as static (DEM.md section 5): the criteria, the detector that applies
+//! them step by step, and [`World::run_until_static`]. Kept out of `world` so the world does
+//! not import the measurements (they read the world); re-exported from [`crate::measure`].
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DemError, Result, positive};
+use crate::stats::RunReport;
+use crate::wall::WallKind;
+use crate::world::World;
+
+/// When a packing counts as static (DEM.md section 5). All three must hold.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StaticCriteria {
+    /// Kinetic energy per disc below this (energy).
+    pub kinetic_energy_per_disc: f64,
+    /// Every piston's speed below this (velocity).
+    pub piston_speed: f64,
+    /// Relative change of the box height H over the window below this (dimensionless).
+    pub height_change: f64,
+    /// Window length in steps (also the minimum number of steps).
+    pub window_steps: u32,
+}
+
+impl StaticCriteria {
+    /// Thresholds scaled to a force `force`, radius `radius` and disc mass `mass`, with
+    /// `v = sqrt(F r / m)`: KE per disc < 1e-8 F r, piston speed < 1e-4 v, and a relative height
+    /// change < 1e-5 over 200 steps.
+    pub fn scaled(force: f64, radius: f64, mass: f64) -> Self {
+        let v = (force * radius / mass).sqrt();
+        Self {
+            kinetic_energy_per_disc: 1e-8 * force * radius,
+            piston_speed: 1e-4 * v,
+            height_change: 1e-5,
+            window_steps: 200,
+        }
+    }
+
+    /// Check the thresholds.
+    pub fn validate(&self) -> Result<()> {
+        positive(
+            "static.kinetic_energy_per_disc",
+            self.kinetic_energy_per_disc,
+        )?;
+        positive("static.piston_speed", self.piston_speed)?;
+        positive("static.height_change", self.height_change)?;
+        if self.window_steps == 0 {
+            return Err(DemError::InvalidParameter {
+                name: "static.window_steps",
+                value: 0.0,
+                requirement: "must be >= 1",
+            });
+        }
+        Ok(())
+    }
+
+    /// A detector that tracks the height history.
+    pub fn detector(&self) -> StaticDetector {
+        StaticDetector {
+            criteria: *self,
+            heights: VecDeque::new(),
+        }
+    }
+}
+
+/// Applies [`StaticCriteria`] step by step.
+#[derive(Debug, Clone)]
+pub struct StaticDetector {
+    criteria: StaticCriteria,
+    heights: VecDeque<f64>,
+}
+
+/// The height the detector watches: top wall minus bottom wall, or the highest disc top.
+pub fn watched_height(world: &World) -> f64 {
+    if let Some(h) = world.box_height() {
+        return h;
+    }
+    let d = &world.discs;
+    (0..d.len())
+        .map(|i| d.y[i] + d.radius[i])
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
+impl StaticDetector {
+    /// Feed the state after a step; true when static.
+    pub fn update(&mut self, world: &World) -> bool {
+        let c = &self.criteria;
+        let h = watched_height(world);
+        self.heights.push_back(h);
+        if self.heights.len() > c.window_steps as usize + 1 {
+            self.heights.pop_front();
+        }
+        if self.heights.len() <= c.window_steps as usize {
+            return false;
+        }
+        let n = world.discs.len().max(1) as f64;
+        if world.kinetic_energy() / n >= c.kinetic_energy_per_disc {
+            return false;
+        }
+        for w in &world.walls {
+            if matches!(w.kind, WallKind::Piston { .. }) && w.velocity.abs() >= c.piston_speed {
+                return false;
+            }
+        }
+        let h0 = self.heights[0];
+        (h - h0).abs() < c.height_change * h.abs().max(1e-300)
+    }
+}
+
+impl World {
+    /// Step until `criteria` say the packing is static, or `max_steps` are done.
+    pub fn run_until_static(
+        &mut self,
+        criteria: &StaticCriteria,
+        max_steps: u64,
+    ) -> Result<RunReport> {
+        criteria.validate()?;
+        let start = Instant::now();
+        let mut report = RunReport {
+            steps: 0,
+            reached_static: false,
+            iterations: 0,
+            contact_updates: 0,
+            wall_time_s: 0.0,
+        };
+        let mut detector = criteria.detector();
+        while report.steps < max_steps {
+            let s = self.step()?;
+            report.steps += 1;
+            report.iterations += s.iterations as u64;
+            report.contact_updates += s.contact_updates;
+            if detector.update(self) {
+                report.reached_static = true;
+                break;
+            }
+        }
+        report.wall_time_s = start.elapsed().as_secs_f64();
+        Ok(report)
+    }
+}
