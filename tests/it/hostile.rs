@@ -224,7 +224,8 @@ fn a_stall_is_counted_as_skipped_ticks_and_shows_in_the_recent_lag() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    assert_eq!(metric(&base, "biax_loop_ticks_skipped_total"), 0.0);
+    // A loaded machine may have skipped ticks already: the stall is counted on top of them.
+    let skipped_before = metric(&base, "biax_loop_ticks_skipped_total");
     let stop = std::process::Command::new("kill")
         .args(["-STOP", &pid])
         .status()
@@ -237,7 +238,7 @@ fn a_stall_is_counted_as_skipped_ticks_and_shows_in_the_recent_lag() {
         .unwrap();
     assert!(cont.success());
     let t0 = Instant::now();
-    while metric(&base, "biax_loop_ticks_skipped_total") < 20.0 {
+    while metric(&base, "biax_loop_ticks_skipped_total") < skipped_before + 20.0 {
         assert!(
             t0.elapsed() < Duration::from_secs(30),
             "the stall was not counted"

@@ -168,11 +168,33 @@ async fn a_link_lost_mid_run_stops_the_other_plates_faults_the_run_and_keeps_its
         }
     }
     assert!(at_rest, "the x plates kept moving after the fault");
-    // The API says which link went: b down with its failure, a still up.
+    // The API says which link went: b down with its failure, a still up. The daemon keeps
+    // reconnecting b (the device accepts the connection, then resets it), so wait for a
+    // moment when both the rig and the metrics see it down rather than reading once.
     let b = base.clone();
-    let (rig, metrics) = tokio::task::spawn_blocking(move || (rig_json(&b), metrics_text(&b)))
-        .await
-        .unwrap();
+    let (rig, metrics) = tokio::task::spawn_blocking(move || {
+        let b_down = |rig: &serde_json::Value, metrics: &str| {
+            let down = rig["links"].as_array().is_some_and(|links| {
+                links
+                    .iter()
+                    .any(|l| l["name"] == "b" && l["connected"] == false)
+            });
+            down && metrics
+                .lines()
+                .any(|l| l.starts_with("biax_modbus_connected{link=\"b\",") && l.ends_with(" 0"))
+        };
+        let mut last = (rig_json(&b), metrics_text(&b));
+        for _ in 0..200 {
+            if b_down(&last.0, &last.1) {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            last = (rig_json(&b), metrics_text(&b));
+        }
+        last
+    })
+    .await
+    .unwrap();
     let link = |name: &str| {
         rig["links"]
             .as_array()
