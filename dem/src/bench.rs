@@ -49,6 +49,8 @@ pub struct BenchReport {
     pub reached_static: bool,
     /// Mean Gauss–Seidel sweeps per step.
     pub mean_iterations: f64,
+    /// Share of the steps that stopped at the iteration cap unconverged (dimensionless).
+    pub capped_fraction: f64,
     /// Local contact solves.
     pub contact_updates: u64,
     /// Local contact solves per second of solver time.
@@ -89,6 +91,7 @@ pub fn run(problem: &BenchProblem, threads: usize) -> Result<BenchReport> {
             steps: res.steps,
             reached_static: res.reached_static,
             mean_iterations: res.mean_iterations,
+            capped_fraction: res.capped_fraction,
             contact_updates: res.contact_updates,
             updates_per_s_solver: t.contact_updates as f64 / t.time_solve_s.max(1e-12),
             updates_per_s_total: res.contact_updates as f64 / total,

@@ -130,6 +130,9 @@ pub struct CompactionResult {
     pub mean_iterations: f64,
     /// Local solves done.
     pub contact_updates: u64,
+    /// Fraction of the steps whose sweeps stopped at the iteration cap unconverged
+    /// (dimensionless; 0 when every step converged).
+    pub capped_fraction: f64,
     /// Whether the static criteria were met.
     pub reached_static: bool,
     /// Wall time (s).
@@ -189,6 +192,7 @@ pub fn compact_world(
     let rise_steps = rise_steps.min(params.max_steps);
     let mut rise_updates = 0u64;
     let mut rise_iterations = 0u64;
+    let mut rise_capped = 0u64;
     for s in 1..=rise_steps {
         let f = s as f64 / rise_steps as f64;
         world.walls[k].kind = WallKind::Piston {
@@ -198,6 +202,7 @@ pub fn compact_world(
         let st = world.step()?;
         rise_updates += st.contact_updates;
         rise_iterations += st.iterations as u64;
+        rise_capped += u64::from(!st.converged);
     }
     world.walls[k].kind = WallKind::Piston { mass, stress };
     let budget = params.max_steps.saturating_sub(rise_steps).max(1);
@@ -205,6 +210,7 @@ pub fn compact_world(
     rep.steps += rise_steps;
     rep.iterations += rise_iterations;
     rep.contact_updates += rise_updates;
+    rep.capped_steps += rise_capped;
     let packing = box_packing(world)?;
     let cs = contact_stats(world);
     let fc = world.contact_law.cohesion_force;
@@ -221,6 +227,7 @@ pub fn compact_world(
         steps: rep.steps,
         mean_iterations: rep.iterations as f64 / rep.steps.max(1) as f64,
         contact_updates: rep.contact_updates,
+        capped_fraction: rep.capped_steps as f64 / rep.steps.max(1) as f64,
         reached_static: rep.reached_static,
         wall_time_s: start.elapsed().as_secs_f64(),
     })
@@ -304,7 +311,7 @@ pub fn sweep(
 }
 
 /// Header of [`csv_rows`].
-pub const CSV_HEADER: &str = "series,x,stress,cohesion_force,porosity,void_ratio,coordination,sliding_fraction,rolling_fraction,height,steps,mean_iterations,contact_updates,reached_static,wall_time_s";
+pub const CSV_HEADER: &str = "series,x,stress,cohesion_force,porosity,void_ratio,coordination,sliding_fraction,rolling_fraction,height,steps,mean_iterations,contact_updates,reached_static,wall_time_s,capped_fraction";
 
 /// CSV rows (no header) of one series. The label is quoted where CSV needs it (a comma, a
 /// quote or a line break in it); the numbers keep their fixed formats.
@@ -330,6 +337,7 @@ pub fn csv_rows(series: &str, results: &[CompactionResult]) -> String {
             r.contact_updates.to_string(),
             r.reached_static.to_string(),
             format!("{:.3}", r.wall_time_s),
+            format!("{:.4}", r.capped_fraction),
         ])
         .expect("writing CSV to memory cannot fail");
     }

@@ -125,6 +125,7 @@ impl World {
             reached_static: false,
             iterations: 0,
             contact_updates: 0,
+            capped_steps: 0,
             wall_time_s: 0.0,
         };
         let mut detector = criteria.detector();
@@ -133,6 +134,7 @@ impl World {
             report.steps += 1;
             report.iterations += s.iterations as u64;
             report.contact_updates += s.contact_updates;
+            report.capped_steps += u64::from(!s.converged);
             if detector.update(self) {
                 report.reached_static = true;
                 break;

@@ -118,6 +118,10 @@ pub struct StepTotals {
     /// Steps that ran on more than one thread.
     #[serde(default)]
     pub team_steps: u64,
+    /// Steps whose sweeps stopped at the iteration cap without meeting the convergence
+    /// criteria (the cap is a safety net: a converged run has few or none).
+    #[serde(default)]
+    pub capped_steps: u64,
 }
 
 impl StepTotals {
@@ -131,6 +135,7 @@ impl StepTotals {
         self.time_solve_s += stats.time_solve_s;
         self.time_integrate_s += stats.time_integrate_s;
         self.team_steps += u64::from(stats.threads > 1);
+        self.capped_steps += u64::from(!stats.converged);
     }
 }
 
@@ -145,6 +150,8 @@ pub struct RunReport {
     pub iterations: u64,
     /// Total local solves.
     pub contact_updates: u64,
+    /// Steps that stopped at the iteration cap unconverged.
+    pub capped_steps: u64,
     /// Wall time (s).
     pub wall_time_s: f64,
 }

@@ -17,6 +17,7 @@ fn result(x: f64) -> CompactionResult {
         steps: 1234,
         mean_iterations: 17.456,
         contact_updates: 987_654,
+        capped_fraction: 0.012_345,
         reached_static: x < 1.0,
         wall_time_s: 0.123_456,
     }
@@ -27,8 +28,8 @@ fn ordinary_labels_keep_the_same_bytes() {
     let rows = csv_rows("hexagonal (ramp)", &[result(0.5), result(4.0)]);
     assert_eq!(
         rows,
-        "hexagonal (ramp),5.000000e-1,4.000000e0,1.000000e0,0.214286,0.272727,3.4568,0.1250,0.0625,41.2500,1234,17.46,987654,true,0.123\n\
-         hexagonal (ramp),4.000000e0,5.000000e-1,1.000000e0,0.214286,0.272727,3.4568,0.1250,0.0625,41.2500,1234,17.46,987654,false,0.123\n"
+        "hexagonal (ramp),5.000000e-1,4.000000e0,1.000000e0,0.214286,0.272727,3.4568,0.1250,0.0625,41.2500,1234,17.46,987654,true,0.123,0.0123\n\
+         hexagonal (ramp),4.000000e0,5.000000e-1,1.000000e0,0.214286,0.272727,3.4568,0.1250,0.0625,41.2500,1234,17.46,987654,false,0.123,0.0123\n"
     );
     assert_eq!(csv_rows("none", &[]), "");
 }
@@ -42,7 +43,7 @@ fn labels_with_commas_and_quotes_survive_a_csv_reader() {
     );
     let mut reader = csv::Reader::from_reader(text.as_bytes());
     let header = reader.headers().expect("header").clone();
-    assert_eq!(header.len(), 15);
+    assert_eq!(header.len(), 16);
     let records: Vec<csv::StringRecord> = reader
         .records()
         .collect::<Result<_, _>>()

@@ -13,10 +13,10 @@ use biax_dem::generators::{
     BallisticDeposition, Configuration, Fractal, PrecompactTarget, Precompaction,
 };
 use biax_dem::measure::SlabRules;
-use biax_dem::{ContactLaw, SolverParams, SweepOrder};
+use biax_dem::{ContactLaw, SolverParams, SweepOrder, VelocityNorm};
 use clap::{Args, Subcommand, ValueEnum};
 
-use crate::analysis::figures::{SweepCurve, sweep_svg};
+use crate::analysis::figures::{SweepCaption, SweepCurve, SweepPoint, scientific, sweep_svg};
 
 /// DEM subcommands.
 #[derive(Debug, Subcommand)]
@@ -292,8 +292,8 @@ pub struct SweepArgs {
     /// Hierarchies of the standard fractal.
     #[arg(long, default_value_t = 4)]
     hierarchies: u32,
-    /// Rows of grains of the standard fractal (one grain per row).
-    #[arg(long, default_value_t = 1)]
+    /// Rows of grains of the standard fractal (one grain per row); as `biax dem fractal --rows`.
+    #[arg(long, default_value_t = 2)]
     fractal_rows: u32,
     /// Seed of the standard deposits.
     #[arg(long, default_value_t = 1)]
@@ -377,7 +377,7 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
                 f.discs_per_grain(),
                 f.analytic_solid_fraction()
             );
-            report_configuration(&c);
+            report_structure(&c, Some(f.row_spacing()));
             write_config(&a.out, &c)?;
         }
         DemCommand::Precompact(a) => {
@@ -479,13 +479,14 @@ fn run_bench(a: BenchArgs) -> anyhow::Result<()> {
         let r = bench::run(&problem, threads)?;
         let cpu = process_cpu_s().zip(cpu0).map(|(b, a)| b - a);
         println!(
-            "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1}, updates {:.3e}, \
+            "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1} ({:.1} % of steps capped), updates {:.3e}, \
              updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4}, {:.0} B/disc, hash {}",
             r.threads,
             r.wall_time_s,
             r.steps,
             r.reached_static,
             r.mean_iterations,
+            100.0 * r.capped_fraction,
             r.contact_updates as f64,
             r.updates_per_s_solver,
             r.updates_per_s_total,
@@ -534,16 +535,43 @@ fn process_cpu_s() -> Option<f64> {
 }
 
 fn report_configuration(c: &Configuration) {
+    report_structure(c, None);
+}
+
+/// The configuration's solid fractions; `period` is the vertical period of a regular
+/// structure (a fractal's row spacing), which a bulk slab must span to mean anything.
+fn report_structure(c: &Configuration, period: Option<f64>) {
     print!(
         "{}: {} discs, box solid fraction {:.4}",
         c.description,
         c.len(),
         c.box_solid_fraction()
     );
-    match c.bulk_solid_fraction(&SlabRules::default()) {
+    match bulk_solid_fraction(c, period) {
         Ok((phi, slab)) => println!(", bulk {phi:.4} in slab [{:.1}, {:.1}]", slab.0, slab.1),
-        Err(e) => println!(" (no bulk slab: {e})"),
+        Err(e) => println!(" (no bulk: {e})"),
     }
+}
+
+/// The bulk solid fraction and its slab, or why there is none: no slab fits (a thin
+/// sample), or the slab is shorter than one `period` of a regular structure (one row of
+/// fractal grains: the slab would cut through a single grain, whose density it is not).
+fn bulk_solid_fraction(
+    c: &Configuration,
+    period: Option<f64>,
+) -> anyhow::Result<(f64, (f64, f64))> {
+    let (phi, slab) = c.bulk_solid_fraction(&SlabRules::default())?;
+    if let Some(p) = period
+        && slab.1 - slab.0 < p
+    {
+        bail!(
+            "the bulk slab [{:.1}, {:.1}] is shorter than one period of the structure ({p:.1}); \
+             tile more rows of grains (--rows)",
+            slab.0,
+            slab.1
+        );
+    }
+    Ok((phi, slab))
 }
 
 fn read_config(path: &Path) -> anyhow::Result<Configuration> {
@@ -559,13 +587,14 @@ fn write_config(path: &Path, c: &Configuration) -> anyhow::Result<()> {
 }
 
 fn sweep(a: SweepArgs) -> anyhow::Result<()> {
-    let mut configs: Vec<(String, Configuration)> = Vec::new();
+    // Each configuration with the vertical period of its structure, where it has one.
+    let mut configs: Vec<(String, Configuration, Option<f64>)> = Vec::new();
     for path in &a.config {
         let label = path
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        configs.push((label, read_config(path)?));
+        configs.push((label, read_config(path)?, None));
     }
     std::fs::create_dir_all(&a.out_dir)
         .with_context(|| format!("creating {}", a.out_dir.display()))?;
@@ -579,7 +608,7 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
             seed: a.seed,
         };
         for rc in [2.0, 2.5, 3.0, 4.0] {
-            configs.push((format!("r_capt = {rc}"), dep(rc).generate()?));
+            configs.push((format!("r_capt = {rc}"), dep(rc).generate()?, None));
         }
         println!("precompacting the r_capt = 2.5 deposit to 75 % of its width ...");
         let p = Precompaction {
@@ -591,14 +620,19 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
             "  {} + {} steps (static: {})",
             rep.squeeze_steps, rep.relax_steps, rep.reached_static
         );
-        configs.push(("r_capt = 2.5, precompacted 75 %".into(), pre));
+        configs.push(("r_capt = 2.5, precompacted 75 %".into(), pre, None));
         let f = Fractal {
             hierarchies: a.hierarchies,
             grains_per_row: 1,
             rows: a.fractal_rows,
             ..Default::default()
         };
-        configs.push((format!("fractal H = {}", a.hierarchies), f.generate()?));
+        let period = Some(f.row_spacing());
+        configs.push((
+            format!("fractal H = {}", a.hierarchies),
+            f.generate()?,
+            period,
+        ));
     }
     if configs.is_empty() {
         bail!("nothing to sweep: give --config FILE (repeatable) or --standard");
@@ -612,11 +646,10 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     let mut table = String::from(
         "| configuration | discs | box solid fraction | bulk solid fraction |\n|---|---|---|---|\n",
     );
-    for (k, (label, c)) in configs.iter().enumerate() {
-        let bulk = c
-            .bulk_solid_fraction(&SlabRules::default())
+    for (k, (label, c, period)) in configs.iter().enumerate() {
+        let bulk = bulk_solid_fraction(c, *period)
             .map(|(p, _)| format!("{p:.4}"))
-            .unwrap_or_else(|_| "—".into());
+            .unwrap_or_else(|e| format!("— ({e})"));
         table.push_str(&format!(
             "| {label} | {} | {:.4} | {bulk} |\n",
             c.len(),
@@ -635,7 +668,8 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     );
     let mut csv = format!("{CSV_HEADER}\n");
     let mut series = Vec::new();
-    for (label, c) in &configs {
+    let caption = sweep_caption(&a, &params, &configs);
+    for (label, c, _) in &configs {
         for &mode in &modes {
             let name = if mode == SweepMode::Ramp && modes.len() > 1 {
                 format!("{label} (ramp)")
@@ -654,8 +688,13 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
                     }
                 };
                 log(format!(
-                    "{name}: x = {:.3e}, ε = {:.4}, steps {}, static {}",
-                    r.x, r.porosity, r.steps, r.reached_static
+                    "{name}: x = {:.3e}, ε = {:.4}, steps {}, static {}, mean sweeps {:.1}, capped {:.1} %",
+                    r.x,
+                    r.porosity,
+                    r.steps,
+                    r.reached_static,
+                    r.mean_iterations,
+                    100.0 * r.capped_fraction
                 ));
             };
             let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
@@ -663,12 +702,17 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
             std::fs::write(a.out_dir.join("sweep.csv"), &csv)?;
             series.push(SweepCurve {
                 label: name,
-                points: results.iter().map(|r| (r.x, r.porosity)).collect(),
+                points: results
+                    .iter()
+                    .map(|r| SweepPoint {
+                        x: r.x,
+                        porosity: r.porosity,
+                        reached_static: r.reached_static,
+                    })
+                    .collect(),
+                as_built: Some(1.0 - c.box_solid_fraction()),
             });
-            let svg = sweep_svg(
-                &series,
-                "Porosity after uniaxial compaction (2D contact dynamics)",
-            )?;
+            let svg = sweep_svg(&series, &caption)?;
             std::fs::write(a.out_dir.join("sweep.svg"), svg)?;
         }
     }
@@ -684,4 +728,51 @@ fn sweep(a: SweepArgs) -> anyhow::Result<()> {
         Err(e) => eprintln!("biax dem sweep: no PNG: {e:#}"),
     }
     Ok(())
+}
+
+/// The sweep figure's title and notes: the parameters a reader needs and which porosity.
+fn sweep_caption(
+    a: &SweepArgs,
+    params: &CompactionParams,
+    configs: &[(String, Configuration, Option<f64>)],
+) -> SweepCaption {
+    let law = &params.contact_law;
+    let s = &params.solver;
+    let counts: Vec<String> = configs
+        .iter()
+        .map(|(_, c, _)| c.len().to_string())
+        .collect();
+    let c2 = match s.convergence.velocity_norm {
+        VelocityNorm::Off => "off".to_string(),
+        VelocityNorm::Quad => format!("Quad < {}", scientific(s.convergence.velocity_tolerance, 1)),
+        VelocityNorm::Maxm => format!("Maxm < {}", scientific(s.convergence.velocity_tolerance, 1)),
+    };
+    let mode = match a.mode {
+        ModeArg::Independent => "independent runs from the as-built packing",
+        ModeArg::Ramp => "one ramp of σ, each stage to static",
+        ModeArg::Both => "independent runs and a ramp of σ",
+    };
+    SweepCaption {
+        title: "Porosity after uniaxial compaction (2D contact dynamics)".into(),
+        notes: vec![
+            "ε: box porosity, 1 − Σπr²/(L H), H from the floor to the piston (rough top included)"
+                .into(),
+            format!(
+                "discs per configuration: {}; μ = {}, μ_r = {}, d_c = {} r, F_C = {}; {mode}",
+                counts.join(", "),
+                law.friction,
+                law.rolling_friction,
+                law.cohesion_range,
+                law.cohesion_force
+            ),
+            format!(
+                "Δt = {} √(m r / max(F_C, σ r)), it_max = {}, C1: ΔP/P < {}, C2: {}; piston mass {} m/r per width",
+                params.time_step_factor,
+                s.max_iterations,
+                scientific(s.convergence.impulse_tolerance, 1),
+                c2,
+                params.piston_mass_per_width
+            ),
+        ],
+    }
 }

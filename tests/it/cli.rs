@@ -305,3 +305,92 @@ fn dem_png_rasterises_a_figure_and_names_a_missing_file() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.svg"));
 }
+
+/// A sweep that cannot reach static in its step budget says so in its table and its figure,
+/// with the share of steps that stopped at the iteration cap; the figure says which porosity
+/// it shows, with the parameters and the as-built level.
+#[test]
+fn dem_sweep_marks_runs_that_never_became_static_and_labels_its_figure() {
+    let dir = crate::common::temp_dir("dem-sweep-marks");
+    let deposit = dir.join("d.json");
+    let out = biax()
+        .args(["dem", "deposit", "--count", "100", "--width", "16", "--out"])
+        .arg(&deposit)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // 400 steps: the load is still rising when the budget ends, so no run can be static.
+    let out = biax()
+        .args(["dem", "sweep", "--config"])
+        .arg(&deposit)
+        .args(["--x-min", "1", "--x-max", "10", "--per-decade", "1"])
+        .args(["--max-steps", "400", "--max-iterations", "3", "--out-dir"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("static false"), "{stderr}");
+    let csv = std::fs::read_to_string(dir.join("out/sweep.csv")).unwrap();
+    let mut rows = csv.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (settled, capped) = (col("reached_static"), col("capped_fraction"));
+    let rows: Vec<Vec<&str>> = rows.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    for r in &rows {
+        assert_eq!(r[settled], "false", "{csv}");
+        // Three sweeps cannot converge a loaded packing: (nearly) every step is capped.
+        let f: f64 = r[capped].parse().unwrap();
+        assert!(f > 0.5 && f <= 1.0, "capped fraction {f} in {csv}");
+    }
+    let svg = std::fs::read_to_string(dir.join("out/sweep.svg")).unwrap();
+    for text in [
+        "not static (step budget reached)",
+        "as built (before loading)",
+        "box porosity",
+        "it_max = 3",
+        "10⁻⁵",
+    ] {
+        assert!(svg.contains(text), "no {text:?} in the figure");
+    }
+    assert!(!svg.contains("1e-"), "e-notation in the figure");
+}
+
+/// One row of fractal grains has no bulk: the slab would cut a single grain. Two rows do.
+#[test]
+fn dem_fractal_reports_no_bulk_for_one_row_of_grains() {
+    let dir = crate::common::temp_dir("dem-fractal-bulk");
+    let run = |rows: &str| {
+        let out = biax()
+            .args([
+                "dem",
+                "fractal",
+                "--hierarchies",
+                "4",
+                "--rows",
+                rows,
+                "--out",
+            ])
+            .arg(dir.join(format!("f{rows}.json")))
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let one = run("1");
+    assert!(
+        one.contains("no bulk:") && !one.contains(", bulk 0."),
+        "{one}"
+    );
+    let two = run("2");
+    assert!(two.contains(", bulk 0."), "{two}");
+}

@@ -38,6 +38,12 @@ pub(super) enum Mark {
     /// A line through the points and a dot at each (a few measured points, such as a DEM
     /// sweep's, joined to guide the eye).
     LineAndPoints,
+    /// A thin dashed line through the points: a reference level, such as a sweep's as-built
+    /// porosity.
+    Dashed,
+    /// An open circle around each point: points to read with care (a DEM run that never
+    /// became static), drawn over the series they belong to.
+    OpenPoints,
 }
 
 impl Mark {
@@ -50,7 +56,11 @@ impl Mark {
     }
 }
 
-/// One series of points or a line, in a chart with a log x axis.
+/// The radius of an open circle (px): larger than a data dot, so the dot stays visible in it.
+pub(super) const OPEN_POINT_RADIUS_PX: i32 = 5;
+
+/// One series of points or a line, in a chart with a log x axis. A series with an empty
+/// label has no legend entry (one entry can then explain several series).
 pub(super) struct Series {
     pub(super) label: String,
     pub(super) points: Vec<(f64, f64)>,
@@ -119,6 +129,7 @@ struct LegendGrid {
 }
 
 fn legend_grid(series: &[Series], left_px: i32) -> LegendGrid {
+    let entries = series.iter().filter(|s| !s.label.is_empty()).count();
     let longest = series
         .iter()
         .map(|s| text_px(&s.label, LEGEND_FONT))
@@ -129,8 +140,8 @@ fn legend_grid(series: &[Series], left_px: i32) -> LegendGrid {
     let usable = width_px as i32 - left_px - LEGEND_PAD_PX;
     let columns = usize::try_from(usable / column_px)
         .unwrap_or(1)
-        .clamp(1, series.len().max(1));
-    let rows = series.len().div_ceil(columns) as i32;
+        .clamp(1, entries.max(1));
+    let rows = entries.div_ceil(columns) as i32;
     LegendGrid {
         columns,
         column_px,
@@ -187,9 +198,26 @@ fn draw_legend(
         .into_font()
         .color(&BLACK)
         .pos(Pos::new(HPos::Left, VPos::Center));
-    for (k, s) in series.iter().enumerate() {
+    for (k, s) in series.iter().filter(|s| !s.label.is_empty()).enumerate() {
         let x = left_px + (k % grid.columns) as i32 * grid.column_px;
         let y = top + (k / grid.columns) as i32 * LEGEND_ROW_PX + LEGEND_ROW_PX / 2;
+        if s.mark == Mark::Dashed {
+            for x0 in [x, x + 8, x + 16] {
+                root.draw(&PathElement::new(
+                    vec![(x0, y), (x0 + 4, y)],
+                    s.color.stroke_width(1),
+                ))
+                .map_err(|e| figure_err(name, e))?;
+            }
+        }
+        if s.mark == Mark::OpenPoints {
+            root.draw(&Circle::new(
+                (x + 9, y),
+                OPEN_POINT_RADIUS_PX,
+                s.color.stroke_width(1),
+            ))
+            .map_err(|e| figure_err(name, e))?;
+        }
         if s.mark.line() {
             root.draw(&PathElement::new(
                 vec![(x, y), (x + 18, y)],
@@ -226,6 +254,34 @@ pub(super) fn chart_svg(
     bands: &[Band],
     log_y: bool,
 ) -> Result<Chart, AnalysisError> {
+    let labels = AxisLabels {
+        x: x_label,
+        y: y_label,
+    };
+    noted_chart_svg(name, title, labels, series, bands, log_y, &[])
+}
+
+/// The two axis descriptions of a chart.
+pub(super) struct AxisLabels<'a> {
+    pub(super) x: &'a str,
+    pub(super) y: &'a str,
+}
+
+/// Height of one line of notes below the legend (px).
+const NOTE_ROW_PX: i32 = 18;
+
+/// [`chart_svg`] with lines of notes below the legend: what the figure shows that its axes
+/// and legend cannot say (the parameters of a simulation, which quantity exactly).
+pub(super) fn noted_chart_svg(
+    name: &str,
+    title: &str,
+    labels: AxisLabels<'_>,
+    series: &[Series],
+    bands: &[Band],
+    log_y: bool,
+    notes: &[String],
+) -> Result<Chart, AnalysisError> {
+    let (x_label, y_label) = (labels.x, labels.y);
     let Axes {
         x: (x0, x1),
         y: (y0, y1),
@@ -238,7 +294,16 @@ pub(super) fn chart_svg(
     let grid = legend_grid(series, legend_left_px);
     // Wide enough for the title too: a long verdict must not run off the edge.
     let title_px = (text_px(title, TITLE_FONT) + 2 * MARGIN_PX) as u32;
-    let size_px = (grid.width_px.max(title_px), SIZE.1 + grid.height_px as u32);
+    let notes_px = notes
+        .iter()
+        .map(|n| (legend_left_px + text_px(n, LEGEND_FONT) + MARGIN_PX) as u32)
+        .max()
+        .unwrap_or(0);
+    let notes_height_px = notes.len() as i32 * NOTE_ROW_PX;
+    let size_px = (
+        grid.width_px.max(title_px).max(notes_px),
+        SIZE.1 + (grid.height_px + notes_height_px) as u32,
+    );
     let mut svg = String::new();
     let plot;
     {
@@ -278,6 +343,26 @@ pub(super) fn chart_svg(
                 }
                 for s in series {
                     let style = s.color.stroke_width(2);
+                    if s.mark == Mark::Dashed {
+                        chart
+                            .draw_series(DashedLineSeries::new(
+                                s.points.iter().copied(),
+                                4,
+                                4,
+                                s.color.stroke_width(1),
+                            ))
+                            .map_err(|e| figure_err(name, e))?;
+                    }
+                    if s.mark == Mark::OpenPoints {
+                        let c = s.color;
+                        chart
+                            .draw_series(
+                                s.points.iter().map(|&p| {
+                                    Circle::new(p, OPEN_POINT_RADIUS_PX, c.stroke_width(1))
+                                }),
+                            )
+                            .map_err(|e| figure_err(name, e))?;
+                    }
                     if s.mark.line() {
                         chart
                             .draw_series(LineSeries::new(s.points.iter().copied(), style))
@@ -333,9 +418,19 @@ pub(super) fn chart_svg(
             )
         };
         draw_legend(&root, name, series, &grid, legend_left_px)?;
+        let font = ("sans-serif", LEGEND_FONT)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Left, VPos::Center));
+        for (k, note) in notes.iter().enumerate() {
+            let y = SIZE.1 as i32 + grid.height_px + k as i32 * NOTE_ROW_PX + NOTE_ROW_PX / 2;
+            root.draw(&Text::new(note.clone(), (legend_left_px, y), font.clone()))
+                .map_err(|e| figure_err(name, e))?;
+        }
         root.present().map_err(|e| figure_err(name, e))?;
     }
-    let columns_used = grid.columns.min(series.len()) as i32;
+    let entries = series.iter().filter(|s| !s.label.is_empty()).count();
+    let columns_used = grid.columns.min(entries) as i32;
     let legend = PixelRect {
         x0: legend_left_px,
         y0: SIZE.1 as i32,

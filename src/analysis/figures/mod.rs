@@ -40,10 +40,11 @@ use chart::{Band, Chart, Mark, Series, chart_svg, color};
 #[cfg(test)]
 use chart::{LEGEND_FONT, Layout, POINT_RADIUS_PX, TITLE_FONT, text_px};
 pub use png::PngRenderer;
-pub use sweep::{SweepCurve, sweep_svg};
+pub use sweep::{SweepCaption, SweepCurve, SweepPoint, sweep_svg};
+pub use ticks::scientific;
+use ticks::superscript;
 #[cfg(test)]
 use ticks::{lin_ticks, log_ticks};
-use ticks::{scientific, superscript};
 
 fn figure_err(name: &str, e: impl std::fmt::Display) -> AnalysisError {
     AnalysisError::Figure {
@@ -727,20 +728,39 @@ mod tests {
     }
 
     /// The DEM sweep's figure (moved here from biax-dem's plotters wrapper): both series in
-    /// the legend below the plot, x ticks as powers of ten, ε as plain numbers.
+    /// the legend below the plot, x ticks as powers of ten, ε as plain numbers; the as-built
+    /// levels dashed, a point that never became static ringed, the notes below the legend.
     #[test]
     fn sweep_figure_is_drawn_like_the_analysis_figures() {
+        let p = |x: f64, porosity: f64| SweepPoint {
+            x,
+            porosity,
+            reached_static: true,
+        };
         let curves = [
             SweepCurve {
                 label: "independent".into(),
-                points: vec![(100.0, 0.31), (1.0, 0.22), (10.0, 0.27)],
+                points: vec![p(100.0, 0.31), p(1.0, 0.22), p(10.0, 0.27)],
+                as_built: Some(0.33),
             },
             SweepCurve {
                 label: "ramp".into(),
-                points: vec![(100.0, 0.31), (10.0, 0.26), (1.0, 0.2)],
+                points: vec![
+                    p(100.0, 0.31),
+                    SweepPoint {
+                        reached_static: false,
+                        ..p(10.0, 0.26)
+                    },
+                    p(1.0, 0.2),
+                ],
+                as_built: Some(0.33),
             },
         ];
-        let svg = sweep_svg(&curves, "test").unwrap();
+        let caption = SweepCaption {
+            title: "test".into(),
+            notes: vec!["ε: box porosity, floor to piston".into()],
+        };
+        let svg = sweep_svg(&curves, &caption).unwrap();
         assert!(svg.starts_with("<svg"), "{svg}");
         let texts = svg_texts(&svg);
         let entries: Vec<_> = texts
@@ -748,7 +768,16 @@ mod tests {
             .filter(|t| t.anchor == "start")
             .map(|t| t.text.as_str())
             .collect();
-        assert_eq!(entries, ["independent", "ramp"]);
+        assert_eq!(
+            entries,
+            [
+                "independent",
+                "ramp",
+                "as built (before loading)",
+                "not static (step budget reached)",
+                "ε: box porosity, floor to piston"
+            ]
+        );
         for t in &texts {
             assert!(!has_e_notation(&t.text), "{:?}", t.text);
         }
@@ -761,16 +790,28 @@ mod tests {
             y.len() >= 2 && y.iter().all(|l| l.parse::<f64>().is_ok()),
             "{y:?}"
         );
-        // Six dots of the data and a line per series, and the legend's marker of each.
-        let data_dots = svg
-            .split("<circle ")
-            .skip(1)
+        // Six dots of the data and a line per series, and the legend's marker of each; one
+        // ring around the point that never became static, and the legend's ring.
+        let circles: Vec<&str> = svg.split("<circle ").skip(1).collect();
+        let data_dots = circles
+            .iter()
             .filter(|tag| number(tag, "r") == POINT_RADIUS_PX)
             .count();
         assert_eq!(data_dots, 6);
-        assert_eq!(svg.matches("<circle ").count(), 8);
+        let rings = circles
+            .iter()
+            .filter(|tag| number(tag, "r") == chart::OPEN_POINT_RADIUS_PX)
+            .count();
+        assert_eq!(rings, 2);
+        assert_eq!(circles.len(), 10);
+        // Two as-built levels (dashes) at ε = 0.33 and the legend's dashes.
+        assert!(svg.matches("<polyline").count() >= 4, "{svg}");
+        let empty = SweepCaption {
+            title: "empty".into(),
+            notes: Vec::new(),
+        };
         assert!(
-            sweep_svg(&[], "empty").is_err(),
+            sweep_svg(&[], &empty).is_err(),
             "nothing to plot is an error"
         );
     }

@@ -57,7 +57,7 @@ pub(super) fn superscript(n: i32) -> String {
 }
 
 /// m × 10ⁿ with `digits` significant digits ("1.92×10⁻⁷"), for the numbers in legends.
-pub(super) fn scientific(v: f64, digits: usize) -> String {
+pub fn scientific(v: f64, digits: usize) -> String {
     if !v.is_finite() {
         return "n/a".to_string();
     }
