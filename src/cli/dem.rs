@@ -193,6 +193,17 @@ enum OrderArg {
     Spatial,
 }
 
+/// The velocity criterion C2 of the Gauss–Seidel loop (DEM.md section 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum VelocityNormArg {
+    /// No C2: C1 alone decides.
+    Off,
+    /// LMGC90's Quad: the quadratic mean of the local velocities' change.
+    Quad,
+    /// LMGC90's Maxm: the largest change, against the mean velocity.
+    Maxm,
+}
+
 /// Compaction and solver parameters.
 #[derive(Debug, Args, Clone)]
 pub struct CompactionArgs {
@@ -207,6 +218,12 @@ pub struct CompactionArgs {
     /// C1 tolerance on the relative impulse change per sweep (dimensionless).
     #[arg(long, default_value_t = 1e-5)]
     impulse_tolerance: f64,
+    /// C2, the velocity criterion: off, quad or maxm.
+    #[arg(long, value_enum, default_value_t = VelocityNormArg::Off)]
+    velocity_norm: VelocityNormArg,
+    /// C2 tolerance on the relative change of the local velocities per sweep (dimensionless).
+    #[arg(long, default_value_t = 1e-4)]
+    velocity_tolerance: f64,
     /// Piston mass per box width (disc masses per radius).
     #[arg(long, default_value_t = 0.5)]
     piston_mass: f64,
@@ -235,6 +252,12 @@ impl CompactionArgs {
         p.max_steps = self.max_steps;
         p.solver.max_iterations = self.max_iterations;
         p.solver.convergence.impulse_tolerance = self.impulse_tolerance;
+        p.solver.convergence.velocity_norm = match self.velocity_norm {
+            VelocityNormArg::Off => VelocityNorm::Off,
+            VelocityNormArg::Quad => VelocityNorm::Quad,
+            VelocityNormArg::Maxm => VelocityNorm::Maxm,
+        };
+        p.solver.convergence.velocity_tolerance = self.velocity_tolerance;
         p.solver.sweep_order = match self.sweep_order {
             OrderArg::Shuffled => SweepOrder::ShuffledPerStep,
             OrderArg::ShuffledPerIteration => SweepOrder::ShuffledPerIteration,
