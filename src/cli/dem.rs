@@ -6,9 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use biax_dem::bench::{self, BenchProblem};
-use biax_dem::experiment::{
-    self, CSV_HEADER, CompactionParams, SweepMode, csv_rows, log_spaced, mean_radius,
-};
+use biax_dem::experiment::{self, CompactionParams, mean_radius};
 use biax_dem::generators::{
     BallisticDeposition, Configuration, Fractal, PrecompactTarget, Precompaction,
 };
@@ -16,7 +14,7 @@ use biax_dem::measure::SlabRules;
 use biax_dem::{ContactLaw, SolverParams, SweepOrder, VelocityNorm};
 use clap::{Args, Subcommand, ValueEnum};
 
-use crate::analysis::figures::{SweepCaption, SweepCurve, SweepPoint, scientific, sweep_svg};
+mod sweep;
 
 /// DEM subcommands.
 #[derive(Debug, Subcommand)]
@@ -443,7 +441,7 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
                     .with_context(|| format!("writing the world to {}", path.display()))?;
             }
         }
-        DemCommand::Sweep(a) => sweep(a)?,
+        DemCommand::Sweep(a) => sweep::sweep(a)?,
         DemCommand::Png(a) => {
             let out = write_png(&a.svg, a.out.as_deref())?;
             println!("wrote {}", out.display());
@@ -607,195 +605,4 @@ fn write_config(path: &Path, c: &Configuration) -> anyhow::Result<()> {
     std::fs::write(path, c.to_json()?).with_context(|| format!("writing {}", path.display()))?;
     println!("wrote {}", path.display());
     Ok(())
-}
-
-fn sweep(a: SweepArgs) -> anyhow::Result<()> {
-    // Each configuration with the vertical period of its structure, where it has one.
-    let mut configs: Vec<(String, Configuration, Option<f64>)> = Vec::new();
-    for path in &a.config {
-        let label = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        configs.push((label, read_config(path)?, None));
-    }
-    std::fs::create_dir_all(&a.out_dir)
-        .with_context(|| format!("creating {}", a.out_dir.display()))?;
-    let params = a.compaction.params();
-    if a.standard {
-        let dep = |rc: f64| BallisticDeposition {
-            count: a.count,
-            width: a.width,
-            radius: 1.0,
-            capture_radius: rc,
-            seed: a.seed,
-        };
-        for rc in [2.0, 2.5, 3.0, 4.0] {
-            configs.push((format!("r_capt = {rc}"), dep(rc).generate()?, None));
-        }
-        println!("precompacting the r_capt = 2.5 deposit to 75 % of its width ...");
-        let p = Precompaction {
-            contact_law: params.contact_law,
-            ..Default::default()
-        };
-        let (pre, rep) = p.run(&dep(2.5).generate()?)?;
-        println!(
-            "  {} + {} steps (static: {})",
-            rep.squeeze_steps, rep.relax_steps, rep.reached_static
-        );
-        configs.push(("r_capt = 2.5, precompacted 75 %".into(), pre, None));
-        let f = Fractal {
-            hierarchies: a.hierarchies,
-            grains_per_row: 1,
-            rows: a.fractal_rows,
-            ..Default::default()
-        };
-        let period = Some(f.row_spacing());
-        configs.push((
-            format!("fractal H = {}", a.hierarchies),
-            f.generate()?,
-            period,
-        ));
-    }
-    if configs.is_empty() {
-        bail!("nothing to sweep: give --config FILE (repeatable) or --standard");
-    }
-    let xs = log_spaced(a.x_min, a.x_max, a.per_decade)?;
-    let modes: Vec<SweepMode> = match a.mode {
-        ModeArg::Independent => vec![SweepMode::Independent],
-        ModeArg::Ramp => vec![SweepMode::Ramp],
-        ModeArg::Both => vec![SweepMode::Independent, SweepMode::Ramp],
-    };
-    let mut table = String::from(
-        "| configuration | discs | box solid fraction | bulk solid fraction |\n|---|---|---|---|\n",
-    );
-    for (k, (label, c, period)) in configs.iter().enumerate() {
-        let bulk = bulk_solid_fraction(c, *period)
-            .map(|(p, _)| format!("{p:.4}"))
-            .unwrap_or_else(|e| format!("— ({e})"));
-        table.push_str(&format!(
-            "| {label} | {} | {:.4} | {bulk} |\n",
-            c.len(),
-            c.box_solid_fraction()
-        ));
-        write_config(&a.out_dir.join(format!("config_{k}.json")), c)?;
-    }
-    std::fs::write(a.out_dir.join("initial_solid_fractions.md"), &table)?;
-    print!("{table}");
-    let bar = indicatif::ProgressBar::new((configs.len() * modes.len() * xs.len()) as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} points, eta {eta} {msg}",
-        )?
-        .progress_chars("=> "),
-    );
-    let mut csv = format!("{CSV_HEADER}\n");
-    let mut series = Vec::new();
-    let caption = sweep_caption(&a, &params, &configs);
-    for (label, c, _) in &configs {
-        for &mode in &modes {
-            let name = if mode == SweepMode::Ramp && modes.len() > 1 {
-                format!("{label} (ramp)")
-            } else {
-                label.clone()
-            };
-            bar.set_message(name.clone());
-            let progress = |r: &experiment::CompactionResult| {
-                bar.inc(1);
-                // A hidden bar (output not a terminal) swallows println: log to stderr then.
-                let log = |line: String| {
-                    if bar.is_hidden() {
-                        eprintln!("{line}")
-                    } else {
-                        bar.println(line)
-                    }
-                };
-                log(format!(
-                    "{name}: x = {:.3e}, ε = {:.4}, steps {}, static {}, mean sweeps {:.1}, capped {:.1} %",
-                    r.x,
-                    r.porosity,
-                    r.steps,
-                    r.reached_static,
-                    r.mean_iterations,
-                    100.0 * r.capped_fraction
-                ));
-            };
-            let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
-            csv.push_str(&csv_rows(&name, &results));
-            std::fs::write(a.out_dir.join("sweep.csv"), &csv)?;
-            series.push(SweepCurve {
-                label: name,
-                points: results
-                    .iter()
-                    .map(|r| SweepPoint {
-                        x: r.x,
-                        porosity: r.porosity,
-                        reached_static: r.reached_static,
-                    })
-                    .collect(),
-                as_built: Some(1.0 - c.box_solid_fraction()),
-            });
-            let svg = sweep_svg(&series, &caption)?;
-            std::fs::write(a.out_dir.join("sweep.svg"), svg)?;
-        }
-    }
-    bar.finish();
-    println!(
-        "wrote {} and {}",
-        a.out_dir.join("sweep.csv").display(),
-        a.out_dir.join("sweep.svg").display()
-    );
-    // The PNG needs a system font; without one the SVG and CSV stand, with a note.
-    match write_png(&a.out_dir.join("sweep.svg"), None) {
-        Ok(p) => println!("wrote {}", p.display()),
-        Err(e) => eprintln!("biax dem sweep: no PNG: {e:#}"),
-    }
-    Ok(())
-}
-
-/// The sweep figure's title and notes: the parameters a reader needs and which porosity.
-fn sweep_caption(
-    a: &SweepArgs,
-    params: &CompactionParams,
-    configs: &[(String, Configuration, Option<f64>)],
-) -> SweepCaption {
-    let law = &params.contact_law;
-    let s = &params.solver;
-    let counts: Vec<String> = configs
-        .iter()
-        .map(|(_, c, _)| c.len().to_string())
-        .collect();
-    let c2 = match s.convergence.velocity_norm {
-        VelocityNorm::Off => "off".to_string(),
-        VelocityNorm::Quad => format!("Quad < {}", scientific(s.convergence.velocity_tolerance, 1)),
-        VelocityNorm::Maxm => format!("Maxm < {}", scientific(s.convergence.velocity_tolerance, 1)),
-    };
-    let mode = match a.mode {
-        ModeArg::Independent => "independent runs from the as-built packing",
-        ModeArg::Ramp => "one ramp of σ, each stage to static",
-        ModeArg::Both => "independent runs and a ramp of σ",
-    };
-    SweepCaption {
-        title: "Porosity after uniaxial compaction (2D contact dynamics)".into(),
-        notes: vec![
-            "ε: box porosity, 1 − Σπr²/(L H), H from the floor to the piston (rough top included)"
-                .into(),
-            format!(
-                "discs per configuration: {}; μ = {}, μ_r = {}, d_c = {} r, F_C = {}; {mode}",
-                counts.join(", "),
-                law.friction,
-                law.rolling_friction,
-                law.cohesion_range,
-                law.cohesion_force
-            ),
-            format!(
-                "Δt = {} √(m r / max(F_C, σ r)), it_max = {}, C1: ΔP/P < {}, C2: {}; piston mass {} m/r per width",
-                params.time_step_factor,
-                s.max_iterations,
-                scientific(s.convergence.impulse_tolerance, 1),
-                c2,
-                params.piston_mass_per_width
-            ),
-        ],
-    }
 }

@@ -270,6 +270,47 @@ pub(super) struct AxisLabels<'a> {
 /// Height of one line of notes below the legend (px).
 const NOTE_ROW_PX: i32 = 18;
 
+/// The figure's size (px): the chart, the legend below it and the notes below that, wide
+/// enough for the title and the longest note too (a long verdict must not run off the edge).
+fn figure_size(
+    title: &str,
+    grid: &LegendGrid,
+    notes: &[String],
+    legend_left_px: i32,
+    margin_px: i32,
+) -> (u32, u32) {
+    let title_px = (text_px(title, TITLE_FONT) + 2 * margin_px) as u32;
+    let notes_px = notes
+        .iter()
+        .map(|n| (legend_left_px + text_px(n, LEGEND_FONT) + margin_px) as u32)
+        .max()
+        .unwrap_or(0);
+    let notes_height_px = notes.len() as i32 * NOTE_ROW_PX;
+    (
+        grid.width_px.max(title_px).max(notes_px),
+        SIZE.1 + (grid.height_px + notes_height_px) as u32,
+    )
+}
+
+/// The notes, one line each, from `(left, top)` (px).
+fn draw_notes(
+    root: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    name: &str,
+    notes: &[String],
+    (left, top): (i32, i32),
+) -> Result<(), AnalysisError> {
+    let font = ("sans-serif", LEGEND_FONT)
+        .into_font()
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    for (k, note) in notes.iter().enumerate() {
+        let y = top + k as i32 * NOTE_ROW_PX + NOTE_ROW_PX / 2;
+        root.draw(&Text::new(note.clone(), (left, y), font.clone()))
+            .map_err(|e| figure_err(name, e))?;
+    }
+    Ok(())
+}
+
 /// [`chart_svg`] with lines of notes below the legend: what the figure shows that its axes
 /// and legend cannot say (the parameters of a simulation, which quantity exactly).
 pub(super) fn noted_chart_svg(
@@ -292,18 +333,7 @@ pub(super) fn noted_chart_svg(
     const Y_LABEL_AREA_PX: i32 = 84;
     let legend_left_px = MARGIN_PX + Y_LABEL_AREA_PX;
     let grid = legend_grid(series, legend_left_px);
-    // Wide enough for the title too: a long verdict must not run off the edge.
-    let title_px = (text_px(title, TITLE_FONT) + 2 * MARGIN_PX) as u32;
-    let notes_px = notes
-        .iter()
-        .map(|n| (legend_left_px + text_px(n, LEGEND_FONT) + MARGIN_PX) as u32)
-        .max()
-        .unwrap_or(0);
-    let notes_height_px = notes.len() as i32 * NOTE_ROW_PX;
-    let size_px = (
-        grid.width_px.max(title_px).max(notes_px),
-        SIZE.1 + (grid.height_px + notes_height_px) as u32,
-    );
+    let size_px = figure_size(title, &grid, notes, legend_left_px, MARGIN_PX);
     let mut svg = String::new();
     let plot;
     {
@@ -343,25 +373,15 @@ pub(super) fn noted_chart_svg(
                 }
                 for s in series {
                     let style = s.color.stroke_width(2);
+                    let thin = s.color.stroke_width(1);
+                    let pts = s.points.iter().copied();
                     if s.mark == Mark::Dashed {
-                        chart
-                            .draw_series(DashedLineSeries::new(
-                                s.points.iter().copied(),
-                                4,
-                                4,
-                                s.color.stroke_width(1),
-                            ))
-                            .map_err(|e| figure_err(name, e))?;
+                        let dashes = DashedLineSeries::new(pts.clone(), 4, 4, thin);
+                        chart.draw_series(dashes).map_err(|e| figure_err(name, e))?;
                     }
                     if s.mark == Mark::OpenPoints {
-                        let c = s.color;
-                        chart
-                            .draw_series(
-                                s.points.iter().map(|&p| {
-                                    Circle::new(p, OPEN_POINT_RADIUS_PX, c.stroke_width(1))
-                                }),
-                            )
-                            .map_err(|e| figure_err(name, e))?;
+                        let rings = pts.map(|p| Circle::new(p, OPEN_POINT_RADIUS_PX, thin));
+                        chart.draw_series(rings).map_err(|e| figure_err(name, e))?;
                     }
                     if s.mark.line() {
                         chart
@@ -418,15 +438,8 @@ pub(super) fn noted_chart_svg(
             )
         };
         draw_legend(&root, name, series, &grid, legend_left_px)?;
-        let font = ("sans-serif", LEGEND_FONT)
-            .into_font()
-            .color(&BLACK)
-            .pos(Pos::new(HPos::Left, VPos::Center));
-        for (k, note) in notes.iter().enumerate() {
-            let y = SIZE.1 as i32 + grid.height_px + k as i32 * NOTE_ROW_PX + NOTE_ROW_PX / 2;
-            root.draw(&Text::new(note.clone(), (legend_left_px, y), font.clone()))
-                .map_err(|e| figure_err(name, e))?;
-        }
+        let notes_top_px = SIZE.1 as i32 + grid.height_px;
+        draw_notes(&root, name, notes, (legend_left_px, notes_top_px))?;
         root.present().map_err(|e| figure_err(name, e))?;
     }
     let entries = series.iter().filter(|s| !s.label.is_empty()).count();
