@@ -35,11 +35,10 @@ def edges(src_dir):
             code = blank_literals(text)
             for s, e in reversed(test_spans(code)):
                 code = code[:s] + code[e + 1:]
+            # `super::` paths stay within a module's own tree: only `crate::` paths count.
             for m in re.finditer(r"\bcrate::(\w+)", code):
                 if m.group(1) != mod:
                     graph.setdefault(mod, set()).add(m.group(1))
-            for m in re.finditer(r"\bsuper::(\w+)", code):
-                pass  # within a module's own tree
     return graph
 
 

@@ -380,7 +380,7 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
                 seed: a.seed,
             }
             .generate()?;
-            report_configuration(&c);
+            report_structure(&c, None);
             write_config(&a.out, &c)?;
         }
         DemCommand::Fractal(a) => {
@@ -427,7 +427,7 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
                 rep.relax_steps,
                 rep.reached_static
             );
-            report_configuration(&out);
+            report_structure(&out, None);
             write_config(&a.out, &out)?;
         }
         DemCommand::Compact(a) => {
@@ -553,10 +553,6 @@ fn process_cpu_s() -> Option<f64> {
     let f: Vec<&str> = rest.split_whitespace().collect();
     let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
     Some(ticks / 100.0)
-}
-
-fn report_configuration(c: &Configuration) {
-    report_structure(c, None);
 }
 
 /// The configuration's solid fractions; `period` is the vertical period of a regular

@@ -122,6 +122,8 @@ pub(super) fn text_px(text: &str, font: f64) -> i32 {
 /// as fit, filled row by row (so a curve and its smooth share a row), the figure widened
 /// when one entry is longer than the chart is wide (never clipped).
 struct LegendGrid {
+    /// Legend entries: the labelled series.
+    entries: usize,
     columns: usize,
     column_px: i32,
     height_px: i32,
@@ -143,6 +145,7 @@ fn legend_grid(series: &[Series], left_px: i32) -> LegendGrid {
         .clamp(1, entries.max(1));
     let rows = entries.div_ceil(columns) as i32;
     LegendGrid {
+        entries,
         columns,
         column_px,
         height_px: rows * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX,
@@ -442,8 +445,7 @@ pub(super) fn noted_chart_svg(
         draw_notes(&root, name, notes, (legend_left_px, notes_top_px))?;
         root.present().map_err(|e| figure_err(name, e))?;
     }
-    let entries = series.iter().filter(|s| !s.label.is_empty()).count();
-    let columns_used = grid.columns.min(entries) as i32;
+    let columns_used = grid.columns.min(grid.entries) as i32;
     let legend = PixelRect {
         x0: legend_left_px,
         y0: SIZE.1 as i32,
