@@ -22,9 +22,11 @@ async fn start_twin(tag: &str) -> Daemon {
     d
 }
 
-/// The paper's protocol, quicker: approach, compact x at the plates' top speed to 6 kPa, hold.
+/// The paper's protocol, quicker: approach, compact x at the plates' top speed to 10 kPa, hold (a
+/// stress range wide enough that the twin's collapses and its lag under load leave a common
+/// range of loading for both curves).
 fn protocol(precompaction_pa: Option<f64>) -> String {
-    protocol_for(precompaction_pa, 1.94e-6, 6000.0)
+    protocol_for(precompaction_pa, 1.94e-6, 10_000.0)
 }
 
 fn protocol_for(precompaction_pa: Option<f64>, median_diameter_m: f64, until_pa: f64) -> String {
