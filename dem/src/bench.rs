@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{DemError, Result};
 use crate::experiment::{CompactionParams, compact_world, compaction_world, mean_radius};
 use crate::generators::BallisticDeposition;
+use crate::params::Convergence;
 
 /// The benchmark problem.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -14,7 +15,8 @@ pub struct BenchProblem {
     pub deposit: BallisticDeposition,
     /// x = F_C / (σ r) of the compaction (dimensionless). Default 1.
     pub x: f64,
-    /// Compaction parameters (strips = 4 so the parallel split is used on any thread count).
+    /// Compaction parameters (strips = 4 so the parallel split is used on any thread count;
+    /// it_max 100, C1 alone at 1e-5, the benchmark's fixed workload).
     pub params: CompactionParams,
 }
 
@@ -22,6 +24,10 @@ impl Default for BenchProblem {
     fn default() -> Self {
         let mut params = CompactionParams::default();
         params.solver.strips = 4;
+        // A fixed workload, so its figures compare across versions: the compaction's
+        // settings before they became converged ones (it_max 100, C1 1e-5, no C2).
+        params.solver.max_iterations = 100;
+        params.solver.convergence = Convergence::default();
         Self {
             deposit: BallisticDeposition {
                 count: 10_000,

@@ -68,6 +68,12 @@ impl Discs {
         0.5 * self.mass[i] * self.radius[i] * self.radius[i]
     }
 
+    /// Kinetic energy of disc `i`, translational plus rotational (energy).
+    pub fn kinetic_energy(&self, i: usize) -> f64 {
+        0.5 * self.mass[i] * (self.vx[i] * self.vx[i] + self.vy[i] * self.vy[i])
+            + 0.5 * self.inertia(i) * self.omega[i] * self.omega[i]
+    }
+
     pub(crate) fn validate(&self) -> Result<()> {
         self.check_lengths()?;
         let n = self.x.len();

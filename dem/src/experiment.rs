@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{DemError, Result, positive};
 use crate::generators::{Configuration, disc_mass};
 use crate::measure::{StaticCriteria, box_packing, contact_stats};
-use crate::params::{ContactLaw, SolverParams, WallLaw};
+use crate::params::{ContactLaw, Convergence, SolverParams, VelocityNorm, WallLaw};
 use crate::wall::{Side, Wall, WallKind};
 use crate::world::World;
 
@@ -22,7 +22,8 @@ pub struct CompactionParams {
     pub contact_law: ContactLaw,
     /// Disc–wall law (frictionless, non-cohesive by default).
     pub wall_law: WallLaw,
-    /// Solver parameters; `time_step` is overwritten from [`Self::time_step_factor`].
+    /// Solver parameters; `time_step` is overwritten from [`Self::time_step_factor`]. Default:
+    /// it_max [`DEFAULT_MAX_ITERATIONS`] and the criteria of [`converged`].
     pub solver: SolverParams,
     /// Δt = factor × √(m r / F_ref) with F_ref = max(F_C, σ r) (dimensionless). Default 0.02;
     /// halving it must not change ε (S5).
@@ -42,13 +43,33 @@ pub struct CompactionParams {
     pub static_window_steps: u32,
 }
 
+/// The iteration cap of a compaction: a safety net, not the normal exit. With the default
+/// criteria, a 500-disc deposit at x = 10 needs 147 sweeps a step on average and 2 % of its
+/// steps reach 1000 (issue 18; at the old cap of 100, 81 % of them stopped there unconverged).
+pub const DEFAULT_MAX_ITERATIONS: u32 = 1000;
+
+/// The convergence criteria of a compaction (DEM.md section 4: C1 and C2): C1 with
+/// ε_P = 1e-4 and a mean new overlap below 1e-6 r, and C2 with LMGC90's Quad norm below 1e-3.
+/// Tighter settings cost sweeps without moving ε beyond the shuffle-seed scatter of a
+/// 500-disc sample (0.285–0.297 over six settings at x = 10; see dem/README.md).
+pub fn converged() -> Convergence {
+    Convergence {
+        impulse_tolerance: 1e-4,
+        overlap_tolerance: 1e-6,
+        velocity_norm: VelocityNorm::Quad,
+        velocity_tolerance: 1e-3,
+        ..Convergence::default()
+    }
+}
+
 impl Default for CompactionParams {
     fn default() -> Self {
         Self {
             contact_law: ContactLaw::default(),
             wall_law: WallLaw::default(),
             solver: SolverParams {
-                max_iterations: 100,
+                max_iterations: DEFAULT_MAX_ITERATIONS,
+                convergence: converged(),
                 ..Default::default()
             },
             time_step_factor: 0.02,
@@ -92,7 +113,8 @@ impl CompactionParams {
         self.time_step_factor * (disc_mass(radius) * radius / f_ref).sqrt()
     }
 
-    fn criteria(&self, stress: f64, radius: f64) -> StaticCriteria {
+    /// The static criteria of a compaction at `stress` of discs of `radius` (F_ref = max(F_C, σ r)).
+    pub fn criteria(&self, stress: f64, radius: f64) -> StaticCriteria {
         let f_ref = self.contact_law.cohesion_force.max(stress * radius);
         let mut c = StaticCriteria::scaled(f_ref, radius, disc_mass(radius));
         c.kinetic_energy_per_disc *= self.static_tolerance_factor;

@@ -10,7 +10,9 @@ use crate::error::{DemError, Result, positive};
 use crate::wall::Side;
 use crate::world::World;
 
-pub use crate::settle::{StaticCriteria, StaticDetector, watched_height};
+pub use crate::settle::{
+    StaticCriteria, StaticDetector, touching_kinetic_energy_per_disc, watched_height,
+};
 
 /// Solid fraction φ with the derived porosity ε = 1 − φ and void ratio e = ε / (1 − ε), all
 /// dimensionless.

@@ -13,6 +13,13 @@ use crate::wall::WallKind;
 use crate::world::World;
 
 /// When a packing counts as static (DEM.md section 5). All three must hold.
+///
+/// The kinetic energy is that of the discs that touch a neighbour or a wall. A disc held only
+/// by cohesion at a distance (a "rattler" in the flat well between neighbours that each pull
+/// with F_C) carries no load and leaves the porosity unchanged wherever it is; perfectly
+/// inelastic contacts dissipate only on impact, so a converged solver keeps its oscillation
+/// going for ever (one such disc of 240 kept a compaction at x = 1 from ever counting as static;
+/// an iteration cap had damped it numerically).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StaticCriteria {
@@ -97,17 +104,43 @@ impl StaticDetector {
         if self.heights.len() <= c.window_steps as usize {
             return false;
         }
-        let n = world.discs.len().max(1) as f64;
-        if world.kinetic_energy() / n >= c.kinetic_energy_per_disc {
-            return false;
-        }
         for w in &world.walls {
             if matches!(w.kind, WallKind::Piston { .. }) && w.velocity.abs() >= c.piston_speed {
                 return false;
             }
         }
         let h0 = self.heights[0];
-        (h - h0).abs() < c.height_change * h.abs().max(1e-300)
+        if (h - h0).abs() >= c.height_change * h.abs().max(1e-300) {
+            return false;
+        }
+        let n = world.discs.len().max(1) as f64;
+        // The cheap total first; the rattlers are looked for only when it fails.
+        world.kinetic_energy() / n < c.kinetic_energy_per_disc
+            || touching_kinetic_energy_per_disc(world) < c.kinetic_energy_per_disc
+    }
+}
+
+/// Kinetic energy per disc of the discs that touch a neighbour or a wall (infinite without
+/// any: a packing in which nothing touches is not at rest).
+pub fn touching_kinetic_energy_per_disc(world: &World) -> f64 {
+    let d = &world.discs;
+    let mut touching = vec![false; d.len()];
+    for c in world.contacts().iter().filter(|c| c.touching) {
+        touching[c.i as usize] = true;
+        touching[c.j as usize] = true;
+    }
+    for c in world.wall_contact_forces() {
+        if c.force != [0.0, 0.0] {
+            touching[c.disc] = true;
+        }
+    }
+    let (energy, count) = (0..d.len())
+        .filter(|&i| touching[i])
+        .fold((0.0, 0usize), |(e, k), i| (e + d.kinetic_energy(i), k + 1));
+    if count == 0 {
+        f64::INFINITY
+    } else {
+        energy / count as f64
     }
 }
 

@@ -31,6 +31,9 @@ pub struct ContactRecord {
     pub rolling: bool,
     /// Whether cohesion was active (gap ≤ d_c at the step start).
     pub cohesive: bool,
+    /// Whether the contact was closed: it carried a normal impulse beyond cohesion's pull
+    /// (P' > 0). A pair within the cohesive range but apart only pulls with F_C.
+    pub touching: bool,
 }
 
 /// Counters of one step (names carry units where they have one).

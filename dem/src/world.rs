@@ -221,6 +221,7 @@ impl World {
                     sliding: bt > 0.0 && c.pt.abs() >= bt * (1.0 - 1e-6),
                     rolling: br > 0.0 && c.mr.abs() >= br * (1.0 - 1e-6),
                     cohesive: c.shift > 0.0,
+                    touching: c.pn > 0.0,
                 }
             })
             .collect()
@@ -292,12 +293,8 @@ impl World {
 
     /// Total kinetic energy (energy), translational plus rotational.
     pub fn kinetic_energy(&self) -> f64 {
-        let d = &self.discs;
-        (0..d.len())
-            .map(|i| {
-                0.5 * d.mass[i] * (d.vx[i] * d.vx[i] + d.vy[i] * d.vy[i])
-                    + 0.5 * d.inertia(i) * d.omega[i] * d.omega[i]
-            })
+        (0..self.discs.len())
+            .map(|i| self.discs.kinetic_energy(i))
             .sum()
     }
 

@@ -48,11 +48,13 @@ fn a_compaction_reports_its_share_of_capped_steps() {
     let (capped, _) = compact(&c, 1.0, &tight).unwrap();
     assert!(capped.capped_fraction > 0.5, "{}", capped.capped_fraction);
     assert!(capped.capped_fraction <= 1.0);
-    // A loose tolerance under a high cap: the cap is never the exit.
+    // A loose tolerance under a high cap: the cap is never the exit. (High indeed: with C2 on,
+    // one step of a collapse event needs over 5000 sweeps even at a 10 % velocity tolerance.)
     let mut loose = tight;
-    loose.solver.max_iterations = 5000;
+    loose.solver.max_iterations = 20_000;
     loose.solver.convergence.impulse_tolerance = 1e-2;
     loose.solver.convergence.overlap_tolerance = 1e-2;
+    loose.solver.convergence.velocity_tolerance = 1e-1;
     let (converged, _) = compact(&c, 1.0, &loose).unwrap();
     assert_eq!(converged.capped_fraction, 0.0, "{converged:?}");
 }

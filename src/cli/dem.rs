@@ -210,17 +210,18 @@ pub struct CompactionArgs {
     /// Time-step factor f: Δt = f √(m r / max(F_C, σ r)) (dimensionless).
     #[arg(long, default_value_t = 0.02)]
     dt_factor: f64,
-    /// Iteration cap it_max per step.
-    #[arg(long, default_value_t = 100)]
+    /// Iteration cap it_max per step: a safety net (the share of steps that reach it is
+    /// reported per point).
+    #[arg(long, default_value_t = experiment::DEFAULT_MAX_ITERATIONS)]
     max_iterations: u32,
     /// C1 tolerance on the relative impulse change per sweep (dimensionless).
-    #[arg(long, default_value_t = 1e-5)]
+    #[arg(long, default_value_t = experiment::converged().impulse_tolerance)]
     impulse_tolerance: f64,
     /// C2, the velocity criterion: off, quad or maxm.
-    #[arg(long, value_enum, default_value_t = VelocityNormArg::Off)]
+    #[arg(long, value_enum, default_value_t = VelocityNormArg::Quad)]
     velocity_norm: VelocityNormArg,
     /// C2 tolerance on the relative change of the local velocities per sweep (dimensionless).
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = experiment::converged().velocity_tolerance)]
     velocity_tolerance: f64,
     /// Piston mass per box width (disc masses per radius).
     #[arg(long, default_value_t = 0.5)]

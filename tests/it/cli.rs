@@ -348,13 +348,18 @@ fn dem_sweep_marks_runs_that_never_became_static_and_labels_its_figure() {
         let f: f64 = r[capped].parse().unwrap();
         assert!(f > 0.5 && f <= 1.0, "capped fraction {f} in {csv}");
     }
-    let svg = std::fs::read_to_string(dir.join("out/sweep.svg")).unwrap();
+    // The text as a reader sees it (the SVG escapes "<").
+    let svg = std::fs::read_to_string(dir.join("out/sweep.svg"))
+        .unwrap()
+        .replace("&lt;", "<");
     for text in [
         "not static (step budget reached)",
         "as built (before loading)",
         "box porosity",
         "it_max = 3",
-        "10⁻⁵",
+        // The default criteria: C1 at 1e-4 and C2 on, both in powers of ten.
+        "C1: ΔP/P < 10⁻⁴",
+        "C2: Quad < 10⁻³",
     ] {
         assert!(svg.contains(text), "no {text:?} in the figure");
     }

@@ -56,7 +56,8 @@ pub(super) fn superscript(n: i32) -> String {
         .collect()
 }
 
-/// m × 10ⁿ with `digits` significant digits ("1.92×10⁻⁷"), for the numbers in legends.
+/// m × 10ⁿ with `digits` significant digits ("1.92×10⁻⁷"; a power of ten alone, "10⁻⁴"), for
+/// the numbers in legends.
 pub fn scientific(v: f64, digits: usize) -> String {
     if !v.is_finite() {
         return "n/a".to_string();
@@ -64,9 +65,12 @@ pub fn scientific(v: f64, digits: usize) -> String {
     let text = format!("{:.*e}", digits.saturating_sub(1), v);
     let (mantissa, exponent) = text.split_once('e').unwrap_or((&text, "0"));
     let mantissa = mantissa.replace('-', "−");
-    match exponent.parse::<i32>().unwrap_or(0) {
-        0 => mantissa,
-        n => format!("{mantissa}×10{}", superscript(n)),
+    match (exponent.parse::<i32>().unwrap_or(0), mantissa.as_str()) {
+        (0, _) => mantissa,
+        // A power of ten is written as one, as a physicist does: 10⁻⁴, not 1×10⁻⁴.
+        (n, "1") => format!("10{}", superscript(n)),
+        (n, "−1") => format!("−10{}", superscript(n)),
+        (n, _) => format!("{mantissa}×10{}", superscript(n)),
     }
 }
 
@@ -216,5 +220,19 @@ impl Ranged for LinearAxis {
 
     fn range(&self) -> std::ops::Range<f64> {
         self.inner.range()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::scientific;
+
+    #[test]
+    fn scientific_writes_powers_of_ten_alone_and_other_mantissas_with_them() {
+        assert_eq!(scientific(1e-4, 1), "10⁻⁴");
+        assert_eq!(scientific(-1e3, 1), "−10³");
+        assert_eq!(scientific(1.92e-7, 3), "1.92×10⁻⁷");
+        assert_eq!(scientific(1e-4, 3), "1.00×10⁻⁴");
+        assert_eq!(scientific(2.5, 2), "2.5");
     }
 }
