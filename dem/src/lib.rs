@@ -59,6 +59,7 @@ pub mod measure;
 pub mod params;
 pub(crate) mod pipeline;
 pub(crate) mod settle;
+pub mod sphere;
 pub(crate) mod stats;
 pub(crate) mod team;
 pub mod wall;

@@ -1,0 +1,226 @@
+//! Stage 2 of a 3D step: the candidate contacts with their frames, Delassus terms and
+//! warm-start impulses, and the solver bodies with their free velocities.
+
+use crate::sphere::boundary::{Periodicity, SphereWall};
+use crate::sphere::cells::CellList3;
+use crate::sphere::impulses::{Lookup, SphereImpulse, pair_key, wall_key};
+use crate::sphere::law::{SphereLaw, SphereWallLaw};
+use crate::sphere::local::{
+    Body3, Coefficients, SolverWall3, SpherePair, SphereWallContact, V3, axpy, cross, project_disc,
+    project_interval, tangential_part,
+};
+use crate::sphere::spheres::Spheres;
+use crate::wall::WallKind;
+
+/// Everything the contact update reads.
+pub(crate) struct Build<'a> {
+    pub spheres: &'a Spheres,
+    pub cells: &'a CellList3,
+    pub lookup: Lookup<'a>,
+    pub law: SphereLaw,
+    pub wall_law: SphereWallLaw,
+    pub dt: f64,
+    /// Gravity (acceleration along −z).
+    pub gravity: f64,
+    /// Gap below which a pair is a candidate (length).
+    pub alert: f64,
+    /// Largest centre distance of a candidate pair (length).
+    pub reach: f64,
+    pub period: Periodicity,
+}
+
+/// The warm-start impulses `(P', P_t, M_r, M_tor)` of a persisting contact: the stored ones,
+/// shifted by this step's cohesion, turned into this step's tangent plane (the normal has moved
+/// a little) and clipped to this step's bounds.
+fn warm_start(
+    p: &SphereImpulse,
+    n: V3,
+    shift: f64,
+    k: &Coefficients,
+    lever: f64,
+) -> (f64, V3, V3, f64) {
+    let pn = (p.normal + shift).max(0.0);
+    let load = if k.normal_only {
+        (pn - shift).max(0.0)
+    } else {
+        pn
+    };
+    (
+        pn,
+        project_disc(tangential_part(p.tangential, n), k.mu * pn),
+        project_disc(tangential_part(p.rolling, n), k.roll * lever * load),
+        project_interval(p.torsion, k.twist * lever * load),
+    )
+}
+
+impl Build<'_> {
+    /// Fill `bodies` (solver order) with the free velocities `v + Δt F_ext / m − Δt g ẑ`,
+    /// `ω + Δt T_ext / I` and the inverse mass and inertia.
+    pub fn bodies(&self, bodies: &mut Vec<Body3>) {
+        let s = self.spheres;
+        let dt = self.dt;
+        bodies.clear();
+        bodies.extend(self.cells.order.iter().map(|&i| {
+            let i = i as usize;
+            let (inv_m, inv_i) = (1.0 / s.mass[i], 1.0 / s.inertia(i));
+            let mut v = axpy(dt * inv_m, s.force[i], s.v[i]);
+            v[2] -= dt * self.gravity;
+            Body3 {
+                v,
+                w: axpy(dt * inv_i, s.torque[i], s.omega[i]),
+                inv_m,
+                inv_i,
+            }
+        }));
+    }
+
+    /// Fill `out` with the sphere–sphere candidates (gap below the alert distance), oriented
+    /// from the lower sphere index to the higher.
+    pub fn pairs(&self, bodies: &[Body3], out: &mut Vec<SpherePair>) {
+        out.clear();
+        let s = self.spheres;
+        let law = self.law;
+        let k = law.coefficients();
+        let dt = self.dt;
+        let cells = self.cells;
+        let pos = [&s.x[..], &s.y[..], &s.z[..]];
+        cells.for_each_pair(pos, self.reach, &self.period, |cand| {
+            let (sa, sb) = (cand.a as usize, cand.b as usize);
+            let (ia, ib) = (cells.order[sa] as usize, cells.order[sb] as usize);
+            let gap = cand.dist - s.radius[ia] - s.radius[ib];
+            if gap >= self.alert || cand.dist <= 0.0 {
+                return;
+            }
+            let (sa, sb, ia, ib, sign) = if ia < ib {
+                (sa, sb, ia, ib, 1.0)
+            } else {
+                (sb, sa, ib, ia, -1.0)
+            };
+            let (ra, rb) = (s.radius[ia], s.radius[ib]);
+            let inv = sign / cand.dist;
+            let n = [cand.d[0] * inv, cand.d[1] * inv, cand.d[2] * inv];
+            let (ba, bb) = (&bodies[sa], &bodies[sb]);
+            let wnn = ba.inv_m + bb.inv_m;
+            let wtt = wnn + ra * ra * ba.inv_i + rb * rb * bb.inv_i;
+            let wrr = ba.inv_i + bb.inv_i;
+            let chi = gap <= law.cohesion_range && law.cohesion_force > 0.0;
+            let shift = if chi { law.cohesion_force * dt } else { 0.0 };
+            let lever = law.lever(ra, rb);
+            let mut c = SpherePair {
+                a: sa as u32,
+                b: sb as u32,
+                n,
+                ra,
+                rb,
+                rhs_n: gap.max(0.0) / dt,
+                shift,
+                inv_wnn: 1.0 / wnn,
+                inv_wtt: 1.0 / wtt,
+                inv_wrr: 1.0 / wrr,
+                wtr: ra * ba.inv_i - rb * bb.inv_i,
+                lever,
+                gap,
+                ..Default::default()
+            };
+            if let Some(p) = self.lookup.pair(ia, pair_key(ia, ib)) {
+                (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, lever);
+            }
+            out.push(c);
+        });
+    }
+
+    /// Fill `out` with the sphere–wall candidates, wall by wall.
+    pub fn walls(
+        &self,
+        walls: &[SphereWall],
+        solver_walls: &[SolverWall3],
+        bodies: &[Body3],
+        out: &mut Vec<SphereWallContact>,
+    ) {
+        out.clear();
+        let s = self.spheres;
+        let law = self.law;
+        let k = self.wall_law.coefficients(&law);
+        let dt = self.dt;
+        for (kw, w) in walls.iter().enumerate() {
+            let n = w.face.normal();
+            for (sb, &i) in self.cells.order.iter().enumerate() {
+                let i = i as usize;
+                let r = s.radius[i];
+                let gap = w.face.gap(w.position, s.centre(i), r);
+                if gap >= self.alert {
+                    continue;
+                }
+                let b = &bodies[sb];
+                let chi =
+                    self.wall_law.cohesive && gap <= law.cohesion_range && law.cohesion_force > 0.0;
+                let shift = if chi { law.cohesion_force * dt } else { 0.0 };
+                let mut c = SphereWallContact {
+                    sphere: sb as u32,
+                    wall: kw as u32,
+                    n_axis: w.face.sign(),
+                    r,
+                    rhs_n: gap.max(0.0) / dt,
+                    shift,
+                    wnn: b.inv_m + solver_walls[kw].inv_m,
+                    wtt: b.inv_m + r * r * b.inv_i,
+                    wrr: b.inv_i,
+                    ..Default::default()
+                };
+                if let Some(p) = self.lookup.wall(wall_key(kw, i)) {
+                    (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, r);
+                }
+                out.push(c);
+            }
+        }
+    }
+}
+
+/// The walls as the solver sees them: velocity along the axis (a piston starts the step at the
+/// velocity its load `σ A` gives it) and inverse mass. `areas` holds each piston's area.
+pub(crate) fn solver_walls(
+    walls: &[SphereWall],
+    areas: &[f64],
+    dt: f64,
+    out: &mut Vec<SolverWall3>,
+) {
+    out.clear();
+    for (k, w) in walls.iter().enumerate() {
+        let (mut velocity, mut inv_m) = (w.velocity, 0.0);
+        if let WallKind::Piston { mass, stress } = w.kind {
+            velocity += dt * stress * areas[k] * w.face.sign() / mass;
+            inv_m = 1.0 / mass;
+        }
+        out.push(SolverWall3 {
+            velocity,
+            inv_m,
+            axis: w.face.axis(),
+        });
+    }
+}
+
+/// Apply the warm-start impulses to the bodies (the cohesive pull `−χ F_C Δt` included: the
+/// true normal impulse is `P' − shift`), and a piston's share to its velocity.
+pub(crate) fn warm(
+    pairs: &[SpherePair],
+    walls: &[SphereWallContact],
+    bodies: &mut [Body3],
+    solver_walls: &mut [SolverWall3],
+) {
+    for c in pairs {
+        let j = axpy(c.pn - c.shift, c.n, c.pt);
+        let nxpt = cross(c.n, c.pt);
+        let m = axpy(c.mtor, c.n, c.mr);
+        bodies[c.a as usize].apply([-j[0], -j[1], -j[2]], axpy(c.ra, nxpt, m).map(|v| -v));
+        bodies[c.b as usize].apply(j, axpy(-c.rb, nxpt, m));
+    }
+    for c in walls {
+        let sw = &mut solver_walls[c.wall as usize];
+        let n = c.normal(sw.axis);
+        let pn = c.pn - c.shift;
+        let j = axpy(pn, n, c.pt);
+        let m = axpy(c.mtor, n, c.mr);
+        bodies[c.sphere as usize].apply(j, axpy(-c.r, cross(n, c.pt), m));
+        sw.velocity -= pn * c.n_axis * sw.inv_m;
+    }
+}

@@ -1,0 +1,494 @@
+//! The 3D world: spheres (structure of arrays), the walls on the faces of the box, x/y
+//! periodicity, the laws and solver parameters, and the persistent contact impulses. The
+//! caller owns it; [`SphereWorld::step`] runs the stages (neighbour search → contact update
+//! and warm start → Gauss–Seidel → stored impulses → integration → walls) and returns the
+//! counters of the 2D core's [`StepStats`].
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DemError, Result, finite, positive};
+use crate::params::SolverParams;
+use crate::pipeline::convergence::Judge;
+use crate::sphere::boundary::{
+    Face, Periodicity, SphereWall, SphereWallContactForce, SphereWallForces,
+};
+use crate::sphere::build::{self, Build};
+use crate::sphere::cells::CellList3;
+use crate::sphere::impulses::{self, Lookup, SphereImpulse};
+use crate::sphere::law::{SphereLaw, SphereWallLaw};
+use crate::sphere::local::{Body3, SolverWall3, SpherePair, SphereWallContact};
+use crate::sphere::motion;
+use crate::sphere::solve::{self, Setup};
+use crate::sphere::spheres::Spheres;
+use crate::stats::{StepStats, StepTotals};
+use crate::wall::WallKind;
+
+/// The buffers a step reuses (not saved with the world).
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Scratch3 {
+    pub cells: CellList3,
+    pub bodies: Vec<Body3>,
+    pub pairs: Vec<SpherePair>,
+    pub wall_contacts: Vec<SphereWallContact>,
+    pub solver_walls: Vec<SolverWall3>,
+    pub impulse_start: Vec<u32>,
+    /// Time step of the last step (the records turn its impulses into forces).
+    pub last_dt: f64,
+}
+
+/// A 3D contact-dynamics world of rigid spheres.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SphereWorld {
+    /// The spheres.
+    pub spheres: Spheres,
+    /// The walls (axis-aligned planes on the faces of the box).
+    pub walls: Vec<SphereWall>,
+    /// Periodicity in x and y (a periodic axis cannot also have walls).
+    pub periodic: Periodicity,
+    /// Sphere–sphere contact law.
+    pub law: SphereLaw,
+    /// Sphere–wall contact law.
+    pub wall_law: SphereWallLaw,
+    /// Solver parameters (the 2D ones: gravity acts along −z; `strips` must be 1, the 3D
+    /// sweep is serial for now).
+    pub solver: SolverParams,
+    /// Simulated time (time).
+    pub time: f64,
+    /// Steps done.
+    pub steps: u64,
+    /// Impulses of the last step's contacts (warm start), sorted by key.
+    impulses: Vec<SphereImpulse>,
+    /// Reaction on each wall in the last step.
+    wall_forces: Vec<SphereWallForces>,
+    #[serde(skip)]
+    wall_contact_forces: Vec<SphereWallContactForce>,
+    #[serde(skip)]
+    last_stats: StepStats,
+    #[serde(skip)]
+    totals: StepTotals,
+    #[serde(skip)]
+    pub(crate) scratch: Scratch3,
+}
+
+impl PartialEq for SphereWorld {
+    fn eq(&self, o: &Self) -> bool {
+        self.spheres == o.spheres
+            && self.walls == o.walls
+            && self.periodic == o.periodic
+            && self.law == o.law
+            && self.wall_law == o.wall_law
+            && self.solver == o.solver
+            && self.time.to_bits() == o.time.to_bits()
+            && self.steps == o.steps
+            && self.impulses == o.impulses
+    }
+}
+
+impl SphereWorld {
+    /// An empty world with the given boundaries and parameters (checked).
+    pub fn new(
+        periodic: Periodicity,
+        walls: Vec<SphereWall>,
+        law: SphereLaw,
+        wall_law: SphereWallLaw,
+        solver: SolverParams,
+    ) -> Result<Self> {
+        let w = Self {
+            spheres: Spheres::default(),
+            walls,
+            periodic,
+            law,
+            wall_law,
+            solver,
+            time: 0.0,
+            steps: 0,
+            impulses: Vec::new(),
+            wall_forces: Vec::new(),
+            wall_contact_forces: Vec::new(),
+            last_stats: StepStats::default(),
+            totals: StepTotals::default(),
+            scratch: Scratch3::default(),
+        };
+        w.validate_parameters()?;
+        Ok(w)
+    }
+
+    /// Add a sphere at rest; returns its index.
+    pub fn add_sphere(&mut self, centre: [f64; 3], radius: f64, mass: f64) -> Result<usize> {
+        self.spheres.push(centre, radius, mass)
+    }
+
+    fn validate_parameters(&self) -> Result<()> {
+        self.law.validate()?;
+        self.wall_law.validate()?;
+        self.solver.validate()?;
+        if self.solver.strips != 1 {
+            return Err(DemError::InvalidParameter {
+                name: "solver.strips",
+                value: self.solver.strips as f64,
+                requirement: "must be 1 in 3D (the sphere sweep is serial for now)",
+            });
+        }
+        for (axis, name) in [(0, "periodic.x"), (1, "periodic.y")] {
+            if let Some(p) = self.periodic.axis(axis) {
+                finite(
+                    if axis == 0 {
+                        "periodic.x.min"
+                    } else {
+                        "periodic.y.min"
+                    },
+                    p.min,
+                )?;
+                positive(
+                    if axis == 0 {
+                        "periodic.x.length"
+                    } else {
+                        "periodic.y.length"
+                    },
+                    p.length,
+                )?;
+                if self.walls.iter().any(|w| w.face.axis() == axis) {
+                    return Err(DemError::InvalidConfiguration(format!(
+                        "{name}: a periodic direction cannot also have walls on its faces"
+                    )));
+                }
+            }
+        }
+        for w in &self.walls {
+            finite("wall.position", w.position)?;
+            finite("wall.velocity", w.velocity)?;
+            if let WallKind::Piston { mass, stress } = w.kind {
+                positive("wall.piston.mass", mass)?;
+                finite("wall.piston.stress", stress)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Check parameters and every sphere.
+    pub fn validate(&self) -> Result<()> {
+        self.validate_parameters()?;
+        self.spheres.validate()
+    }
+
+    /// Counters of the last step.
+    pub fn last_stats(&self) -> &StepStats {
+        &self.last_stats
+    }
+
+    /// Counters summed over all steps since this world was built or loaded.
+    pub fn totals(&self) -> &StepTotals {
+        &self.totals
+    }
+
+    /// Reaction on wall `index` in the last step (zero before the first step).
+    pub fn wall_forces(&self, index: usize) -> SphereWallForces {
+        self.wall_forces.get(index).copied().unwrap_or_default()
+    }
+
+    /// Per-contact forces on the walls in the last step, with the contact points.
+    pub fn wall_contact_forces(&self) -> &[SphereWallContactForce] {
+        &self.wall_contact_forces
+    }
+
+    /// Index of the first wall on `face`.
+    pub fn wall_on(&self, face: Face) -> Option<usize> {
+        self.walls.iter().position(|w| w.face == face)
+    }
+
+    /// Extent of the box along `axis` (length): the period, or the distance between the two
+    /// walls on that axis.
+    pub fn extent(&self, axis: usize) -> Option<f64> {
+        if let Some(p) = self.periodic.axis(axis) {
+            return Some(p.length);
+        }
+        let faces = [
+            [Face::XMinus, Face::XPlus],
+            [Face::YMinus, Face::YPlus],
+            [Face::Bottom, Face::Top],
+        ][axis];
+        let lo = self.walls[self.wall_on(faces[0])?].position;
+        let hi = self.walls[self.wall_on(faces[1])?].position;
+        Some(hi - lo)
+    }
+
+    /// Height of the box (length): Top minus Bottom wall.
+    pub fn box_height(&self) -> Option<f64> {
+        self.extent(2)
+    }
+
+    /// Area of wall `index` (area): the product of the box's other two extents.
+    pub fn wall_area(&self, index: usize) -> Result<f64> {
+        let w = self.walls.get(index).ok_or_else(|| {
+            DemError::InvalidConfiguration(format!(
+                "no wall {index} (there are {})",
+                self.walls.len()
+            ))
+        })?;
+        let [a, b] = w.face.plane_axes();
+        match (self.extent(a), self.extent(b)) {
+            (Some(la), Some(lb)) => Ok(la * lb),
+            _ => Err(DemError::InvalidConfiguration(format!(
+                "the {:?} wall needs the box extents along its plane (periods or two opposite walls on each axis)",
+                w.face
+            ))),
+        }
+    }
+
+    /// Set the velocity (along +axis) of a kinematic wall, from the next step.
+    pub fn set_wall_velocity(&mut self, index: usize, velocity: f64) -> Result<()> {
+        finite("wall.velocity", velocity)?;
+        let n = self.walls.len();
+        let w = self.walls.get_mut(index).ok_or_else(|| {
+            DemError::InvalidConfiguration(format!("no wall {index} (there are {n})"))
+        })?;
+        if !matches!(w.kind, WallKind::Kinematic) {
+            return Err(DemError::InvalidConfiguration(format!(
+                "wall {index} is not kinematic, its velocity cannot be prescribed"
+            )));
+        }
+        w.velocity = velocity;
+        Ok(())
+    }
+
+    /// Set the stress (force per area) on a piston wall, from the next step.
+    pub fn set_piston_stress(&mut self, index: usize, stress: f64) -> Result<()> {
+        finite("wall.piston.stress", stress)?;
+        match self.walls.get_mut(index).map(|w| &mut w.kind) {
+            Some(WallKind::Piston { stress: s, .. }) => {
+                *s = stress;
+                Ok(())
+            }
+            _ => Err(DemError::InvalidConfiguration(format!(
+                "wall {index} is not a piston"
+            ))),
+        }
+    }
+
+    /// Total kinetic energy (energy), translational plus rotational.
+    pub fn kinetic_energy(&self) -> f64 {
+        (0..self.spheres.len())
+            .map(|i| self.spheres.kinetic_energy(i))
+            .sum()
+    }
+
+    /// The last step's impulses, sorted by key (the warm start of the next step).
+    pub fn impulses(&self) -> &[SphereImpulse] {
+        &self.impulses
+    }
+
+    /// SHA-256 of the bit patterns of all sphere positions, velocities and angular velocities,
+    /// the walls, the stored impulses and the time: the golden hash of the determinism test.
+    pub fn state_hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        let s = &self.spheres;
+        let mut put = |x: f64| h.update(x.to_bits().to_le_bytes());
+        for v in [&s.x, &s.y, &s.z] {
+            v.iter().for_each(|&x| put(x));
+        }
+        for v in [&s.v, &s.omega] {
+            v.iter().flatten().for_each(|&x| put(x));
+        }
+        for w in &self.walls {
+            put(w.position);
+            put(w.velocity);
+        }
+        for p in &self.impulses {
+            put(f64::from_bits(p.key));
+            put(p.normal);
+            p.tangential.iter().chain(&p.rolling).for_each(|&x| put(x));
+            put(p.torsion);
+        }
+        put(self.time);
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// Serialise the whole state (JSON, exact f64 round trip).
+    pub fn to_json(&self) -> Result<String> {
+        Ok(serde_json::to_string(self)?)
+    }
+
+    /// Restore a state written by [`Self::to_json`]; it continues bit-identically.
+    pub fn from_json(text: &str) -> Result<Self> {
+        let w: SphereWorld = serde_json::from_str(text)?;
+        w.validate()?;
+        Ok(w)
+    }
+
+    /// Area of each piston (0 for the other walls).
+    fn piston_areas(&self) -> Result<Vec<f64>> {
+        (0..self.walls.len())
+            .map(|k| match self.walls[k].kind {
+                WallKind::Piston { .. } => self.wall_area(k),
+                _ => Ok(0.0),
+            })
+            .collect()
+    }
+
+    /// Alert distance, candidate reach and mean radius of this step.
+    fn reach(&self) -> Result<(f64, f64, f64)> {
+        let s = &self.spheres;
+        let (mut v2max, mut rmax, mut rsum) = (0.0f64, 0.0f64, 0.0);
+        for i in 0..s.len() {
+            let v = s.v[i];
+            v2max = v2max.max(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+            rmax = rmax.max(s.radius[i]);
+            rsum += s.radius[i];
+        }
+        let vmax = self
+            .walls
+            .iter()
+            .fold(v2max.sqrt(), |m, w| m.max(w.velocity.abs()));
+        let mean_radius = if s.is_empty() {
+            1.0
+        } else {
+            rsum / s.len() as f64
+        };
+        let dt = self.solver.time_step;
+        let alert = self
+            .solver
+            .alert_distance
+            .max(self.law.cohesion_range + 4.0 * vmax * dt + 1e-9 * rmax);
+        let reach = 2.0 * rmax + alert;
+        for (axis, name) in [(0, "periodic.x.length"), (1, "periodic.y.length")] {
+            if let Some(p) = self.periodic.axis(axis) {
+                if p.length <= 2.0 * reach {
+                    return Err(DemError::InvalidParameter {
+                        name,
+                        value: p.length,
+                        requirement: "must exceed twice the candidate reach 2 r_max + d_alert (minimal image)",
+                    });
+                }
+            }
+        }
+        Ok((alert, reach, mean_radius))
+    }
+
+    /// Advance by one time step.
+    pub fn step(&mut self) -> Result<StepStats> {
+        self.validate_parameters()?;
+        self.spheres.check_lengths()?;
+        let t0 = Instant::now();
+        let dt = self.solver.time_step;
+        let (alert, reach, mean_radius) = self.reach()?;
+        let areas = self.piston_areas()?;
+        let sc = &mut self.scratch;
+        let s = &self.spheres;
+        sc.cells.build([&s.x, &s.y, &s.z], reach, &self.periodic);
+        let t1 = Instant::now();
+
+        impulses::index(&self.impulses, s.len(), &mut sc.impulse_start);
+        let b = Build {
+            spheres: s,
+            cells: &sc.cells,
+            lookup: Lookup {
+                impulses: &self.impulses,
+                start: &sc.impulse_start,
+            },
+            law: self.law,
+            wall_law: self.wall_law,
+            dt,
+            gravity: self.solver.gravity,
+            alert,
+            reach,
+            period: self.periodic,
+        };
+        b.bodies(&mut sc.bodies);
+        build::solver_walls(&self.walls, &areas, dt, &mut sc.solver_walls);
+        b.pairs(&sc.bodies, &mut sc.pairs);
+        b.walls(
+            &self.walls,
+            &sc.solver_walls,
+            &sc.bodies,
+            &mut sc.wall_contacts,
+        );
+        build::warm(
+            &sc.pairs,
+            &sc.wall_contacts,
+            &mut sc.bodies,
+            &mut sc.solver_walls,
+        );
+        let t2 = Instant::now();
+
+        let setup = Setup {
+            judge: Judge {
+                convergence: self.solver.convergence,
+                mean_radius,
+            },
+            order: self.solver.sweep_order,
+            max_iterations: self.solver.max_iterations,
+            seed: self.solver.seed,
+            step_index: self.steps,
+            dt,
+            pair_law: self.law.coefficients(),
+            wall_law: self.wall_law.coefficients(&self.law),
+        };
+        let solved = solve::run(
+            &setup,
+            &mut sc.pairs,
+            &mut sc.wall_contacts,
+            &mut sc.bodies,
+            &mut sc.solver_walls,
+        );
+        let t3 = Instant::now();
+
+        let order = &sc.cells.order;
+        impulses::store(&sc.pairs, &sc.wall_contacts, order, &mut self.impulses);
+        motion::integrate(
+            &mut self.spheres,
+            &sc.bodies,
+            &sc.cells.rank,
+            dt,
+            &self.periodic,
+        );
+        motion::walls(
+            &mut self.walls,
+            &sc.wall_contacts,
+            &sc.solver_walls,
+            &self.spheres,
+            order,
+            dt,
+            &mut self.wall_forces,
+            &mut self.wall_contact_forces,
+        );
+        sc.last_dt = dt;
+        self.time += dt;
+        self.steps += 1;
+        let t4 = Instant::now();
+
+        let contacts = sc.pairs.len() + sc.wall_contacts.len();
+        let mut stats = StepStats {
+            pair_contacts: sc.pairs.len(),
+            wall_contacts: sc.wall_contacts.len(),
+            iterations: solved.iterations,
+            converged: solved.converged,
+            contact_updates: solved.iterations as u64 * contacts as u64,
+            alert_distance: alert,
+            time_neighbour_s: (t1 - t0).as_secs_f64(),
+            time_contacts_s: (t2 - t1).as_secs_f64(),
+            time_solve_s: (t3 - t2).as_secs_f64(),
+            time_integrate_s: (t4 - t3).as_secs_f64(),
+            threads: 1,
+            ..Default::default()
+        };
+        if let Some(v) = solved.verdict {
+            stats.impulse_change = v.impulse_change;
+            stats.mean_overlap = v.mean_overlap;
+            stats.quad_norm = v.quad_norm;
+            stats.max_norm = v.max_norm;
+        }
+        let s = &self.spheres;
+        if !s.x.iter().chain(&s.y).chain(&s.z).all(|v| v.is_finite()) {
+            return Err(DemError::InvalidConfiguration(format!(
+                "the state became non-finite at step {}: check the time step and loads",
+                self.steps
+            )));
+        }
+        self.last_stats = stats;
+        self.totals.add(&stats);
+        Ok(stats)
+    }
+}
