@@ -346,3 +346,50 @@ fn bad_parameters_name_the_parameter() {
     let e = q.step().unwrap_err();
     assert!(e.to_string().contains("Top"), "{e}");
 }
+
+/// Gravity acts along −z; a kinematic plate's summed reaction is the plate force and its first
+/// moment is what a load cell sees (about the origin and about any point).
+#[test]
+fn gravity_and_load_cell_moments() {
+    let solver = SolverParams {
+        gravity: 2.0,
+        ..solver(1e-3)
+    };
+    let walls = vec![
+        SphereWall::fixed(Face::Bottom, 0.0),
+        SphereWall::kinematic(Face::XPlus, 6.0, 0.0),
+    ];
+    let mut w = SphereWorld::new(
+        Periodicity::default(),
+        walls,
+        law(1.0, 0.01),
+        SphereWallLaw::default(),
+        solver,
+    )
+    .unwrap();
+    w.add_sphere([5.0, 3.0, 1.0], 1.0, 1.5).unwrap();
+    w.spheres.force[0] = [0.5, 0.0, 0.0]; // pushes into the side plate
+    for _ in 0..200 {
+        w.step().unwrap();
+    }
+    let floor = w.wall_forces(0);
+    assert!((floor.normal_force - 3.0).abs() < 1e-9, "{floor:?}");
+    let m = floor.moment_about_origin;
+    // Force (0, 0, −3) at (5, 3, 0): moment (−3·3, 3·5, 0) = (−9, 15, 0).
+    assert!(
+        (m[0] + 9.0).abs() < 1e-6 && (m[1] - 15.0).abs() < 1e-6 && m[2].abs() < 1e-9,
+        "{m:?}"
+    );
+    let about = floor.moment_about([5.0, 3.0, 0.0]);
+    assert!(about.iter().all(|v| v.abs() < 1e-6), "{about:?}");
+    let plate = w.wall_forces(1);
+    assert!((plate.normal_force - 0.5).abs() < 1e-9, "{plate:?}");
+    assert!((plate.force[0] - 0.5).abs() < 1e-9);
+    // The plate's contact point is (6, 3, 1): force (0.5, 0, 0) there has moment (0, 0.5, −1.5).
+    let mp = plate.moment_about_origin;
+    assert!(
+        mp[0].abs() < 1e-9 && (mp[1] - 0.5).abs() < 1e-6 && (mp[2] + 1.5).abs() < 1e-6,
+        "{mp:?}"
+    );
+    assert!(w.spheres.x[0] > 5.0 - 1e-9 && w.spheres.z[0] > 1.0 - 1e-9);
+}
