@@ -63,7 +63,10 @@ fn solver() -> SolverParams {
 #[test]
 fn s4_static_packing_carries_sigma_a() {
     let sigma = 1.0;
-    for (order, norm) in [(SweepOrder::ShuffledPerStep, VelocityNorm::Off)] {
+    for (order, norm) in [
+        (SweepOrder::ShuffledPerStep, VelocityNorm::Off),
+        (SweepOrder::Spatial, VelocityNorm::Quad),
+    ] {
         let mut s = solver();
         s.sweep_order = order;
         s.convergence.velocity_norm = norm;

@@ -152,14 +152,19 @@ impl Periodicity {
         }
     }
 
-    /// Minimal-image separation along x and y (z unchanged).
+    /// Minimal-image separation along x and y (z unchanged), for positions inside the cell
+    /// (so |d| < L: one conditional shift, no `round` call).
     #[inline(always)]
     pub(crate) fn minimal_image(&self, d: &mut [f64; 3]) {
-        if let Some(p) = self.x {
-            d[0] -= p.length * (d[0] / p.length).round();
-        }
-        if let Some(p) = self.y {
-            d[1] -= p.length * (d[1] / p.length).round();
+        for (k, p) in [(0, self.x), (1, self.y)] {
+            if let Some(p) = p {
+                let half = 0.5 * p.length;
+                if d[k] > half {
+                    d[k] -= p.length;
+                } else if d[k] < -half {
+                    d[k] += p.length;
+                }
+            }
         }
     }
 }

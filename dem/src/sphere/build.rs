@@ -119,6 +119,7 @@ impl Build<'_> {
                 inv_wrr: 1.0 / wrr,
                 wtr: ra * ba.inv_i - rb * bb.inv_i,
                 lever,
+                inv_rm: 2.0 / (ra + rb),
                 gap,
                 ..Default::default()
             };

@@ -119,8 +119,10 @@ impl Coefficients {
     }
 }
 
-/// A sphere–sphere candidate contact as the solver sees it (hot data, streamed in sweep order).
+/// A sphere–sphere candidate contact as the solver sees it (hot data, streamed in sweep order):
+/// 192 bytes, three whole cache lines.
 #[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(64))]
 pub(crate) struct SpherePair {
     /// Solver indices of the two bodies (a has the lower sphere index).
     pub a: u32,
@@ -140,6 +142,9 @@ pub(crate) struct SpherePair {
     pub wtr: f64,
     /// Lever arm of the rolling and torsion bounds (length).
     pub lever: f64,
+    /// `2 / (ra + rb)`: weighs the moments in the convergence norms (a division saved per
+    /// update).
+    pub inv_rm: f64,
     /// Shifted normal impulse P' ≥ 0, tangential impulse (in the tangent plane), rolling
     /// torque impulse (in the tangent plane) and torsion impulse (about n), all on b.
     pub pn: f64,
@@ -201,7 +206,7 @@ pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
     bb.v = axpy(bb.inv_m, j, bb.v);
     bb.w = axpy(bb.inv_i, axpy(-c.rb, nxdpt, m), bb.w);
 
-    let inv_rm = 2.0 / (c.ra + c.rb);
+    let inv_rm = c.inv_rm;
     // L1 norms of the vector parts: cheaper than Euclidean, and within √3 of them.
     norms.sum_dp += dpn.abs() + l1(dpt) + (l1(dmr) + dmtor.abs()) * inv_rm;
     norms.sum_p += pn + l1(pt) + (l1(mr) + mtor.abs()) * inv_rm;
@@ -415,6 +420,7 @@ mod tests {
             inv_wtt: 1.0 / wtt,
             inv_wrr: 1.0 / 5.0,
             lever: 1.0,
+            inv_rm: 1.0,
             ..Default::default()
         };
         (c, vec![body, body])

@@ -8,6 +8,21 @@ use crate::sphere::local::{Body3, SolverWall3, SphereWallContact, axpy, cross};
 use crate::sphere::spheres::Spheres;
 use crate::wall::WallKind;
 
+/// Wrap every centre into the periodic cell (the minimal image assumes it); a no-op for a
+/// state the steps made.
+pub(crate) fn wrap(spheres: &mut Spheres, period: &Periodicity) {
+    for (p, xs) in [(period.x, &mut spheres.x), (period.y, &mut spheres.y)] {
+        if let Some(p) = p {
+            for x in xs.iter_mut() {
+                let u = *x - p.min;
+                if !(0.0..p.length).contains(&u) {
+                    *x = p.min + u.rem_euclid(p.length);
+                }
+            }
+        }
+    }
+}
+
 /// Move every sphere by `dt` with its solved velocity; `rank` maps a sphere to its body.
 pub(crate) fn integrate(
     spheres: &mut Spheres,
@@ -24,19 +39,8 @@ pub(crate) fn integrate(
         s.x[i] += dt * b.v[0];
         s.y[i] += dt * b.v[1];
         s.z[i] += dt * b.v[2];
-        if let Some(p) = period.x {
-            let u = s.x[i] - p.min;
-            if !(0.0..p.length).contains(&u) {
-                s.x[i] = p.min + u.rem_euclid(p.length);
-            }
-        }
-        if let Some(p) = period.y {
-            let u = s.y[i] - p.min;
-            if !(0.0..p.length).contains(&u) {
-                s.y[i] = p.min + u.rem_euclid(p.length);
-            }
-        }
     }
+    wrap(s, period);
 }
 
 /// Book this step's reactions on the walls (the opposite of what the contacts gave the

@@ -183,6 +183,28 @@ impl SphereWorld {
         &self.totals
     }
 
+    /// Estimated heap memory of the world and its scratch (bytes), from vector capacities.
+    pub fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let s = &self.spheres;
+        let f = size_of::<f64>();
+        let v3 = size_of::<[f64; 3]>();
+        let spheres = (s.x.capacity() + s.y.capacity() + s.z.capacity()) * f
+            + (s.radius.capacity() + s.mass.capacity()) * f
+            + (s.v.capacity() + s.omega.capacity() + s.force.capacity() + s.torque.capacity()) * v3;
+        let sc = &self.scratch;
+        spheres
+            + sc.cells.bytes()
+            + sc.bodies.capacity() * size_of::<Body3>()
+            + sc.pairs.capacity() * size_of::<SpherePair>()
+            + sc.wall_contacts.capacity() * size_of::<SphereWallContact>()
+            + sc.solver_walls.capacity() * size_of::<SolverWall3>()
+            + sc.impulse_start.capacity() * 4
+            + self.impulses.capacity() * size_of::<SphereImpulse>()
+            + self.wall_forces.capacity() * size_of::<SphereWallForces>()
+            + self.wall_contact_forces.capacity() * size_of::<SphereWallContactForce>()
+    }
+
     /// Reaction on wall `index` in the last step (zero before the first step).
     pub fn wall_forces(&self, index: usize) -> SphereWallForces {
         self.wall_forces.get(index).copied().unwrap_or_default()
@@ -354,14 +376,14 @@ impl SphereWorld {
             .max(self.law.cohesion_range + 4.0 * vmax * dt + 1e-9 * rmax);
         let reach = 2.0 * rmax + alert;
         for (axis, name) in [(0, "periodic.x.length"), (1, "periodic.y.length")] {
-            if let Some(p) = self.periodic.axis(axis) {
-                if p.length <= 2.0 * reach {
-                    return Err(DemError::InvalidParameter {
-                        name,
-                        value: p.length,
-                        requirement: "must exceed twice the candidate reach 2 r_max + d_alert (minimal image)",
-                    });
-                }
+            if let Some(p) = self.periodic.axis(axis)
+                && p.length <= 2.0 * reach
+            {
+                return Err(DemError::InvalidParameter {
+                    name,
+                    value: p.length,
+                    requirement: "must exceed twice the candidate reach 2 r_max + d_alert (minimal image)",
+                });
             }
         }
         Ok((alert, reach, mean_radius))
@@ -375,6 +397,7 @@ impl SphereWorld {
         let dt = self.solver.time_step;
         let (alert, reach, mean_radius) = self.reach()?;
         let areas = self.piston_areas()?;
+        motion::wrap(&mut self.spheres, &self.periodic);
         let sc = &mut self.scratch;
         let s = &self.spheres;
         sc.cells.build([&s.x, &s.y, &s.z], reach, &self.periodic);
