@@ -103,6 +103,14 @@ fn s4_static_packing_carries_sigma_a() {
             "piston {piston} vs σA {want}"
         );
         let overlap = w.contacts().iter().map(|c| -c.gap).fold(0.0, f64::max);
+        let st = stress_tensor(&w).unwrap();
+        eprintln!(
+            "  floor/σA − 1 = {:.2e}, piston/σA − 1 = {:.2e}, max overlap {overlap:.2e} r, σ_zz/σ = {:.5}, σ_xx/σ = {:.3}",
+            floor / want - 1.0,
+            piston / want - 1.0,
+            st[2][2] / sigma,
+            st[0][0] / sigma
+        );
         assert!(overlap < 1e-4, "overlap {overlap} r");
         let st = stress_tensor(&w).unwrap();
         assert!(

@@ -450,6 +450,41 @@ mod tests {
         assert!(c.pn > 0.0 && dot(c.pt, c.n).abs() < 1e-18 && dot(c.mr, c.n).abs() < 1e-18);
     }
 
+    /// The cohesive shift is part of the load: with P' = N + F_C Δt the torsion and rolling
+    /// bounds are μ_t r P' and μ_r r P' (not μ r N), and `NormalOnly` drops the shift.
+    #[test]
+    fn cohesion_shift_enters_the_rolling_and_torsion_bounds() {
+        for normal_only in [false, true] {
+            let (mut c, mut bodies) = pair();
+            c.shift = 0.01;
+            c.pn = c.shift; // resting contact: P' = F_C Δt, N = 0
+            bodies[1].w = [3.0, 3.0, 0.0]; // twisting about x = n, rolling about y
+            let k = Coefficients {
+                mu: 0.5,
+                roll: 0.1,
+                twist: 0.2,
+                normal_only,
+            };
+            let mut norms = SweepNorms::default();
+            contact_sphere_sphere::<false>(&mut c, &mut bodies, &k, 1e-2, &mut norms);
+            let load = if normal_only { c.pn - c.shift } else { c.pn };
+            assert!(c.pn >= c.shift, "P' = {}", c.pn);
+            assert!(
+                (c.mtor.abs() - 0.2 * load).abs() < 1e-15,
+                "{} vs {}",
+                c.mtor,
+                0.2 * load
+            );
+            assert!((dot(c.mr, c.mr).sqrt() - 0.1 * load).abs() < 1e-15);
+            if normal_only {
+                // N = 0: no rolling or torsion resistance at all.
+                assert!(c.mtor == 0.0 && c.mr == [0.0; 3], "{c:?}");
+            } else {
+                assert!(c.mtor < 0.0 && c.mr[1] < 0.0, "opposes the spin: {c:?}");
+            }
+        }
+    }
+
     /// A sliding contact sits on its Coulomb circle, opposite the slip.
     #[test]
     fn sliding_impulse_is_on_the_coulomb_circle() {
