@@ -393,3 +393,43 @@ fn gravity_and_load_cell_moments() {
     );
     assert!(w.spheres.x[0] > 5.0 - 1e-9 && w.spheres.z[0] > 1.0 - 1e-9);
 }
+
+/// The static test counts the kinetic energy of the spheres that touch something: a sphere
+/// flying free (or a rattler held at a distance) carries no load and is left out, while a
+/// moving sphere that touches the floor keeps the packing from counting as static.
+#[test]
+fn static_test_leaves_out_spheres_that_touch_nothing() {
+    use biax_dem::measure::StaticCriteria;
+    use biax_dem::sphere::touching_kinetic_energy_per_sphere;
+    let build = |sliding: bool| {
+        let mut w = SphereWorld::new(
+            Periodicity::default(),
+            vec![SphereWall::fixed(Face::Bottom, 0.0)],
+            law(1.0, 0.01),
+            SphereWallLaw::default(),
+            solver(1e-2),
+        )
+        .unwrap();
+        w.add_sphere([0.0, 0.0, 1.0], 1.0, 1.0).unwrap();
+        w.spheres.force[0] = [0.0, 0.0, -1.0];
+        // Frictionless floor: a sphere pressed on it slides on for ever if pushed once.
+        w.spheres.v[0] = [if sliding { 0.01 } else { 0.0 }, 0.0, 0.0];
+        w.add_sphere([10.0, 0.0, 5.0], 1.0, 1.0).unwrap();
+        w.spheres.v[1] = [0.1, 0.0, 0.0];
+        w
+    };
+    let crit = StaticCriteria::scaled(1.0, 1.0, 1.0);
+    let mut free = build(false);
+    let rep = free.run_until_static(&crit, 1000).unwrap();
+    assert!(rep.reached_static, "{rep:?}");
+    let n = free.spheres.len() as f64;
+    assert!(free.kinetic_energy() / n > 1e3 * crit.kinetic_energy_per_disc);
+    assert!(touching_kinetic_energy_per_sphere(&free) < 1e-20);
+    let mut sliding = build(true);
+    let rep = sliding.run_until_static(&crit, 1000).unwrap();
+    assert!(
+        !rep.reached_static,
+        "a sliding sphere on the floor counted as static"
+    );
+    assert!(touching_kinetic_energy_per_sphere(&sliding) > crit.kinetic_energy_per_disc);
+}
