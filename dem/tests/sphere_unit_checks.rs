@@ -392,6 +392,23 @@ fn gravity_and_load_cell_moments() {
         "{mp:?}"
     );
     assert!(w.spheres.x[0] > 5.0 - 1e-9 && w.spheres.z[0] > 1.0 - 1e-9);
+    // Position-driven: the plate moves in by 0.01 in one step and pushes the sphere along.
+    w.set_wall_target_position(1, 5.99).unwrap();
+    w.step().unwrap();
+    assert!(
+        (w.walls[1].position - 5.99).abs() < 1e-12,
+        "{:?}",
+        w.walls[1]
+    );
+    assert!(
+        (w.spheres.x[0] - 4.99).abs() < 1e-9,
+        "x = {}",
+        w.spheres.x[0]
+    );
+    assert!(
+        w.set_wall_target_position(0, 1.0).is_err(),
+        "the floor is fixed"
+    );
 }
 
 /// The static test counts the kinetic energy of the spheres that touch something: a sphere

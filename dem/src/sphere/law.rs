@@ -77,7 +77,7 @@ impl SphereLaw {
 }
 
 /// The sphere–wall contact law. Walls are frictionless and non-cohesive by default (greased
-/// membranes) [A]; the lever arm is the sphere radius.
+/// membranes) \[A\]; the lever arm is the sphere radius.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SphereWallLaw {

@@ -275,6 +275,18 @@ impl SphereWorld {
         Ok(())
     }
 
+    /// Command a kinematic wall to reach `position` at the end of the next step (sets its
+    /// velocity to `(position − current) / Δt`): the twin's position-driven plates.
+    pub fn set_wall_target_position(&mut self, index: usize, position: f64) -> Result<()> {
+        finite("wall.target_position", position)?;
+        let current = self
+            .walls
+            .get(index)
+            .map(|w| w.position)
+            .ok_or_else(|| DemError::InvalidConfiguration(format!("no wall {index}")))?;
+        self.set_wall_velocity(index, (position - current) / self.solver.time_step)
+    }
+
     /// Set the stress (force per area) on a piston wall, from the next step.
     pub fn set_piston_stress(&mut self, index: usize, stress: f64) -> Result<()> {
         finite("wall.piston.stress", stress)?;
