@@ -185,8 +185,14 @@ pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
     let pt = project_disc(axpy(-c.inv_wtt, ut, c.pt), k.mu * pn);
     let dpt = sub(pt, c.pt);
     let nxdpt = cross(n, dpt);
-    // The rolling block sees the tangential update through W_tr (block Gauss–Seidel).
-    let wr = axpy(c.wtr, nxdpt, wr);
+    // The rolling block sees the tangential update through W_tr (block Gauss–Seidel). Skipped
+    // when W_tr = 0 (identical spheres): then the rolling projection need not wait for the
+    // tangential one's square root and division.
+    let wr = if c.wtr != 0.0 {
+        axpy(c.wtr, nxdpt, wr)
+    } else {
+        wr
+    };
     let mr = project_disc(axpy(-c.inv_wrr, wr, c.mr), k.roll * c.lever * load);
     let dmr = sub(mr, c.mr);
     // Torsion: W = 1/Ia + 1/Ib = W_rr.
