@@ -491,6 +491,64 @@ mod tests {
         }
     }
 
+    /// A polydisperse pair (W_tr ≠ 0): the block Gauss–Seidel pass inside the contact is not
+    /// exact in one solve, but repeated solves (the sweeps) reach the sticking solution.
+    #[test]
+    fn polydisperse_pair_converges_to_stick_over_repeated_solves() {
+        let (ra, rb, ma, mb) = (1.0, 0.5, 1.0, 0.125);
+        let (ia, ib) = (0.4 * ma * ra * ra, 0.4 * mb * rb * rb);
+        let mut bodies = vec![
+            Body3 {
+                inv_m: 1.0 / ma,
+                inv_i: 1.0 / ia,
+                ..Default::default()
+            },
+            Body3 {
+                v: [-0.1, 0.05, -0.02],
+                w: [0.03, 0.2, -0.04],
+                inv_m: 1.0 / mb,
+                inv_i: 1.0 / ib,
+            },
+        ];
+        let wnn = 1.0 / ma + 1.0 / mb;
+        let mut c = SpherePair {
+            a: 0,
+            b: 1,
+            n: [1.0, 0.0, 0.0],
+            ra,
+            rb,
+            inv_wnn: 1.0 / wnn,
+            inv_wtt: 1.0 / (wnn + ra * ra / ia + rb * rb / ib),
+            inv_wrr: 1.0 / (1.0 / ia + 1.0 / ib),
+            wtr: ra / ia - rb / ib,
+            lever: 0.75,
+            inv_rm: 2.0 / (ra + rb),
+            ..Default::default()
+        };
+        let k = Coefficients {
+            mu: 10.0,
+            roll: 10.0,
+            twist: 10.0,
+            normal_only: false,
+        };
+        let slip = |bodies: &[Body3], c: &SpherePair| {
+            let (a, b) = (bodies[0], bodies[1]);
+            let s = axpy(c.ra, a.w, b.w.map(|v| v * c.rb));
+            let u = sub(sub(b.v, a.v), cross(s, c.n));
+            let wrel = sub(b.w, a.w);
+            (dot(u, u).sqrt(), dot(wrel, wrel).sqrt())
+        };
+        let mut norms = SweepNorms::default();
+        contact_sphere_sphere::<false>(&mut c, &mut bodies, &k, 1e-2, &mut norms);
+        let (u1, w1) = slip(&bodies, &c);
+        assert!(u1 + w1 > 1e-6, "one pass is not exact here: u {u1}, ω {w1}");
+        for _ in 0..200 {
+            contact_sphere_sphere::<false>(&mut c, &mut bodies, &k, 1e-2, &mut norms);
+        }
+        let (u, w) = slip(&bodies, &c);
+        assert!(u < 1e-12 && w < 1e-12, "u {u}, ω_rel {w}");
+    }
+
     /// A sliding contact sits on its Coulomb circle, opposite the slip.
     #[test]
     fn sliding_impulse_is_on_the_coulomb_circle() {
