@@ -58,26 +58,28 @@ fn solver() -> SolverParams {
     }
 }
 
-/// S4: a static packing under σ: floor and piston carry σ A within 1e-3, overlaps < 1e-4 r,
+/// S4: a static packing under σ (cohesive, and without cohesion): floor and piston carry σ A within 1e-3, overlaps < 1e-4 r,
 /// and the contact stress tensor's σ_zz is σ.
 #[test]
 fn s4_static_packing_carries_sigma_a() {
     let sigma = 1.0;
-    for (order, norm) in [
-        (SweepOrder::ShuffledPerStep, VelocityNorm::Off),
-        (SweepOrder::Spatial, VelocityNorm::Quad),
+    for (order, norm, fc) in [
+        (SweepOrder::ShuffledPerStep, VelocityNorm::Off, 1.0),
+        (SweepOrder::Spatial, VelocityNorm::Quad, 1.0),
+        (SweepOrder::ShuffledPerStep, VelocityNorm::Off, 0.0),
     ] {
         let mut s = solver();
         s.sweep_order = order;
         s.convergence.velocity_norm = norm;
         let mut w = gas(150, 8.0, sigma, s);
+        w.law.cohesion_force = fc;
         let crit = StaticCriteria::scaled(sigma, 1.0, 1.0);
         let t = std::time::Instant::now();
         let rep = w.run_until_static(&crit, 20_000).unwrap();
         let phi = box_packing(&w).unwrap().solid_fraction;
         let stats = contact_stats(&w);
         eprintln!(
-            "{order:?}/{norm:?}: {} spheres, {} steps, {} capped, {:.1} sweeps/step, {:.2} s, φ = {phi:.4}, Z = {:.2}, {stats:?}",
+            "{order:?}/{norm:?}/F_C = {fc}: {} spheres, {} steps, {} capped, {:.1} sweeps/step, {:.2} s, φ = {phi:.4}, Z = {:.2}, {stats:?}",
             w.spheres.len(),
             rep.steps,
             rep.capped_steps,
