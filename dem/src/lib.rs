@@ -9,6 +9,9 @@
 //! * [`measure`] reads solid fraction, coordination, sliding/rolling fractions, stresses and
 //!   decides when a packing is static.
 //! * [`experiment`] runs the compaction experiment of Fig. 4 of the paper and writes CSV / SVG.
+//! * [`sphere`] is the 3D core for rigid spheres ([`sphere::SphereWorld`]): six unknowns per
+//!   contact (normal with cohesion, tangential, rolling, torsion), walls on the six faces of the
+//!   box, x/y periodicity; serial for now.
 //!
 //! Units: DEM units, i.e. lengths in disc radii `r`, forces in units of the cohesion force scale,
 //! masses in disc masses (a disc of radius 1 has mass 1 in the generators). In 2D a stress is a
