@@ -53,6 +53,7 @@
 pub mod bench;
 pub(crate) mod broadphase;
 pub(crate) mod candidates;
+pub(crate) mod commands;
 pub(crate) mod contact;
 pub(crate) mod discs;
 pub mod error;

@@ -11,7 +11,7 @@ use crate::wall::Side;
 use crate::world::World;
 
 pub use crate::settle::{
-    StaticCriteria, StaticDetector, touching_kinetic_energy_per_disc, watched_height,
+    Settling, StaticCriteria, StaticDetector, touching_kinetic_energy_per_disc, watched_height,
 };
 
 /// Solid fraction φ with the derived porosity ε = 1 − φ and void ratio e = ε / (1 − ε), all

@@ -8,7 +8,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{DemError, Result, positive};
-use crate::stats::RunReport;
+use crate::stats::{RunReport, StepStats};
 use crate::wall::WallKind;
 use crate::world::World;
 
@@ -74,11 +74,28 @@ impl StaticCriteria {
     }
 }
 
-/// Applies [`StaticCriteria`] step by step.
+/// Applies [`StaticCriteria`] step by step, to a 2D [`World`] or a 3D
+/// [`SphereWorld`](crate::sphere::SphereWorld).
 #[derive(Debug, Clone)]
 pub struct StaticDetector {
     criteria: StaticCriteria,
     heights: VecDeque<f64>,
+}
+
+/// What the static detector reads of a world, and how a world steps towards rest: the one
+/// interface of the 2D and the 3D worlds for [`StaticDetector`] and `run_until_static`.
+pub trait Settling {
+    /// The height the detector watches: top wall minus bottom wall, or the highest body top.
+    fn watched_height(&self) -> f64;
+    /// Kinetic energy per body, over all bodies (energy).
+    fn kinetic_energy_per_body(&self) -> f64;
+    /// Kinetic energy per body of the bodies that touch a neighbour or a wall (infinite without
+    /// any: a packing in which nothing touches is not at rest).
+    fn touching_kinetic_energy_per_body(&self) -> f64;
+    /// The fastest piston's speed (0 without pistons).
+    fn fastest_piston_speed(&self) -> f64;
+    /// One time step.
+    fn advance(&mut self) -> Result<StepStats>;
 }
 
 /// The height the detector watches: top wall minus bottom wall, or the highest disc top.
@@ -92,11 +109,31 @@ pub fn watched_height(world: &World) -> f64 {
         .fold(f64::NEG_INFINITY, f64::max)
 }
 
+/// The fastest of the pistons among `walls` (kind and velocity of each).
+pub(crate) fn fastest_piston<'a>(walls: impl Iterator<Item = (&'a WallKind, f64)>) -> f64 {
+    walls
+        .filter(|(k, _)| matches!(k, WallKind::Piston { .. }))
+        .map(|(_, v)| v.abs())
+        .fold(0.0, f64::max)
+}
+
+/// Mean of `energy(i)` over the bodies marked in `touching` (infinite when none is).
+pub(crate) fn mean_over_touching(touching: &[bool], energy: impl Fn(usize) -> f64) -> f64 {
+    let (sum, count) = (0..touching.len())
+        .filter(|&i| touching[i])
+        .fold((0.0, 0usize), |(e, k), i| (e + energy(i), k + 1));
+    if count == 0 {
+        f64::INFINITY
+    } else {
+        sum / count as f64
+    }
+}
+
 impl StaticDetector {
     /// Feed the state after a step; true when static.
-    pub fn update(&mut self, world: &World) -> bool {
+    pub fn update<W: Settling + ?Sized>(&mut self, world: &W) -> bool {
         let c = &self.criteria;
-        let h = watched_height(world);
+        let h = world.watched_height();
         self.heights.push_back(h);
         if self.heights.len() > c.window_steps as usize + 1 {
             self.heights.pop_front();
@@ -104,19 +141,16 @@ impl StaticDetector {
         if self.heights.len() <= c.window_steps as usize {
             return false;
         }
-        for w in &world.walls {
-            if matches!(w.kind, WallKind::Piston { .. }) && w.velocity.abs() >= c.piston_speed {
-                return false;
-            }
+        if world.fastest_piston_speed() >= c.piston_speed {
+            return false;
         }
         let h0 = self.heights[0];
         if (h - h0).abs() >= c.height_change * h.abs().max(1e-300) {
             return false;
         }
-        let n = world.discs.len().max(1) as f64;
         // The cheap total first; the rattlers are looked for only when it fails.
-        world.kinetic_energy() / n < c.kinetic_energy_per_disc
-            || touching_kinetic_energy_per_disc(world) < c.kinetic_energy_per_disc
+        world.kinetic_energy_per_body() < c.kinetic_energy_per_disc
+            || world.touching_kinetic_energy_per_body() < c.kinetic_energy_per_disc
     }
 }
 
@@ -134,14 +168,57 @@ pub fn touching_kinetic_energy_per_disc(world: &World) -> f64 {
             touching[c.disc] = true;
         }
     }
-    let (energy, count) = (0..d.len())
-        .filter(|&i| touching[i])
-        .fold((0.0, 0usize), |(e, k), i| (e + d.kinetic_energy(i), k + 1));
-    if count == 0 {
-        f64::INFINITY
-    } else {
-        energy / count as f64
+    mean_over_touching(&touching, |i| d.kinetic_energy(i))
+}
+
+impl Settling for World {
+    fn watched_height(&self) -> f64 {
+        watched_height(self)
     }
+    fn kinetic_energy_per_body(&self) -> f64 {
+        self.kinetic_energy() / self.discs.len().max(1) as f64
+    }
+    fn touching_kinetic_energy_per_body(&self) -> f64 {
+        touching_kinetic_energy_per_disc(self)
+    }
+    fn fastest_piston_speed(&self) -> f64 {
+        fastest_piston(self.walls.iter().map(|w| (&w.kind, w.velocity)))
+    }
+    fn advance(&mut self) -> Result<StepStats> {
+        self.step()
+    }
+}
+
+/// Step `world` until `criteria` say it is static, or `max_steps` are done.
+pub(crate) fn run_until_static<W: Settling>(
+    world: &mut W,
+    criteria: &StaticCriteria,
+    max_steps: u64,
+) -> Result<RunReport> {
+    criteria.validate()?;
+    let start = Instant::now();
+    let mut report = RunReport {
+        steps: 0,
+        reached_static: false,
+        iterations: 0,
+        contact_updates: 0,
+        capped_steps: 0,
+        wall_time_s: 0.0,
+    };
+    let mut detector = criteria.detector();
+    while report.steps < max_steps {
+        let s = world.advance()?;
+        report.steps += 1;
+        report.iterations += s.iterations as u64;
+        report.contact_updates += s.contact_updates;
+        report.capped_steps += u64::from(!s.converged);
+        if detector.update(world) {
+            report.reached_static = true;
+            break;
+        }
+    }
+    report.wall_time_s = start.elapsed().as_secs_f64();
+    Ok(report)
 }
 
 impl World {
@@ -151,29 +228,6 @@ impl World {
         criteria: &StaticCriteria,
         max_steps: u64,
     ) -> Result<RunReport> {
-        criteria.validate()?;
-        let start = Instant::now();
-        let mut report = RunReport {
-            steps: 0,
-            reached_static: false,
-            iterations: 0,
-            contact_updates: 0,
-            capped_steps: 0,
-            wall_time_s: 0.0,
-        };
-        let mut detector = criteria.detector();
-        while report.steps < max_steps {
-            let s = self.step()?;
-            report.steps += 1;
-            report.iterations += s.iterations as u64;
-            report.contact_updates += s.contact_updates;
-            report.capped_steps += u64::from(!s.converged);
-            if detector.update(self) {
-                report.reached_static = true;
-                break;
-            }
-        }
-        report.wall_time_s = start.elapsed().as_secs_f64();
-        Ok(report)
+        run_until_static(self, criteria, max_steps)
     }
 }

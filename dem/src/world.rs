@@ -8,6 +8,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::broadphase::Period;
+use crate::commands;
 use crate::contact::{PairContact, SolverBody, StoredImpulse, WallContact};
 use crate::error::{DemError, Result, finite, positive};
 use crate::params::{ContactLaw, SolverParams, WallLaw};
@@ -71,6 +72,12 @@ impl PartialEq for World {
             && self.time.to_bits() == o.time.to_bits()
             && self.steps == o.steps
             && self.impulses == o.impulses
+    }
+}
+
+impl commands::CommandedWall for Wall {
+    fn parts(&mut self) -> (&mut WallKind, &mut f64, f64) {
+        (&mut self.kind, &mut self.velocity, self.position)
     }
 }
 
@@ -227,46 +234,20 @@ impl World {
             .collect()
     }
 
-    /// Set the velocity (along +x/+y) of a kinematic wall, to take effect from the next step.
+    /// Set the velocity (along +axis) of a kinematic wall, to take effect from the next step.
     pub fn set_wall_velocity(&mut self, index: usize, velocity: f64) -> Result<()> {
-        finite("wall.velocity", velocity)?;
-        let n = self.walls.len();
-        let w = self.walls.get_mut(index).ok_or_else(|| {
-            DemError::InvalidConfiguration(format!("no wall {index} (there are {n})"))
-        })?;
-        if !matches!(w.kind, WallKind::Kinematic) {
-            return Err(DemError::InvalidConfiguration(format!(
-                "wall {index} is not kinematic, its velocity cannot be prescribed"
-            )));
-        }
-        w.velocity = velocity;
-        Ok(())
+        commands::set_wall_velocity(&mut self.walls, index, velocity)
     }
 
     /// Command a kinematic wall to reach `position` at the end of the next step (sets its
     /// velocity to `(position − current) / Δt`): the twin's position-driven plates.
     pub fn set_wall_target_position(&mut self, index: usize, position: f64) -> Result<()> {
-        finite("wall.target_position", position)?;
-        let current = self
-            .walls
-            .get(index)
-            .map(|w| w.position)
-            .ok_or_else(|| DemError::InvalidConfiguration(format!("no wall {index}")))?;
-        self.set_wall_velocity(index, (position - current) / self.solver.time_step)
+        commands::set_wall_target_position(&mut self.walls, index, position, self.solver.time_step)
     }
 
     /// Set the stress (force per length) on a piston wall, from the next step.
     pub fn set_piston_stress(&mut self, index: usize, stress: f64) -> Result<()> {
-        finite("wall.piston.stress", stress)?;
-        match self.walls.get_mut(index).map(|w| &mut w.kind) {
-            Some(WallKind::Piston { stress: s, .. }) => {
-                *s = stress;
-                Ok(())
-            }
-            _ => Err(DemError::InvalidConfiguration(format!(
-                "wall {index} is not a piston"
-            ))),
-        }
+        commands::set_piston_stress(&mut self.walls, index, stress)
     }
 
     /// Index of the first wall on `side`.
@@ -301,20 +282,12 @@ impl World {
     /// SHA-256 of the bit patterns of all disc positions, velocities and angles, the walls and
     /// the time: the golden hash of the determinism test.
     pub fn state_hash(&self) -> String {
-        use sha2::{Digest, Sha256};
-        let mut h = Sha256::new();
         let d = &self.discs;
-        for v in [&d.x, &d.y, &d.vx, &d.vy, &d.angle, &d.omega] {
-            for x in v.iter() {
-                h.update(x.to_bits().to_le_bytes());
-            }
-        }
-        for w in &self.walls {
-            h.update(w.position.to_bits().to_le_bytes());
-            h.update(w.velocity.to_bits().to_le_bytes());
-        }
-        h.update(self.time.to_bits().to_le_bytes());
-        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+        let discs = [&d.x, &d.y, &d.vx, &d.vy, &d.angle, &d.omega]
+            .into_iter()
+            .flat_map(|v| v.iter().copied());
+        let walls = self.walls.iter().flat_map(|w| [w.position, w.velocity]);
+        commands::bit_hash(discs.chain(walls).chain([self.time]))
     }
 
     /// Serialise the whole state (JSON, exact f64 round trip).

@@ -36,6 +36,6 @@ pub use boundary::{
 pub use impulses::SphereImpulse;
 pub use law::{SphereLaw, SphereWallLaw};
 pub use measure::SphereContactRecord;
-pub use settle::{SphereStaticDetector, touching_kinetic_energy_per_sphere, watched_height};
+pub use settle::{touching_kinetic_energy_per_sphere, watched_height};
 pub use spheres::Spheres;
 pub use world::SphereWorld;

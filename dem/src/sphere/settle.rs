@@ -8,14 +8,11 @@
 //! excluded, as the 2D detector does: only spheres with an active non-penetration constraint
 //! (`P' > 0`) with a neighbour, or a force on a wall, count.
 
-use std::collections::VecDeque;
-use std::time::Instant;
-
 use crate::error::Result;
 use crate::measure::StaticCriteria;
+use crate::settle::{Settling, fastest_piston, mean_over_touching, run_until_static};
 use crate::sphere::world::SphereWorld;
-use crate::stats::RunReport;
-use crate::wall::WallKind;
+use crate::stats::{RunReport, StepStats};
 
 /// The height the detector watches: top wall minus bottom wall, or the highest sphere top.
 pub fn watched_height(world: &SphereWorld) -> f64 {
@@ -42,55 +39,24 @@ pub fn touching_kinetic_energy_per_sphere(world: &SphereWorld) -> f64 {
             touching[c.sphere] = true;
         }
     }
-    let (energy, count) = (0..s.len())
-        .filter(|&i| touching[i])
-        .fold((0.0, 0usize), |(e, k), i| (e + s.kinetic_energy(i), k + 1));
-    if count == 0 {
-        f64::INFINITY
-    } else {
-        energy / count as f64
-    }
+    mean_over_touching(&touching, |i| s.kinetic_energy(i))
 }
 
-/// Applies [`StaticCriteria`] to a 3D world step by step.
-#[derive(Debug, Clone)]
-pub struct SphereStaticDetector {
-    criteria: StaticCriteria,
-    heights: VecDeque<f64>,
-}
-
-impl SphereStaticDetector {
-    /// A detector with an empty height history.
-    pub fn new(criteria: StaticCriteria) -> Self {
-        Self {
-            criteria,
-            heights: VecDeque::new(),
-        }
+impl Settling for SphereWorld {
+    fn watched_height(&self) -> f64 {
+        watched_height(self)
     }
-
-    /// Feed the state after a step; true when static.
-    pub fn update(&mut self, world: &SphereWorld) -> bool {
-        let c = &self.criteria;
-        let h = watched_height(world);
-        self.heights.push_back(h);
-        if self.heights.len() > c.window_steps as usize + 1 {
-            self.heights.pop_front();
-        }
-        if self.heights.len() <= c.window_steps as usize {
-            return false;
-        }
-        for w in &world.walls {
-            if matches!(w.kind, WallKind::Piston { .. }) && w.velocity.abs() >= c.piston_speed {
-                return false;
-            }
-        }
-        if (h - self.heights[0]).abs() >= c.height_change * h.abs().max(1e-300) {
-            return false;
-        }
-        let n = world.spheres.len().max(1) as f64;
-        // The cheap total first; the rattlers are looked for only when it fails.
-        world.kinetic_energy() / n < c.kinetic_energy_per_disc
-            || touching_kinetic_energy_per_sphere(world) < c.kinetic_energy_per_disc
+    fn kinetic_energy_per_body(&self) -> f64 {
+        self.kinetic_energy() / self.spheres.len().max(1) as f64
+    }
+    fn touching_kinetic_energy_per_body(&self) -> f64 {
+        touching_kinetic_energy_per_sphere(self)
+    }
+    fn fastest_piston_speed(&self) -> f64 {
+        fastest_piston(self.walls.iter().map(|w| (&w.kind, w.velocity)))
+    }
+    fn advance(&mut self) -> Result<StepStats> {
+        self.step()
     }
 }
 
@@ -102,29 +68,6 @@ impl SphereWorld {
         criteria: &StaticCriteria,
         max_steps: u64,
     ) -> Result<RunReport> {
-        criteria.validate()?;
-        let start = Instant::now();
-        let mut report = RunReport {
-            steps: 0,
-            reached_static: false,
-            iterations: 0,
-            contact_updates: 0,
-            capped_steps: 0,
-            wall_time_s: 0.0,
-        };
-        let mut detector = SphereStaticDetector::new(*criteria);
-        while report.steps < max_steps {
-            let s = self.step()?;
-            report.steps += 1;
-            report.iterations += s.iterations as u64;
-            report.contact_updates += s.contact_updates;
-            report.capped_steps += u64::from(!s.converged);
-            if detector.update(self) {
-                report.reached_static = true;
-                break;
-            }
-        }
-        report.wall_time_s = start.elapsed().as_secs_f64();
-        Ok(report)
+        run_until_static(self, criteria, max_steps)
     }
 }

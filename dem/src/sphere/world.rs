@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::commands;
 use crate::error::{DemError, Result, finite, positive};
 use crate::params::SolverParams;
 use crate::pipeline::convergence::Judge;
@@ -83,6 +84,12 @@ impl PartialEq for SphereWorld {
             && self.time.to_bits() == o.time.to_bits()
             && self.steps == o.steps
             && self.impulses == o.impulses
+    }
+}
+
+impl commands::CommandedWall for SphereWall {
+    fn parts(&mut self) -> (&mut WallKind, &mut f64, f64) {
+        (&mut self.kind, &mut self.velocity, self.position)
     }
 }
 
@@ -259,46 +266,20 @@ impl SphereWorld {
         }
     }
 
-    /// Set the velocity (along +axis) of a kinematic wall, from the next step.
+    /// Set the velocity (along +axis) of a kinematic wall, to take effect from the next step.
     pub fn set_wall_velocity(&mut self, index: usize, velocity: f64) -> Result<()> {
-        finite("wall.velocity", velocity)?;
-        let n = self.walls.len();
-        let w = self.walls.get_mut(index).ok_or_else(|| {
-            DemError::InvalidConfiguration(format!("no wall {index} (there are {n})"))
-        })?;
-        if !matches!(w.kind, WallKind::Kinematic) {
-            return Err(DemError::InvalidConfiguration(format!(
-                "wall {index} is not kinematic, its velocity cannot be prescribed"
-            )));
-        }
-        w.velocity = velocity;
-        Ok(())
+        commands::set_wall_velocity(&mut self.walls, index, velocity)
     }
 
     /// Command a kinematic wall to reach `position` at the end of the next step (sets its
     /// velocity to `(position − current) / Δt`): the twin's position-driven plates.
     pub fn set_wall_target_position(&mut self, index: usize, position: f64) -> Result<()> {
-        finite("wall.target_position", position)?;
-        let current = self
-            .walls
-            .get(index)
-            .map(|w| w.position)
-            .ok_or_else(|| DemError::InvalidConfiguration(format!("no wall {index}")))?;
-        self.set_wall_velocity(index, (position - current) / self.solver.time_step)
+        commands::set_wall_target_position(&mut self.walls, index, position, self.solver.time_step)
     }
 
     /// Set the stress (force per area) on a piston wall, from the next step.
     pub fn set_piston_stress(&mut self, index: usize, stress: f64) -> Result<()> {
-        finite("wall.piston.stress", stress)?;
-        match self.walls.get_mut(index).map(|w| &mut w.kind) {
-            Some(WallKind::Piston { stress: s, .. }) => {
-                *s = stress;
-                Ok(())
-            }
-            _ => Err(DemError::InvalidConfiguration(format!(
-                "wall {index} is not a piston"
-            ))),
-        }
+        commands::set_piston_stress(&mut self.walls, index, stress)
     }
 
     /// Total kinetic energy (energy), translational plus rotational.
@@ -316,28 +297,28 @@ impl SphereWorld {
     /// SHA-256 of the bit patterns of all sphere positions, velocities and angular velocities,
     /// the walls, the stored impulses and the time: the golden hash of the determinism test.
     pub fn state_hash(&self) -> String {
-        use sha2::{Digest, Sha256};
-        let mut h = Sha256::new();
         let s = &self.spheres;
-        let mut put = |x: f64| h.update(x.to_bits().to_le_bytes());
-        for v in [&s.x, &s.y, &s.z] {
-            v.iter().for_each(|&x| put(x));
-        }
-        for v in [&s.v, &s.omega] {
-            v.iter().flatten().for_each(|&x| put(x));
-        }
-        for w in &self.walls {
-            put(w.position);
-            put(w.velocity);
-        }
-        for p in &self.impulses {
-            put(f64::from_bits(p.key));
-            put(p.normal);
-            p.tangential.iter().chain(&p.rolling).for_each(|&x| put(x));
-            put(p.torsion);
-        }
-        put(self.time);
-        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+        let centres = [&s.x, &s.y, &s.z]
+            .into_iter()
+            .flat_map(|v| v.iter().copied());
+        let motion = [&s.v, &s.omega]
+            .into_iter()
+            .flat_map(|v| v.iter().flatten().copied());
+        let walls = self.walls.iter().flat_map(|w| [w.position, w.velocity]);
+        let impulses = self.impulses.iter().flat_map(|p| {
+            [f64::from_bits(p.key), p.normal]
+                .into_iter()
+                .chain(p.tangential)
+                .chain(p.rolling)
+                .chain([p.torsion])
+        });
+        commands::bit_hash(
+            centres
+                .chain(motion)
+                .chain(walls)
+                .chain(impulses)
+                .chain([self.time]),
+        )
     }
 
     /// Serialise the whole state (JSON, exact f64 round trip).
