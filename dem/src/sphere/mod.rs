@@ -14,12 +14,19 @@
 //!   [`crate::RunReport`], [`crate::measure::StaticCriteria`]); the hot loops are separate
 //!   (no dimension switch inside them).
 //!
+//! * [`generators`] build initial configurations ([`generators::SphereConfiguration`]):
+//!   ballistic deposition from above with a capture radius, lateral precompaction in x, y or
+//!   both, and the 3D-cross hierarchical fractal; [`experiment`] runs the compaction of Fig. 4
+//!   against x₃ = F_C / (σ r²).
+//!
 //! Serial and deterministic for a given seed; a saved world continues bit-identically.
 
 pub mod bench;
 pub(crate) mod boundary;
 pub(crate) mod build;
 pub(crate) mod cells;
+pub mod experiment;
+pub mod generators;
 pub(crate) mod impulses;
 pub(crate) mod law;
 pub(crate) mod local;
