@@ -15,15 +15,18 @@ use biax_dem::{ContactLaw, SolverParams, SweepOrder, VelocityNorm};
 use clap::{Args, Subcommand, ValueEnum};
 
 mod sweep;
+mod sweep3;
+mod three;
 
 /// DEM subcommands.
 #[derive(Debug, Subcommand)]
 pub enum DemCommand {
     /// Print the DEM core version.
     Version,
-    /// Build a ballistic deposit with a capture radius (JSON configuration out).
+    /// Build a ballistic deposit with a capture radius (JSON configuration out; `--dim 3`: spheres).
     Deposit(DepositArgs),
-    /// Build a tiled hierarchical fractal (hexaflake motif) (JSON configuration out).
+    /// Build a tiled hierarchical fractal (JSON configuration out): the hexaflake in 2D, the
+    /// 3D cross (seven spheres, scale 3) with `--dim 3`.
     Fractal(FractalArgs),
     /// Squeeze a configuration laterally between side walls (JSON in, JSON out).
     Precompact(PrecompactArgs),
@@ -31,7 +34,8 @@ pub enum DemCommand {
     Compact(CompactArgs),
     /// Sweep x = F_C/(σ r) over decades for one or more configurations: CSV table, SVG and PNG figure.
     Sweep(SweepArgs),
-    /// The standard benchmark: 10⁴ discs compacted at x = 1, on one thread and on all threads.
+    /// The standard benchmark: 10⁴ discs (or spheres, `--dim 3`) compacted at x = 1 to static,
+    /// on one thread and on all threads.
     Bench(BenchArgs),
     /// Continue a saved world (from `compact --world-out` or a previous resume) bit-identically.
     Resume(ResumeArgs),
@@ -77,12 +81,18 @@ pub struct ResumeArgs {
 /// Parameters of the deposit generator.
 #[derive(Debug, Args)]
 pub struct DepositArgs {
-    /// Number of discs.
+    /// Dimension: 2 (discs, the paper's simulations) or 3 (spheres).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(2..=3))]
+    dim: u8,
+    /// Number of discs (spheres).
     #[arg(long, default_value_t = 2000)]
     count: usize,
-    /// Width of the periodic box (length, in radii).
-    #[arg(long, default_value_t = 60.0)]
-    width: f64,
+    /// Width of the periodic box (length, in radii; default 60 in 2D, 16 in 3D).
+    #[arg(long)]
+    width: Option<f64>,
+    /// 3D: extent of the periodic box in y (length, in radii; default: the width).
+    #[arg(long)]
+    depth: Option<f64>,
     /// Disc radius (length).
     #[arg(long, default_value_t = 1.0)]
     radius: f64,
@@ -100,13 +110,16 @@ pub struct DepositArgs {
 /// Parameters of the fractal generator.
 #[derive(Debug, Args)]
 pub struct FractalArgs {
-    /// Number of hierarchies H (7^H discs per grain).
-    #[arg(long, default_value_t = 4)]
-    hierarchies: u32,
-    /// Grains per row (sets the period: grains × 2 r 3^H).
+    /// Dimension: 2 (discs, the paper's simulations) or 3 (spheres).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(2..=3))]
+    dim: u8,
+    /// Number of hierarchies H (7^H discs or spheres per grain; default 4 in 2D, 2 in 3D).
+    #[arg(long)]
+    hierarchies: Option<u32>,
+    /// Grains per row (sets the period: grains × 2 r 3^H); in 3D grains along x and along y.
     #[arg(long, default_value_t = 1)]
     grains_per_row: u32,
-    /// Rows of grains.
+    /// Rows of grains (in 3D layers along z).
     #[arg(long, default_value_t = 2)]
     rows: u32,
     /// Disc radius (length).
@@ -129,6 +142,12 @@ enum TargetKind {
 /// Parameters of the lateral precompaction.
 #[derive(Debug, Args)]
 pub struct PrecompactArgs {
+    /// Dimension: 2 (discs, the paper's simulations) or 3 (spheres).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(2..=3))]
+    dim: u8,
+    /// 3D: which side walls squeeze (x, y or both).
+    #[arg(long, value_enum, default_value_t = SqueezeArg::Both)]
+    squeeze: SqueezeArg,
     /// Input configuration (JSON).
     #[arg(long)]
     input: PathBuf,
@@ -151,6 +170,17 @@ pub struct PrecompactArgs {
     law: LawArgs,
 }
 
+/// Which side walls of a 3D box squeeze.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum SqueezeArg {
+    /// The x walls.
+    X,
+    /// The y walls.
+    Y,
+    /// Both pairs.
+    Both,
+}
+
 /// The contact law.
 #[derive(Debug, Args, Clone)]
 pub struct LawArgs {
@@ -160,6 +190,9 @@ pub struct LawArgs {
     /// Rolling-friction coefficient μ_r (dimensionless, × radius; typical 0.1).
     #[arg(long, default_value_t = 0.1)]
     rolling_friction: f64,
+    /// 3D: torsion-friction coefficient μ_t (dimensionless, × radius; typical 0–0.1).
+    #[arg(long, default_value_t = 0.1)]
+    torsion_friction: f64,
     /// Cohesion force F_C (force; the force unit).
     #[arg(long, default_value_t = 1.0)]
     cohesion_force: f64,
@@ -223,9 +256,10 @@ pub struct CompactionArgs {
     /// C2 tolerance on the relative change of the local velocities per sweep (dimensionless).
     #[arg(long, default_value_t = experiment::converged().velocity_tolerance)]
     velocity_tolerance: f64,
-    /// Piston mass per box width (disc masses per radius).
-    #[arg(long, default_value_t = 0.5)]
-    piston_mass: f64,
+    /// Piston mass per box width in disc masses per radius (default 0.5); in 3D per box area
+    /// in sphere masses per r² (default 0.25): one layer of grains.
+    #[arg(long)]
+    piston_mass: Option<f64>,
     /// Step budget per run (or ramp stage).
     #[arg(long, default_value_t = 200_000)]
     max_steps: u64,
@@ -247,7 +281,7 @@ impl CompactionArgs {
             ..Default::default()
         };
         p.time_step_factor = self.dt_factor;
-        p.piston_mass_per_width = self.piston_mass;
+        p.piston_mass_per_width = self.piston_mass.unwrap_or(p.piston_mass_per_width);
         p.max_steps = self.max_steps;
         p.solver.max_iterations = self.max_iterations;
         p.solver.convergence.impulse_tolerance = self.impulse_tolerance;
@@ -271,6 +305,9 @@ impl CompactionArgs {
 /// Parameters of one compaction.
 #[derive(Debug, Args)]
 pub struct CompactArgs {
+    /// Dimension: 2 (discs, the paper's simulations) or 3 (spheres).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(2..=3))]
+    dim: u8,
     /// Input configuration (JSON).
     #[arg(long)]
     input: PathBuf,
@@ -298,22 +335,27 @@ enum ModeArg {
 /// Parameters of a sweep.
 #[derive(Debug, Args)]
 pub struct SweepArgs {
+    /// Dimension: 2 (discs, the paper's simulations) or 3 (spheres).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(2..=3))]
+    dim: u8,
     /// Configurations to sweep (JSON), one series each, labelled by file stem.
     #[arg(long)]
     config: Vec<PathBuf>,
     /// Also build and sweep the standard set of Fig. 4: deposits with r_capt 2, 2.5, 3, 4, a
-    /// 2.5 deposit precompacted to 75 % of its width, and a fractal with H = 4.
+    /// 2.5 deposit precompacted to 75 % of its width (in 3D in x and y), and a fractal with
+    /// H = 4 (3D: the 3D cross with H = 2).
     #[arg(long)]
     standard: bool,
-    /// Discs per deposit in the standard set.
+    /// Discs (spheres) per deposit in the standard set.
     #[arg(long, default_value_t = 2000)]
     count: usize,
-    /// Box width of the standard deposits (length, in radii).
-    #[arg(long, default_value_t = 60.0)]
-    width: f64,
-    /// Hierarchies of the standard fractal.
-    #[arg(long, default_value_t = 4)]
-    hierarchies: u32,
+    /// Box width of the standard deposits (length, in radii; default 60 in 2D, 16 in 3D, where
+    /// the box is width × width).
+    #[arg(long)]
+    width: Option<f64>,
+    /// Hierarchies of the standard fractal (default 4 in 2D, 2 in 3D).
+    #[arg(long)]
+    hierarchies: Option<u32>,
     /// Rows of grains of the standard fractal (one grain per row); as `biax dem fractal --rows`.
     #[arg(long, default_value_t = 2)]
     fractal_rows: u32,
@@ -342,12 +384,16 @@ pub struct SweepArgs {
 /// Parameters of the benchmark.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Discs of the plain ballistic deposit.
+    /// Dimension: 2 (discs, the paper's simulations) or 3 (spheres).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(2..=3))]
+    dim: u8,
+    /// Discs (spheres) of the plain ballistic deposit.
     #[arg(long, default_value_t = 10_000)]
     count: usize,
-    /// Width of the deposit (length, in radii).
-    #[arg(long, default_value_t = 200.0)]
-    width: f64,
+    /// Width of the deposit (length, in radii; default 200 in 2D, 30 in 3D, where the box is
+    /// width × width).
+    #[arg(long)]
+    width: Option<f64>,
     /// x = F_C / (σ r) of the compaction.
     #[arg(long, default_value_t = 1.0)]
     x: f64,
@@ -372,10 +418,19 @@ pub struct BenchArgs {
 pub fn run(command: DemCommand) -> anyhow::Result<()> {
     match command {
         DemCommand::Version => println!("biax-dem {}", env!("CARGO_PKG_VERSION")),
+        DemCommand::Deposit(a) if a.dim == 3 => three::deposit(a)?,
+        DemCommand::Fractal(a) if a.dim == 3 => three::fractal(a)?,
+        DemCommand::Precompact(a) if a.dim == 3 => three::precompact(a)?,
+        DemCommand::Compact(a) if a.dim == 3 => three::compact(a)?,
+        DemCommand::Sweep(a) if a.dim == 3 => sweep3::sweep(a)?,
+        DemCommand::Bench(a) if a.dim == 3 => three::bench(a)?,
         DemCommand::Deposit(a) => {
+            if a.depth.is_some() {
+                bail!("--depth is the y extent of a 3D box: give it with --dim 3");
+            }
             let c = BallisticDeposition {
                 count: a.count,
-                width: a.width,
+                width: a.width.unwrap_or(60.0),
                 radius: a.radius,
                 capture_radius: a.capture_radius,
                 seed: a.seed,
@@ -386,7 +441,7 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
         }
         DemCommand::Fractal(a) => {
             let f = Fractal {
-                hierarchies: a.hierarchies,
+                hierarchies: a.hierarchies.unwrap_or(4),
                 grains_per_row: a.grains_per_row,
                 rows: a.rows,
                 radius: a.radius,
@@ -476,7 +531,7 @@ pub fn run(command: DemCommand) -> anyhow::Result<()> {
 fn run_bench(a: BenchArgs) -> anyhow::Result<()> {
     let mut problem = BenchProblem::default();
     problem.deposit.count = a.count;
-    problem.deposit.width = a.width;
+    problem.deposit.width = a.width.unwrap_or(200.0);
     problem.x = a.x;
     problem.params.solver.strips = a.strips;
     problem.params.solver.max_iterations = a.max_iterations;
@@ -493,7 +548,7 @@ fn run_bench(a: BenchArgs) -> anyhow::Result<()> {
     });
     println!(
         "bench: {} discs, width {}, plain ballistic deposit, x = {}, strips {}, it_max {}",
-        a.count, a.width, a.x, a.strips, a.max_iterations
+        a.count, problem.deposit.width, a.x, a.strips, a.max_iterations
     );
     let mut reports = Vec::new();
     for threads in [1, all] {
@@ -547,7 +602,7 @@ fn run_bench(a: BenchArgs) -> anyhow::Result<()> {
 }
 
 /// CPU time of this process (user + system, s) from `/proc/self/stat` (Linux; USER_HZ = 100).
-fn process_cpu_s() -> Option<f64> {
+pub(super) fn process_cpu_s() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
     // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
     let rest = &stat[stat.rfind(')')? + 2..];

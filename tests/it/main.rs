@@ -12,6 +12,7 @@ mod analysis;
 mod api;
 mod auth;
 mod cli;
+mod cli_dem3;
 mod control_errors;
 mod crash;
 mod drive_faults;

@@ -26,7 +26,8 @@ pub struct SphereCompactionParams {
     pub law: SphereLaw,
     /// Sphere–wall law (frictionless, non-cohesive by default).
     pub wall_law: SphereWallLaw,
-    /// Solver parameters; `time_step` is overwritten from [`Self::time_step_factor`]. Default:
+    /// Solver parameters; `time_step` and C2's `velocity_floor` are overwritten from
+    /// [`Self::time_step_factor`] and [`Self::velocity_floor_factor`]. Default:
     /// it_max [`DEFAULT_MAX_ITERATIONS`] and the 2D compaction's [`converged`] criteria.
     pub solver: SolverParams,
     /// Δt = factor × √(m r / F_ref) with F_ref = max(F_C, σ r²) (dimensionless). Default 0.02.
@@ -43,6 +44,11 @@ pub struct SphereCompactionParams {
     pub static_tolerance_factor: f64,
     /// Static window in steps. Default 200.
     pub static_window_steps: u32,
+    /// C2's velocity floor as a multiple of v_ref = √(F_ref r / m) (dimensionless); overwrites
+    /// `solver.convergence.velocity_floor`. Default 1e-6, a hundred times below the static
+    /// detector's speeds (1e-4 v_ref). The 2D solver's absolute floor of 1e-9 made a resting
+    /// 84-sphere fractal stop 83 % of its steps at the iteration cap (1e-6: none; same ε).
+    pub velocity_floor_factor: f64,
 }
 
 impl Default for SphereCompactionParams {
@@ -61,6 +67,7 @@ impl Default for SphereCompactionParams {
             max_steps: 200_000,
             static_tolerance_factor: 1.0,
             static_window_steps: 200,
+            velocity_floor_factor: 1e-6,
         }
     }
 }
@@ -78,6 +85,10 @@ impl SphereCompactionParams {
             self.static_tolerance_factor,
         )?;
         crate::error::non_negative("compaction.load_rise_time", self.load_rise_time)?;
+        positive(
+            "compaction.velocity_floor_factor",
+            self.velocity_floor_factor,
+        )?;
         if self.law.cohesion_force <= 0.0 {
             return Err(DemError::InvalidParameter {
                 name: "sphere_law.cohesion_force",
@@ -95,6 +106,11 @@ impl SphereCompactionParams {
     fn time_step(&self, stress: f64, radius: f64) -> f64 {
         let f_ref = self.reference_force(stress, radius);
         self.time_step_factor * (sphere_mass(radius) * radius / f_ref).sqrt()
+    }
+
+    fn velocity_floor(&self, stress: f64, radius: f64) -> f64 {
+        let f_ref = self.reference_force(stress, radius);
+        self.velocity_floor_factor * (f_ref * radius / sphere_mass(radius)).sqrt()
     }
 
     /// The static criteria at `stress` for spheres of `radius` (F_ref = max(F_C, σ r²)).
@@ -161,6 +177,7 @@ pub fn compaction_world(
     let piston = SphereWall::piston(Face::Top, config.top(), mass, stress);
     let mut solver = params.solver;
     solver.time_step = params.time_step(stress, r);
+    solver.convergence.velocity_floor = params.velocity_floor(stress, r);
     config.to_world(params.law, params.wall_law, solver, vec![piston])
 }
 
@@ -188,6 +205,7 @@ pub fn compact_world(
     let start = Instant::now();
     let from = if world.steps == 0 { 0.0 } else { previous };
     world.solver.time_step = params.time_step(stress, r);
+    world.solver.convergence.velocity_floor = params.velocity_floor(stress, r);
     let rise_steps =
         ((params.load_rise_time / params.time_step_factor).ceil() as u64).min(params.max_steps);
     let (mut updates, mut iterations, mut capped) = (0u64, 0u64, 0u64);

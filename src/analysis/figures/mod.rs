@@ -758,6 +758,7 @@ mod tests {
         ];
         let caption = SweepCaption {
             title: "test".into(),
+            x_label: "Fc/(σ r)".into(),
             notes: vec!["ε: box porosity, floor to piston".into()],
         };
         let svg = sweep_svg(&curves, &caption).unwrap();
@@ -808,6 +809,7 @@ mod tests {
         assert!(svg.matches("<polyline").count() >= 4, "{svg}");
         let empty = SweepCaption {
             title: "empty".into(),
+            x_label: "Fc/(σ r)".into(),
             notes: Vec::new(),
         };
         assert!(

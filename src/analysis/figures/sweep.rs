@@ -37,6 +37,8 @@ pub struct SweepCurve {
 pub struct SweepCaption {
     /// The title.
     pub title: String,
+    /// The x axis label: `Fc/(σ r)` in 2D, `Fc/(σ r²)` in 3D.
+    pub x_label: String,
     /// One line each.
     pub notes: Vec<String>,
 }
@@ -108,7 +110,7 @@ pub fn sweep_svg(curves: &[SweepCurve], caption: &SweepCaption) -> Result<String
         });
     }
     let labels = AxisLabels {
-        x: "Fc/(σ r)",
+        x: &caption.x_label,
         y: "porosity ε",
     };
     let chart = noted_chart_svg(

@@ -25,7 +25,7 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     if a.standard {
         let dep = |rc: f64| BallisticDeposition {
             count: a.count,
-            width: a.width,
+            width: a.width.unwrap_or(60.0),
             radius: 1.0,
             capture_radius: rc,
             seed: a.seed,
@@ -45,14 +45,14 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
         );
         configs.push(("r_capt = 2.5, precompacted 75 %".into(), pre, None));
         let f = Fractal {
-            hierarchies: a.hierarchies,
+            hierarchies: a.hierarchies.unwrap_or(4),
             grains_per_row: 1,
             rows: a.fractal_rows,
             ..Default::default()
         };
         let period = Some(f.row_spacing());
         configs.push((
-            format!("fractal H = {}", a.hierarchies),
+            format!("fractal H = {}", a.hierarchies.unwrap_or(4)),
             f.generate()?,
             period,
         ));
@@ -165,18 +165,11 @@ fn sweep_caption(
         .iter()
         .map(|(_, c, _)| c.len().to_string())
         .collect();
-    let c2 = match s.convergence.velocity_norm {
-        VelocityNorm::Off => "off".to_string(),
-        VelocityNorm::Quad => format!("Quad < {}", scientific(s.convergence.velocity_tolerance, 1)),
-        VelocityNorm::Maxm => format!("Maxm < {}", scientific(s.convergence.velocity_tolerance, 1)),
-    };
-    let mode = match a.mode {
-        ModeArg::Independent => "independent runs from the as-built packing",
-        ModeArg::Ramp => "one ramp of σ, each stage to static",
-        ModeArg::Both => "independent runs and a ramp of σ",
-    };
+    let c2 = velocity_criterion(s);
+    let mode = mode_text(a.mode);
     SweepCaption {
         title: "Porosity after uniaxial compaction (2D contact dynamics)".into(),
+        x_label: "Fc/(σ r)".into(),
         notes: vec![
             "ε: box porosity, 1 − Σπr²/(L H), H from the floor to the piston (rough top included)"
                 .into(),
@@ -197,5 +190,23 @@ fn sweep_caption(
                 params.piston_mass_per_width
             ),
         ],
+    }
+}
+
+/// The caption's words for the velocity criterion C2 of `s`.
+pub(super) fn velocity_criterion(s: &biax_dem::SolverParams) -> String {
+    match s.convergence.velocity_norm {
+        VelocityNorm::Off => "off".to_string(),
+        VelocityNorm::Quad => format!("Quad < {}", scientific(s.convergence.velocity_tolerance, 1)),
+        VelocityNorm::Maxm => format!("Maxm < {}", scientific(s.convergence.velocity_tolerance, 1)),
+    }
+}
+
+/// The caption's words for the sweep mode.
+pub(super) fn mode_text(mode: ModeArg) -> &'static str {
+    match mode {
+        ModeArg::Independent => "independent runs from the as-built packing",
+        ModeArg::Ramp => "one ramp of σ, each stage to static",
+        ModeArg::Both => "independent runs and a ramp of σ",
     }
 }

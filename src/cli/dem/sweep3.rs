@@ -1,0 +1,187 @@
+//! `biax dem sweep --dim 3`: the compaction experiment over x₃ = F_C/(σ r²) for sphere
+//! configurations, with the same outputs as the 2D sweep (table of as-built solid fractions,
+//! CSV, SVG and PNG figure with its caption).
+
+use anyhow::{Context, bail};
+use biax_dem::experiment::{SweepMode, log_spaced};
+use biax_dem::sphere::experiment::{
+    self, CSV_HEADER, SphereCompactionParams, SphereCompactionResult, csv_rows,
+};
+use biax_dem::sphere::generators::{
+    SphereConfiguration, SphereDeposition, SphereFractal, SpherePrecompaction,
+};
+
+use super::three::{
+    DEFAULT_HIERARCHIES_3D, DEFAULT_WIDTH_3D, bulk_solid_fraction, read_config, write_config,
+};
+use super::sweep::{mode_text, velocity_criterion};
+use super::{ModeArg, SweepArgs, write_png};
+use crate::analysis::figures::{SweepCaption, SweepCurve, SweepPoint, scientific, sweep_svg};
+
+/// A configuration of the sweep: its label, geometry and vertical period (the fractal's).
+type Labelled = (String, SphereConfiguration, Option<f64>);
+
+fn standard_set(a: &SweepArgs, params: &SphereCompactionParams) -> anyhow::Result<Vec<Labelled>> {
+    let width = a.width.unwrap_or(DEFAULT_WIDTH_3D);
+    let dep = |rc: f64| SphereDeposition {
+        count: a.count,
+        lx: width,
+        ly: width,
+        radius: 1.0,
+        capture_radius: rc,
+        seed: a.seed,
+    };
+    let mut configs = Vec::new();
+    for rc in [2.0, 2.5, 3.0, 4.0] {
+        configs.push((format!("r_capt = {rc}"), dep(rc).generate()?, None));
+    }
+    println!("precompacting the r_capt = 2.5 deposit to 75 % of its extents in x and y ...");
+    let p = SpherePrecompaction {
+        law: params.law,
+        ..Default::default()
+    };
+    let (pre, rep) = p.run(&dep(2.5).generate()?)?;
+    println!(
+        "  {} + {} steps (static: {})",
+        rep.squeeze_steps, rep.relax_steps, rep.reached_static
+    );
+    configs.push(("r_capt = 2.5, precompacted 75 % in x and y".into(), pre, None));
+    let f = SphereFractal {
+        hierarchies: a.hierarchies.unwrap_or(DEFAULT_HIERARCHIES_3D),
+        grains_per_side: 1,
+        layers: a.fractal_rows,
+        ..Default::default()
+    };
+    configs.push((
+        format!("3D-cross fractal H = {}", f.hierarchies),
+        f.generate()?,
+        Some(f.lattice_spacing()),
+    ));
+    Ok(configs)
+}
+
+pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
+    let mut configs: Vec<Labelled> = Vec::new();
+    for path in &a.config {
+        let label = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        configs.push((label, read_config(path)?, None));
+    }
+    std::fs::create_dir_all(&a.out_dir)
+        .with_context(|| format!("creating {}", a.out_dir.display()))?;
+    let params = a.compaction.sphere_params();
+    if a.standard {
+        configs.extend(standard_set(&a, &params)?);
+    }
+    if configs.is_empty() {
+        bail!("nothing to sweep: give --config FILE (repeatable) or --standard");
+    }
+    let xs = log_spaced(a.x_min, a.x_max, a.per_decade)?;
+    let modes: Vec<SweepMode> = match a.mode {
+        ModeArg::Independent => vec![SweepMode::Independent],
+        ModeArg::Ramp => vec![SweepMode::Ramp],
+        ModeArg::Both => vec![SweepMode::Independent, SweepMode::Ramp],
+    };
+    let mut table = String::from(
+        "| configuration | spheres | box solid fraction | bulk solid fraction |\n|---|---|---|---|\n",
+    );
+    for (k, (label, c, period)) in configs.iter().enumerate() {
+        let bulk = bulk_solid_fraction(c, *period)
+            .map(|(p, _)| format!("{p:.4}"))
+            .unwrap_or_else(|e| format!("— ({e})"));
+        table.push_str(&format!(
+            "| {label} | {} | {:.4} | {bulk} |\n",
+            c.len(),
+            c.box_solid_fraction()
+        ));
+        write_config(&a.out_dir.join(format!("config_{k}.json")), c)?;
+    }
+    std::fs::write(a.out_dir.join("initial_solid_fractions.md"), &table)?;
+    print!("{table}");
+    let mut csv = format!("{CSV_HEADER}\n");
+    let mut series = Vec::new();
+    let caption = caption(&a, &params, &configs);
+    for (label, c, _) in &configs {
+        for &mode in &modes {
+            let name = if mode == SweepMode::Ramp && modes.len() > 1 {
+                format!("{label} (ramp)")
+            } else {
+                label.clone()
+            };
+            let progress = |r: &SphereCompactionResult| {
+                eprintln!(
+                    "{name}: x₃ = {:.3e}, ε = {:.4}, steps {}, static {}, mean sweeps {:.1}, capped {:.1} %, {:.0} s",
+                    r.x,
+                    r.porosity,
+                    r.steps,
+                    r.reached_static,
+                    r.mean_iterations,
+                    100.0 * r.capped_fraction,
+                    r.wall_time_s
+                );
+            };
+            let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
+            csv.push_str(&csv_rows(&name, &results));
+            std::fs::write(a.out_dir.join("sweep.csv"), &csv)?;
+            series.push(SweepCurve {
+                label: name,
+                points: results
+                    .iter()
+                    .map(|r| SweepPoint {
+                        x: r.x,
+                        porosity: r.porosity,
+                        reached_static: r.reached_static,
+                    })
+                    .collect(),
+                as_built: Some(1.0 - c.box_solid_fraction()),
+            });
+            std::fs::write(a.out_dir.join("sweep.svg"), sweep_svg(&series, &caption)?)?;
+        }
+    }
+    println!(
+        "wrote {} and {}",
+        a.out_dir.join("sweep.csv").display(),
+        a.out_dir.join("sweep.svg").display()
+    );
+    match write_png(&a.out_dir.join("sweep.svg"), None) {
+        Ok(p) => println!("wrote {}", p.display()),
+        Err(e) => eprintln!("biax dem sweep: no PNG: {e:#}"),
+    }
+    Ok(())
+}
+
+/// The 3D figure's title and notes: which porosity, the parameters.
+fn caption(a: &SweepArgs, params: &SphereCompactionParams, configs: &[Labelled]) -> SweepCaption {
+    let law = &params.law;
+    let s = &params.solver;
+    let counts: Vec<String> = configs.iter().map(|(_, c, _)| c.len().to_string()).collect();
+    let c2 = velocity_criterion(s);
+    let mode = mode_text(a.mode);
+    SweepCaption {
+        title: "Porosity after uniaxial compaction (3D contact dynamics, spheres)".into(),
+        x_label: "Fc/(σ r²)".into(),
+        notes: vec![
+            "ε: box porosity, 1 − Σ(4/3)πr³/(Lx Ly H), H from the floor to the piston (rough top included)"
+                .into(),
+            format!(
+                "spheres per configuration: {}; μ = {}, μ_r = {}, μ_t = {}, d_c = {} r, F_C = {}; {mode}",
+                counts.join(", "),
+                law.friction,
+                law.rolling_friction,
+                law.torsion_friction,
+                law.cohesion_range,
+                law.cohesion_force
+            ),
+            format!(
+                "Δt = {} √(m r / max(F_C, σ r²)), it_max = {}, C1: ΔP/P < {}, C2: {}; piston mass {} m/r² per area",
+                params.time_step_factor,
+                s.max_iterations,
+                scientific(s.convergence.impulse_tolerance, 1),
+                c2,
+                params.piston_mass_per_area
+            ),
+        ],
+    }
+}
