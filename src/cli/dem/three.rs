@@ -209,23 +209,26 @@ pub(super) fn report_structure(c: &SphereConfiguration, period: Option<f64>) {
     }
 }
 
-/// The bulk solid fraction and its slab, or why there is none (see the 2D one).
+/// The bulk solid fraction and its slab, or why there is none. A regular structure of vertical
+/// `period` (the fractal's lattice spacing) has empty columns, so the surface rule of a deposit
+/// does not apply: its slab is the whole periods between the first and the last (at least one).
 pub(super) fn bulk_solid_fraction(
     c: &SphereConfiguration,
     period: Option<f64>,
 ) -> anyhow::Result<(f64, (f64, f64))> {
-    let (phi, slab) = c.bulk_solid_fraction(&SlabRules::default())?;
-    if let Some(p) = period
-        && slab.1 - slab.0 < p
-    {
+    let Some(p) = period else {
+        return Ok(c.bulk_solid_fraction(&SlabRules::default())?);
+    };
+    // Rounding: the top of a tiled fractal is a whole number of periods up to 1e-9.
+    let periods = ((c.top() - c.floor) / p + 1e-9).floor() as i64;
+    if periods < 3 {
         bail!(
-            "the bulk slab [{:.1}, {:.1}] is shorter than one period of the structure ({p:.1}); \
-             tile more layers of grains (--rows)",
-            slab.0,
-            slab.1
+            "{periods} layer(s) of grains: the bulk slab leaves out the first and the last, \
+             so it needs at least 3 (--rows)"
         );
     }
-    Ok((phi, slab))
+    let slab = (c.floor + p, c.floor + (periods - 1) as f64 * p);
+    Ok((c.slab_solid_fraction(slab.0, slab.1)?, slab))
 }
 
 pub(super) fn read_config(path: &Path) -> anyhow::Result<SphereConfiguration> {
