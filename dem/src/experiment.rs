@@ -338,12 +338,8 @@ pub const CSV_HEADER: &str = "series,x,stress,cohesion_force,porosity,void_ratio
 /// CSV rows (no header) of one series. The label is quoted where CSV needs it (a comma, a
 /// quote or a line break in it); the numbers keep their fixed formats.
 pub fn csv_rows(series: &str, results: &[CompactionResult]) -> String {
-    let mut out = csv::WriterBuilder::new()
-        .has_headers(false)
-        .terminator(csv::Terminator::Any(b'\n'))
-        .from_writer(Vec::new());
-    for r in results {
-        out.write_record([
+    csv_records(results.iter().map(|r| {
+        vec![
             series.to_string(),
             format!("{:.6e}", r.x),
             format!("{:.6e}", r.stress),
@@ -360,8 +356,20 @@ pub fn csv_rows(series: &str, results: &[CompactionResult]) -> String {
             r.reached_static.to_string(),
             format!("{:.3}", r.wall_time_s),
             format!("{:.4}", r.capped_fraction),
-        ])
-        .expect("writing CSV to memory cannot fail");
+        ]
+    }))
+}
+
+/// Records as CSV text without a header, `\n`-terminated, fields quoted where CSV needs it
+/// (shared by the 2D and 3D sweeps).
+pub(crate) fn csv_records(records: impl Iterator<Item = Vec<String>>) -> String {
+    let mut out = csv::WriterBuilder::new()
+        .has_headers(false)
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    for r in records {
+        out.write_record(&r)
+            .expect("writing CSV to memory cannot fail");
     }
     let bytes = out
         .into_inner()

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{DemError, Result, positive};
-use crate::experiment::{DEFAULT_MAX_ITERATIONS, SweepMode, converged};
+use crate::experiment::{DEFAULT_MAX_ITERATIONS, SweepMode, converged, csv_records};
 use crate::measure::StaticCriteria;
 use crate::params::SolverParams;
 use crate::sphere::boundary::{Face, SphereWall};
@@ -308,12 +308,8 @@ pub const CSV_HEADER: &str = "series,x3,stress,cohesion_force,porosity,void_rati
 
 /// CSV rows (no header) of one 3D series.
 pub fn csv_rows(series: &str, results: &[SphereCompactionResult]) -> String {
-    let mut out = csv::WriterBuilder::new()
-        .has_headers(false)
-        .terminator(csv::Terminator::Any(b'\n'))
-        .from_writer(Vec::new());
-    for r in results {
-        out.write_record([
+    csv_records(results.iter().map(|r| {
+        vec![
             series.to_string(),
             format!("{:.6e}", r.x),
             format!("{:.6e}", r.stress),
@@ -331,11 +327,6 @@ pub fn csv_rows(series: &str, results: &[SphereCompactionResult]) -> String {
             r.reached_static.to_string(),
             format!("{:.3}", r.wall_time_s),
             format!("{:.4}", r.capped_fraction),
-        ])
-        .expect("writing CSV to memory cannot fail");
-    }
-    let bytes = out
-        .into_inner()
-        .expect("flushing CSV to memory cannot fail");
-    String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
+        ]
+    }))
 }

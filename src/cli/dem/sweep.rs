@@ -13,11 +13,7 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     // Each configuration with the vertical period of its structure, where it has one.
     let mut configs: Vec<(String, Configuration, Option<f64>)> = Vec::new();
     for path in &a.config {
-        let label = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        configs.push((label, read_config(path)?, None));
+        configs.push((label_of(path), read_config(path)?, None));
     }
     std::fs::create_dir_all(&a.out_dir)
         .with_context(|| format!("creating {}", a.out_dir.display()))?;
@@ -61,23 +57,11 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
         bail!("nothing to sweep: give --config FILE (repeatable) or --standard");
     }
     let xs = log_spaced(a.x_min, a.x_max, a.per_decade)?;
-    let modes: Vec<SweepMode> = match a.mode {
-        ModeArg::Independent => vec![SweepMode::Independent],
-        ModeArg::Ramp => vec![SweepMode::Ramp],
-        ModeArg::Both => vec![SweepMode::Independent, SweepMode::Ramp],
-    };
-    let mut table = String::from(
-        "| configuration | discs | box solid fraction | bulk solid fraction |\n|---|---|---|---|\n",
-    );
+    let modes = sweep_modes(a.mode);
+    let mut table = table_header("discs");
     for (k, (label, c, period)) in configs.iter().enumerate() {
-        let bulk = bulk_solid_fraction(c, *period)
-            .map(|(p, _)| format!("{p:.4}"))
-            .unwrap_or_else(|e| format!("— ({e})"));
-        table.push_str(&format!(
-            "| {label} | {} | {:.4} | {bulk} |\n",
-            c.len(),
-            c.box_solid_fraction()
-        ));
+        let bulk = bulk_solid_fraction(c, *period);
+        table.push_str(&table_row(label, c.len(), c.box_solid_fraction(), bulk));
         write_config(&a.out_dir.join(format!("config_{k}.json")), c)?;
     }
     std::fs::write(a.out_dir.join("initial_solid_fractions.md"), &table)?;
@@ -209,4 +193,40 @@ pub(super) fn mode_text(mode: ModeArg) -> &'static str {
         ModeArg::Ramp => "one ramp of σ, each stage to static",
         ModeArg::Both => "independent runs and a ramp of σ",
     }
+}
+
+/// The sweep modes of `--mode`.
+pub(super) fn sweep_modes(mode: ModeArg) -> Vec<SweepMode> {
+    match mode {
+        ModeArg::Independent => vec![SweepMode::Independent],
+        ModeArg::Ramp => vec![SweepMode::Ramp],
+        ModeArg::Both => vec![SweepMode::Independent, SweepMode::Ramp],
+    }
+}
+
+/// A configuration file's series label: its stem.
+pub(super) fn label_of(path: &std::path::Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Header of the table of as-built solid fractions; `grains` is "discs" or "spheres".
+pub(super) fn table_header(grains: &str) -> String {
+    format!(
+        "| configuration | {grains} | box solid fraction | bulk solid fraction |\n|---|---|---|---|\n"
+    )
+}
+
+/// One row of that table: the bulk value, or why there is none.
+pub(super) fn table_row(
+    label: &str,
+    count: usize,
+    box_solid_fraction: f64,
+    bulk: anyhow::Result<(f64, (f64, f64))>,
+) -> String {
+    let bulk = bulk
+        .map(|(p, _)| format!("{p:.4}"))
+        .unwrap_or_else(|e| format!("— ({e})"));
+    format!("| {label} | {count} | {box_solid_fraction:.4} | {bulk} |\n")
 }

@@ -11,11 +11,11 @@ use biax_dem::sphere::generators::{
     SphereConfiguration, SphereDeposition, SphereFractal, SpherePrecompaction,
 };
 
+use super::sweep::{label_of, mode_text, sweep_modes, table_header, table_row, velocity_criterion};
 use super::three::{
     DEFAULT_HIERARCHIES_3D, DEFAULT_WIDTH_3D, bulk_solid_fraction, read_config, write_config,
 };
-use super::sweep::{mode_text, velocity_criterion};
-use super::{ModeArg, SweepArgs, write_png};
+use super::{SweepArgs, write_png};
 use crate::analysis::figures::{SweepCaption, SweepCurve, SweepPoint, scientific, sweep_svg};
 
 /// A configuration of the sweep: its label, geometry and vertical period (the fractal's).
@@ -45,7 +45,11 @@ fn standard_set(a: &SweepArgs, params: &SphereCompactionParams) -> anyhow::Resul
         "  {} + {} steps (static: {})",
         rep.squeeze_steps, rep.relax_steps, rep.reached_static
     );
-    configs.push(("r_capt = 2.5, precompacted 75 % in x and y".into(), pre, None));
+    configs.push((
+        "r_capt = 2.5, precompacted 75 % in x and y".into(),
+        pre,
+        None,
+    ));
     let f = SphereFractal {
         hierarchies: a.hierarchies.unwrap_or(DEFAULT_HIERARCHIES_3D),
         grains_per_side: 1,
@@ -63,11 +67,7 @@ fn standard_set(a: &SweepArgs, params: &SphereCompactionParams) -> anyhow::Resul
 pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     let mut configs: Vec<Labelled> = Vec::new();
     for path in &a.config {
-        let label = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        configs.push((label, read_config(path)?, None));
+        configs.push((label_of(path), read_config(path)?, None));
     }
     std::fs::create_dir_all(&a.out_dir)
         .with_context(|| format!("creating {}", a.out_dir.display()))?;
@@ -79,23 +79,11 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
         bail!("nothing to sweep: give --config FILE (repeatable) or --standard");
     }
     let xs = log_spaced(a.x_min, a.x_max, a.per_decade)?;
-    let modes: Vec<SweepMode> = match a.mode {
-        ModeArg::Independent => vec![SweepMode::Independent],
-        ModeArg::Ramp => vec![SweepMode::Ramp],
-        ModeArg::Both => vec![SweepMode::Independent, SweepMode::Ramp],
-    };
-    let mut table = String::from(
-        "| configuration | spheres | box solid fraction | bulk solid fraction |\n|---|---|---|---|\n",
-    );
+    let modes = sweep_modes(a.mode);
+    let mut table = table_header("spheres");
     for (k, (label, c, period)) in configs.iter().enumerate() {
-        let bulk = bulk_solid_fraction(c, *period)
-            .map(|(p, _)| format!("{p:.4}"))
-            .unwrap_or_else(|e| format!("— ({e})"));
-        table.push_str(&format!(
-            "| {label} | {} | {:.4} | {bulk} |\n",
-            c.len(),
-            c.box_solid_fraction()
-        ));
+        let bulk = bulk_solid_fraction(c, *period);
+        table.push_str(&table_row(label, c.len(), c.box_solid_fraction(), bulk));
         write_config(&a.out_dir.join(format!("config_{k}.json")), c)?;
     }
     std::fs::write(a.out_dir.join("initial_solid_fractions.md"), &table)?;
@@ -156,7 +144,10 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
 fn caption(a: &SweepArgs, params: &SphereCompactionParams, configs: &[Labelled]) -> SweepCaption {
     let law = &params.law;
     let s = &params.solver;
-    let counts: Vec<String> = configs.iter().map(|(_, c, _)| c.len().to_string()).collect();
+    let counts: Vec<String> = configs
+        .iter()
+        .map(|(_, c, _)| c.len().to_string())
+        .collect();
     let c2 = velocity_criterion(s);
     let mode = mode_text(a.mode);
     SweepCaption {
