@@ -36,6 +36,7 @@ use crate::candidates::{ContactBuild, StripContacts};
 use crate::contact::{
     PairContact, SolverBody, SolverWall, SweepNorms, WallContact, contact_disc_wall, sweep_pairs,
 };
+use crate::params::SweepOrder;
 
 /// A reusable barrier whose waiters spin, then yield.
 pub(crate) struct SpinBarrier {
@@ -84,7 +85,7 @@ impl SpinBarrier {
 }
 
 /// Poisons the barrier if its thread unwinds.
-struct PoisonOnPanic<'a>(&'a SpinBarrier);
+pub(crate) struct PoisonOnPanic<'a>(pub &'a SpinBarrier);
 
 impl Drop for PoisonOnPanic<'_> {
     fn drop(&mut self) {
@@ -98,9 +99,166 @@ impl Drop for PoisonOnPanic<'_> {
 pub(crate) type Norms = SweepNorms;
 
 /// The phase of each kind of job.
-const INTERIOR: usize = 0;
+pub(crate) const INTERIOR: usize = 0;
 const WRAP: usize = 3;
-const PISTONS: usize = 4;
+pub(crate) const PISTONS: usize = 4;
+
+/// The phase plan of a split step, the same for discs and spheres: which phases run, which
+/// phase each boundary belongs to, and when the lists are shuffled. Job ids (the merge order of
+/// the norms): interior `k` → `k`, boundary `k` → `strips + k`, pistons → `2 × strips`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Schedule {
+    pub strips: usize,
+    /// The periodic wrap boundary `S−1 | 0` needs a phase of its own (odd strip count).
+    pub odd_wrap: bool,
+    pub has_pistons: bool,
+    pub shuffle_first: bool,
+    pub shuffle_every_iteration: bool,
+}
+
+impl Schedule {
+    pub fn new(strips: usize, periodic: bool, has_pistons: bool, order: SweepOrder) -> Self {
+        Self {
+            strips,
+            odd_wrap: periodic && strips % 2 == 1 && strips > 1,
+            has_pistons,
+            shuffle_first: order != SweepOrder::Spatial,
+            shuffle_every_iteration: order == SweepOrder::ShuffledPerIteration,
+        }
+    }
+
+    /// The phase of boundary `k` (`k = strips − 1` is the periodic wrap).
+    pub fn boundary_phase(&self, k: usize) -> usize {
+        if self.odd_wrap && k == self.strips - 1 {
+            WRAP
+        } else {
+            1 + k % 2
+        }
+    }
+
+    /// Phases that run (the same on every thread).
+    pub fn phases(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..=PISTONS)
+            .filter(|&p| (p != WRAP || self.odd_wrap) && (p != PISTONS || self.has_pistons))
+    }
+
+    /// Jobs per sweep: one per strip interior, per boundary, and the pistons.
+    pub fn jobs(&self) -> usize {
+        2 * self.strips + 1
+    }
+
+    /// Whether sweep `iteration` (0-based) shuffles its lists.
+    fn shuffle(&self, iteration: u32) -> bool {
+        if iteration == 0 {
+            self.shuffle_first
+        } else {
+            self.shuffle_every_iteration
+        }
+    }
+}
+
+/// The norms of every job of a sweep, kept in two sets by sweep parity: a fast thread writes
+/// sweep n+1 while a slow one is still reading sweep n.
+pub(crate) struct NormSlots {
+    slots: Vec<Mutex<Norms>>,
+    jobs: usize,
+}
+
+impl NormSlots {
+    pub fn new(jobs: usize) -> Self {
+        Self {
+            slots: (0..2 * jobs)
+                .map(|_| Mutex::new(Norms::default()))
+                .collect(),
+            jobs,
+        }
+    }
+
+    fn put(&self, iteration: u32, job: usize, norms: Norms) {
+        *lock(&self.slots[(iteration % 2) as usize * self.jobs + job]) = norms;
+    }
+
+    /// The norms of sweep `iteration`, merged in job order.
+    fn merged(&self, iteration: u32) -> Norms {
+        let parity = (iteration % 2) as usize * self.jobs;
+        let mut merged = Norms::default();
+        for slot in &self.slots[parity..parity + self.jobs] {
+            merged.merge(&lock(slot));
+        }
+        merged
+    }
+}
+
+/// Where a phase's jobs leave their norms.
+pub(crate) struct JobNorms<'a> {
+    slots: &'a NormSlots,
+    iteration: u32,
+}
+
+impl JobNorms<'_> {
+    pub fn put(&self, job: usize, norms: Norms) {
+        self.slots.put(self.iteration, job, norms);
+    }
+}
+
+/// The sweeps of one thread: every phase of the schedule (`phase(phase, shuffle, norms)` runs
+/// this thread's jobs of it), a barrier after each, until `done(sweeps, merged norms)`.
+/// Returns the sweeps and the last sweep's norms (the same on every thread).
+pub(crate) fn sweep_until(
+    schedule: &Schedule,
+    slots: &NormSlots,
+    barrier: &SpinBarrier,
+    done: &(dyn Fn(u32, &Norms) -> bool + Sync),
+    mut phase: impl FnMut(usize, bool, &JobNorms<'_>),
+) -> (u32, Norms) {
+    let mut iteration = 0u32;
+    loop {
+        let shuffle = schedule.shuffle(iteration);
+        let norms = JobNorms { slots, iteration };
+        for p in schedule.phases() {
+            phase(p, shuffle, &norms);
+            barrier.wait();
+        }
+        let merged = slots.merged(iteration);
+        iteration += 1;
+        if done(iteration, &merged) {
+            return (iteration, merged);
+        }
+    }
+}
+
+/// Deal strips to threads: strip `k` of `strips` goes to thread `k × threads / strips`, so each
+/// thread owns a block of neighbouring strips.
+pub(crate) fn deal<T>(
+    strips: impl IntoIterator<Item = T>,
+    count: usize,
+    threads: usize,
+) -> Vec<Vec<T>> {
+    let mut mine: Vec<Vec<T>> = (0..threads).map(|_| Vec::new()).collect();
+    for (k, item) in strips.into_iter().enumerate() {
+        mine[k * threads / count.max(1)].push(item);
+    }
+    mine
+}
+
+/// Run `work[t]` on thread `t`: thread 0 is the caller, the others scoped threads. Returns
+/// thread 0's result.
+pub(crate) fn launch<W: Send, R>(work: Vec<W>, run: impl Fn(usize, W) -> R + Sync) -> R {
+    let mut work = work.into_iter();
+    let first = work.next().expect("a team has at least one thread");
+    if work.len() == 0 {
+        return run(0, first);
+    }
+    std::thread::scope(|scope| {
+        for (t, w) in work.enumerate() {
+            let run = &run;
+            scope.spawn(move || {
+                run(t + 1, w);
+            });
+        }
+        run(0, first)
+    })
+}
 
 /// The inputs of one parallel step.
 pub(crate) struct TeamStep<'a> {
@@ -113,8 +271,7 @@ pub(crate) struct TeamStep<'a> {
     pub rngs: &'a mut [ChaCha8Rng],
     pub periodic: bool,
     pub velocity_norms: bool,
-    pub shuffle_first: bool,
-    pub shuffle_every_iteration: bool,
+    pub order: SweepOrder,
     pub threads: usize,
 }
 
@@ -154,61 +311,43 @@ pub(crate) fn run_step(t: TeamStep<'_>, done: &(dyn Fn(u32, &Norms) -> bool + Sy
     let has_pistons = t.build.solver_walls.iter().any(|w| w.inv_m > 0.0);
     let (interior_rngs, rest) = t.rngs.split_at_mut(s);
     let (boundary_rngs, piston_rng) = rest.split_at_mut(s);
-    let mut mine: Vec<Vec<Owned<'_>>> = (0..threads).map(|_| Vec::new()).collect();
-    for ((k, lists), (interior_rng, boundary_rng)) in t
+    let owned = t
         .strips
         .iter_mut()
         .enumerate()
         .zip(interior_rngs.iter_mut().zip(boundary_rngs.iter_mut()))
-    {
-        mine[k * threads / s].push(Owned {
+        .map(|((k, lists), (interior_rng, boundary_rng))| Owned {
             k,
             lists,
             interior_rng,
             boundary_rng,
         });
-    }
     let mut pistons = Some(PistonJob {
         contacts: t.pistons,
         walls: t.solver_walls,
         rng: &mut piston_rng[0],
     });
-    // Job ids (the merge order of the norms): interior k → k, boundary k → s + k, pistons 2s.
-    let jobs = 2 * s + 1;
-    // Two sets of slots, by sweep parity: a fast thread writes sweep n+1 while a slow one is
-    // still reading sweep n.
-    let slots: Vec<Mutex<Norms>> = (0..2 * jobs)
-        .map(|_| Mutex::new(Norms::default()))
+    let work: Vec<_> = deal(owned, s, threads)
+        .into_iter()
+        .map(|strips| (strips, pistons.take()))
         .collect();
+    let schedule = Schedule::new(s, t.periodic, has_pistons, t.order);
+    let slots = NormSlots::new(schedule.jobs());
     let counts: Vec<AtomicUsize> = (0..threads).map(|_| AtomicUsize::new(0)).collect();
     let barrier = SpinBarrier::new(threads);
     let ctx = Ctx {
         build: t.build,
         walls: t.build.solver_walls,
-        strips: s,
-        odd_wrap: t.periodic && s % 2 == 1 && s > 1,
-        has_pistons,
+        schedule,
         velocity_norms: t.velocity_norms,
-        shuffle_first: t.shuffle_first,
-        shuffle_every_iteration: t.shuffle_every_iteration,
         slots: &slots,
         counts: &counts,
-        jobs,
         barrier: &barrier,
         done,
         start,
     };
-    let mut mine = mine.into_iter();
-    let first = mine.next().unwrap_or_default();
-    if threads == 1 {
-        return ctx.run(0, first, pistons.take());
-    }
-    std::thread::scope(|scope| {
-        for (t, strips) in mine.enumerate() {
-            let ctx = &ctx;
-            scope.spawn(move || ctx.run(t + 1, strips, None));
-        }
-        ctx.run(0, first, pistons.take())
+    launch(work, |thread, (strips, pistons)| {
+        ctx.run(thread, strips, pistons)
     })
 }
 
@@ -216,37 +355,17 @@ struct Ctx<'a> {
     build: &'a ContactBuild<'a>,
     /// The walls' solver state after the warm start's setup; massless walls never change.
     walls: &'a [SolverWall],
-    strips: usize,
-    odd_wrap: bool,
-    has_pistons: bool,
+    schedule: Schedule,
     velocity_norms: bool,
-    shuffle_first: bool,
-    shuffle_every_iteration: bool,
-    slots: &'a [Mutex<Norms>],
+    slots: &'a NormSlots,
     /// Contacts built per thread (to tell "no contacts at all").
     counts: &'a [AtomicUsize],
-    jobs: usize,
     barrier: &'a SpinBarrier,
     done: &'a (dyn Fn(u32, &Norms) -> bool + Sync),
     start: std::time::Instant,
 }
 
 impl Ctx<'_> {
-    /// The phase of boundary `k`.
-    fn boundary_phase(&self, k: usize) -> usize {
-        if self.odd_wrap && k == self.strips - 1 {
-            WRAP
-        } else {
-            1 + k % 2
-        }
-    }
-
-    /// Phases that run (the same on every thread).
-    fn phases(&self) -> impl Iterator<Item = usize> + '_ {
-        (0..=PISTONS)
-            .filter(|&p| (p != WRAP || self.odd_wrap) && (p != PISTONS || self.has_pistons))
-    }
-
     /// One thread's share of the step; every thread returns the same sweep count and norms.
     fn run(
         &self,
@@ -256,6 +375,7 @@ impl Ctx<'_> {
     ) -> TeamReport {
         let _poison = PoisonOnPanic(self.barrier);
         let b = self.build;
+        let sc = &self.schedule;
         // Bodies first: a strip's boundary contacts read the next strip's bodies.
         for o in &strips {
             b.init_bodies(b.strip_bodies[o.k], b.strip_bodies[o.k + 1]);
@@ -275,12 +395,12 @@ impl Ctx<'_> {
         let total: usize = self.counts.iter().map(|c| c.load(Ordering::Relaxed)).sum();
 
         // Warm start, phase by phase.
-        for phase in self.phases() {
+        for phase in sc.phases() {
             for o in strips.iter() {
                 if phase == INTERIOR {
                     warm_pairs(&o.lists.interior, b.bodies);
                     warm_walls(&o.lists.walls, b.bodies, None);
-                } else if phase == self.boundary_phase(o.k) {
+                } else if phase == sc.boundary_phase(o.k) {
                     warm_pairs(&o.lists.boundary, b.bodies);
                 }
             }
@@ -303,20 +423,17 @@ impl Ctx<'_> {
         // The massless walls, as the interior sweeps see them: they never move (a contact
         // subtracts a zero share from their velocity), so one private copy serves every sweep.
         let mut fixed_walls = self.walls.to_vec();
-        let mut iteration = 0u32;
-        loop {
-            let shuffle = if iteration == 0 {
-                self.shuffle_first
-            } else {
-                self.shuffle_every_iteration
-            };
-            let parity = (iteration % 2) as usize * self.jobs;
-            for phase in self.phases() {
+        let s = sc.strips;
+        let (iterations, norms) = sweep_until(
+            sc,
+            self.slots,
+            self.barrier,
+            self.done,
+            |phase, shuffle, out| {
                 for o in strips.iter_mut() {
                     if phase == INTERIOR {
-                        let norms = self.sweep_interior(o, &mut fixed_walls, shuffle);
-                        *lock(&self.slots[parity + o.k]) = norms;
-                    } else if phase == self.boundary_phase(o.k) {
+                        out.put(o.k, self.sweep_interior(o, &mut fixed_walls, shuffle));
+                    } else if phase == sc.boundary_phase(o.k) {
                         let mut norms = Norms::default();
                         if shuffle {
                             o.lists.boundary.shuffle(o.boundary_rng);
@@ -328,7 +445,7 @@ impl Ctx<'_> {
                             self.velocity_norms,
                             &mut norms,
                         );
-                        *lock(&self.slots[parity + self.strips + o.k]) = norms;
+                        out.put(s + o.k, norms);
                     }
                 }
                 if phase == PISTONS
@@ -341,22 +458,14 @@ impl Ctx<'_> {
                     for c in p.contacts.iter_mut() {
                         contact_disc_wall(c, b.bodies, p.walls, b.dt, &mut norms);
                     }
-                    *lock(&self.slots[parity + 2 * self.strips]) = norms;
+                    out.put(2 * s, norms);
                 }
-                self.barrier.wait();
-            }
-            iteration += 1;
-            let mut merged = Norms::default();
-            for slot in &self.slots[parity..parity + self.jobs] {
-                merged.merge(&lock(slot));
-            }
-            if (self.done)(iteration, &merged) {
-                return TeamReport {
-                    iterations: iteration,
-                    norms: merged,
-                    contact_update_s,
-                };
-            }
+            },
+        );
+        TeamReport {
+            iterations,
+            norms,
+            contact_update_s,
         }
     }
 

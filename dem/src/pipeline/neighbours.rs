@@ -70,27 +70,49 @@ pub(crate) fn find(
 }
 
 impl Grid {
-    /// Cut the cell columns into `wanted` strips (fewer when there are fewer columns), balanced
-    /// by disc count: a pure function of the state, so the split is the same on any number of
-    /// threads. Every strip keeps one column. Returns the number of strips.
+    /// Cut the cell columns into `wanted` strips (see [`split_columns`]). Returns the number of
+    /// strips.
     fn split(&mut self, wanted: usize, n: usize) -> usize {
-        let nx = self.cells.nx;
-        let strips = wanted.min(nx).max(1);
-        self.strip_columns.clear();
-        self.strip_columns.push(0);
-        for k in 1..strips {
-            let target = k * n / strips;
-            let mut c = self.strip_columns[k - 1] + 1;
-            while c < nx - (strips - k) && self.cells.column_range(c, c).0 < target {
-                c += 1;
-            }
-            self.strip_columns.push(c);
-        }
-        self.strip_columns.push(nx);
-        self.strip_bodies.clear();
-        for &c in &self.strip_columns {
-            self.strip_bodies.push(self.cells.column_range(c, c).0);
-        }
-        strips
+        let cells = &self.cells;
+        split_columns(
+            cells.nx,
+            wanted,
+            n,
+            |c| cells.column_range(c, c).0,
+            &mut self.strip_columns,
+            &mut self.strip_bodies,
+        )
     }
+}
+
+/// Cut `nx` cell columns into `wanted` strips (fewer when there are fewer columns), balanced
+/// by body count (`first_body(c)`: the first solver body of column `c`, `n` for `c = nx`): a
+/// pure function of the state, so the split is the same on any number of threads. Every strip
+/// keeps one column. Fills the column and body bounds (`strips + 1` each) and returns the
+/// number of strips. Shared by the disc and the sphere worlds.
+pub(crate) fn split_columns(
+    nx: usize,
+    wanted: usize,
+    n: usize,
+    first_body: impl Fn(usize) -> usize,
+    strip_columns: &mut Vec<usize>,
+    strip_bodies: &mut Vec<usize>,
+) -> usize {
+    let strips = wanted.min(nx).max(1);
+    strip_columns.clear();
+    strip_columns.push(0);
+    for k in 1..strips {
+        let target = k * n / strips;
+        let mut c = strip_columns[k - 1] + 1;
+        while c < nx - (strips - k) && first_body(c) < target {
+            c += 1;
+        }
+        strip_columns.push(c);
+    }
+    strip_columns.push(nx);
+    strip_bodies.clear();
+    for &c in strip_columns.iter() {
+        strip_bodies.push(first_body(c));
+    }
+    strips
 }

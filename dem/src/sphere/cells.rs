@@ -195,6 +195,17 @@ impl CellList3 {
         }
     }
 
+    /// Cell columns along x (the strips of a split step are made of whole columns).
+    pub fn columns(&self) -> usize {
+        self.dims[0]
+    }
+
+    /// First solver body of column `c` (`c = columns()` gives the body count): the order is
+    /// x-major, so a block of columns is a contiguous range of bodies.
+    pub fn column_start(&self, c: usize) -> usize {
+        self.cell_start[c * self.dims[1] * self.dims[2]] as usize
+    }
+
     /// Heap bytes (from the capacities).
     pub fn bytes(&self) -> usize {
         (self.order.capacity()

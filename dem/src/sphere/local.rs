@@ -93,6 +93,72 @@ impl Body3 {
     }
 }
 
+/// Where a local solve finds its bodies by solver index: the whole array (the serial step), one
+/// strip's block or two strips' blocks (a split step, whose threads each hold the blocks of
+/// the phase's jobs). Generic, so each kind of access compiles to its own loop (the serial one
+/// is a plain slice index, as before the split existed).
+pub(crate) trait BodyAccess {
+    fn get(&self, i: usize) -> Body3;
+    fn get_mut(&mut self, i: usize) -> &mut Body3;
+}
+
+impl BodyAccess for [Body3] {
+    #[inline(always)]
+    fn get(&self, i: usize) -> Body3 {
+        self[i]
+    }
+
+    #[inline(always)]
+    fn get_mut(&mut self, i: usize) -> &mut Body3 {
+        &mut self[i]
+    }
+}
+
+/// A block of bodies that starts at solver index `base`.
+#[derive(Debug)]
+pub(crate) struct Block<'a> {
+    pub base: usize,
+    pub bodies: &'a mut [Body3],
+}
+
+impl BodyAccess for Block<'_> {
+    #[inline(always)]
+    fn get(&self, i: usize) -> Body3 {
+        self.bodies[i - self.base]
+    }
+
+    #[inline(always)]
+    fn get_mut(&mut self, i: usize) -> &mut Body3 {
+        &mut self.bodies[i - self.base]
+    }
+}
+
+/// Two blocks (the strips on either side of a boundary), in any order.
+#[derive(Debug)]
+pub(crate) struct TwoBlocks<'a, 'b>(pub &'a mut Block<'b>, pub &'a mut Block<'b>);
+
+impl BodyAccess for TwoBlocks<'_, '_> {
+    #[inline(always)]
+    fn get(&self, i: usize) -> Body3 {
+        let j = i.wrapping_sub(self.0.base);
+        if j < self.0.bodies.len() {
+            self.0.bodies[j]
+        } else {
+            self.1.get(i)
+        }
+    }
+
+    #[inline(always)]
+    fn get_mut(&mut self, i: usize) -> &mut Body3 {
+        let j = i.wrapping_sub(self.0.base);
+        if j < self.0.bodies.len() {
+            &mut self.0.bodies[j]
+        } else {
+            self.1.get_mut(i)
+        }
+    }
+}
+
 /// The friction coefficients of one law, shared by all its contacts (kept out of the contact
 /// so the hot list stays small).
 #[derive(Debug, Clone, Copy, Default)]
@@ -159,13 +225,13 @@ pub(crate) struct SpherePair {
 #[inline(always)]
 pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
     c: &mut SpherePair,
-    bodies: &mut [Body3],
+    bodies: &mut (impl BodyAccess + ?Sized),
     k: &Coefficients,
     dt: f64,
     norms: &mut SweepNorms,
 ) {
     let (ia, ib) = (c.a as usize, c.b as usize);
-    let (ba, bb) = (bodies[ia], bodies[ib]);
+    let (ba, bb) = (bodies.get(ia), bodies.get(ib));
     let n = c.n;
     // Relative velocity of b's contact point with respect to a's.
     let s = axpy(c.ra, ba.w, [c.rb * bb.w[0], c.rb * bb.w[1], c.rb * bb.w[2]]);
@@ -205,10 +271,10 @@ pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
 
     let j = axpy(dpn, n, dpt);
     let m = axpy(dmtor, n, dmr);
-    let ba = &mut bodies[ia];
+    let ba = bodies.get_mut(ia);
     ba.v = axpy(-ba.inv_m, j, ba.v);
     ba.w = axpy(-ba.inv_i, axpy(c.ra, nxdpt, m), ba.w);
-    let bb = &mut bodies[ib];
+    let bb = bodies.get_mut(ib);
     bb.v = axpy(bb.inv_m, j, bb.v);
     bb.w = axpy(bb.inv_i, axpy(-c.rb, nxdpt, m), bb.w);
 
@@ -234,7 +300,7 @@ pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
 /// One Gauss–Seidel pass over the sphere pairs (the C2 norms only when asked for).
 pub(crate) fn sweep_pairs(
     cs: &mut [SpherePair],
-    bodies: &mut [Body3],
+    bodies: &mut (impl BodyAccess + ?Sized),
     k: &Coefficients,
     dt: f64,
     velocity_norms: bool,
@@ -294,7 +360,7 @@ impl SphereWallContact {
 #[inline]
 pub(crate) fn contact_sphere_wall(
     c: &mut SphereWallContact,
-    bodies: &mut [Body3],
+    bodies: &mut (impl BodyAccess + ?Sized),
     walls: &mut [SolverWall3],
     k: &Coefficients,
     dt: f64,
@@ -302,7 +368,7 @@ pub(crate) fn contact_sphere_wall(
 ) {
     let sw = walls[c.wall as usize];
     let n = c.normal(sw.axis);
-    let b = bodies[c.sphere as usize];
+    let b = bodies.get(c.sphere as usize);
     let mut v = b.v;
     v[sw.axis] -= sw.velocity;
     let u = sub(v, cross([c.r * b.w[0], c.r * b.w[1], c.r * b.w[2]], n));
@@ -334,7 +400,7 @@ pub(crate) fn contact_sphere_wall(
     c.mr = mr;
     c.mtor = mtor;
 
-    let body = &mut bodies[c.sphere as usize];
+    let body = bodies.get_mut(c.sphere as usize);
     body.v = axpy(body.inv_m, axpy(dpn, n, dpt), body.v);
     let m = axpy(dmtor, n, dmr);
     body.w = axpy(body.inv_i, axpy(-c.r, cross(n, dpt), m), body.w);
@@ -446,7 +512,7 @@ mod tests {
             normal_only: false,
         };
         let mut norms = SweepNorms::default();
-        contact_sphere_sphere::<true>(&mut c, &mut bodies, &k, 1e-2, &mut norms);
+        contact_sphere_sphere::<true>(&mut c, &mut bodies[..], &k, 1e-2, &mut norms);
         let (a, b) = (bodies[0], bodies[1]);
         let s = axpy(1.0, a.w, b.w);
         let u = sub(sub(b.v, a.v), cross(s, c.n));
@@ -472,7 +538,7 @@ mod tests {
                 normal_only,
             };
             let mut norms = SweepNorms::default();
-            contact_sphere_sphere::<false>(&mut c, &mut bodies, &k, 1e-2, &mut norms);
+            contact_sphere_sphere::<false>(&mut c, &mut bodies[..], &k, 1e-2, &mut norms);
             let load = if normal_only { c.pn - c.shift } else { c.pn };
             assert!(c.pn >= c.shift, "P' = {}", c.pn);
             assert!(
@@ -539,11 +605,11 @@ mod tests {
             (dot(u, u).sqrt(), dot(wrel, wrel).sqrt())
         };
         let mut norms = SweepNorms::default();
-        contact_sphere_sphere::<false>(&mut c, &mut bodies, &k, 1e-2, &mut norms);
+        contact_sphere_sphere::<false>(&mut c, &mut bodies[..], &k, 1e-2, &mut norms);
         let (u1, w1) = slip(&bodies, &c);
         assert!(u1 + w1 > 1e-6, "one pass is not exact here: u {u1}, ω {w1}");
         for _ in 0..200 {
-            contact_sphere_sphere::<false>(&mut c, &mut bodies, &k, 1e-2, &mut norms);
+            contact_sphere_sphere::<false>(&mut c, &mut bodies[..], &k, 1e-2, &mut norms);
         }
         let (u, w) = slip(&bodies, &c);
         assert!(u < 1e-12 && w < 1e-12, "u {u}, ω_rel {w}");
@@ -559,7 +625,7 @@ mod tests {
             ..Default::default()
         };
         let mut norms = SweepNorms::default();
-        contact_sphere_sphere::<false>(&mut c, &mut bodies, &k, 1e-2, &mut norms);
+        contact_sphere_sphere::<false>(&mut c, &mut bodies[..], &k, 1e-2, &mut norms);
         let bound = 0.3 * c.pn;
         assert!((dot(c.pt, c.pt).sqrt() - bound).abs() < 1e-14);
         // Opposite the slip direction (0, 3, 4)/5.

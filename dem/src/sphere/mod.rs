@@ -32,6 +32,7 @@ pub(crate) mod law;
 pub(crate) mod local;
 pub mod measure;
 pub(crate) mod motion;
+pub(crate) mod parallel;
 pub(crate) mod settle;
 pub(crate) mod solve;
 pub(crate) mod spheres;

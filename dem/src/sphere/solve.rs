@@ -37,7 +37,7 @@ pub(crate) struct Solved {
 }
 
 /// The generator of sweep order `g` (0: pairs, 1: walls) for this step.
-fn sweep_rng(setup: &Setup, g: u64) -> ChaCha8Rng {
+pub(crate) fn sweep_rng(setup: &Setup, g: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(setup.seed ^ (g + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     r.set_stream(setup.step_index);
     r

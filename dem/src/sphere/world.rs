@@ -12,6 +12,7 @@ use crate::commands;
 use crate::error::{DemError, Result, finite, positive};
 use crate::params::SolverParams;
 use crate::pipeline::convergence::Judge;
+use crate::pipeline::neighbours::split_columns;
 use crate::sphere::boundary::{
     Face, Periodicity, SphereWall, SphereWallContactForce, SphereWallForces,
 };
@@ -21,6 +22,7 @@ use crate::sphere::impulses::{self, Lookup, SphereImpulse};
 use crate::sphere::law::{SphereLaw, SphereWallLaw};
 use crate::sphere::local::{Body3, SolverWall3, SpherePair, SphereWallContact};
 use crate::sphere::motion;
+use crate::sphere::parallel::{self, Split};
 use crate::sphere::solve::{self, Setup};
 use crate::sphere::spheres::Spheres;
 use crate::stats::{StepStats, StepTotals};
@@ -37,6 +39,8 @@ pub(crate) struct Scratch3 {
     pub impulse_start: Vec<u32>,
     /// Time step of the last step (the records turn its impulses into forces).
     pub last_dt: f64,
+    /// The strips of a split step and their contacts.
+    pub split: Split,
 }
 
 /// A 3D contact-dynamics world of rigid spheres.
@@ -52,8 +56,8 @@ pub struct SphereWorld {
     pub law: SphereLaw,
     /// Sphere–wall contact law.
     pub wall_law: SphereWallLaw,
-    /// Solver parameters (the 2D ones: gravity acts along −z; `strips` must be 1, the 3D
-    /// sweep is serial for now).
+    /// Solver parameters (the 2D ones: gravity acts along −z; `strips` cuts the box along x
+    /// for the parallel sweep, as in 2D).
     pub solver: SolverParams,
     /// Simulated time (time).
     pub time: f64,
@@ -131,13 +135,6 @@ impl SphereWorld {
         self.law.validate()?;
         self.wall_law.validate()?;
         self.solver.validate()?;
-        if self.solver.strips != 1 {
-            return Err(DemError::InvalidParameter {
-                name: "solver.strips",
-                value: self.solver.strips as f64,
-                requirement: "must be 1 in 3D (the sphere sweep is serial for now)",
-            });
-        }
         for (axis, name) in [(0, "periodic.x"), (1, "periodic.y")] {
             if let Some(p) = self.periodic.axis(axis) {
                 finite(
@@ -172,6 +169,14 @@ impl SphereWorld {
             }
         }
         Ok(())
+    }
+
+    /// Whether a split domain (`solver.strips` > 1) always sweeps on a team of all the threads
+    /// the caller allows (rayon's current pool), instead of the default adaptive choice that
+    /// sweeps alone while the team does not pay off (a loaded machine). Not saved with the
+    /// world; the result is the same either way.
+    pub fn set_always_team(&mut self, always: bool) {
+        self.scratch.split.policy.always = always;
     }
 
     /// Check parameters and every sphere.
@@ -442,13 +447,33 @@ impl SphereWorld {
             pair_law: self.law.coefficients(),
             wall_law: self.wall_law.coefficients(&self.law),
         };
-        let solved = solve::run(
-            &setup,
-            &mut sc.pairs,
-            &mut sc.wall_contacts,
-            &mut sc.bodies,
-            &mut sc.solver_walls,
+        let cells = &sc.cells;
+        let strips = split_columns(
+            cells.columns(),
+            self.solver.strips as usize,
+            s.len(),
+            |c| cells.column_start(c),
+            &mut sc.split.columns,
+            &mut sc.split.bounds,
         );
+        let (solved, threads) = if strips > 1 {
+            let lists = parallel::Lists {
+                pairs: &mut sc.pairs,
+                walls: &mut sc.wall_contacts,
+                bodies: &mut sc.bodies,
+                solver_walls: &mut sc.solver_walls,
+            };
+            parallel::run(&setup, &mut sc.split, lists, self.periodic.x.is_some())
+        } else {
+            let solved = solve::run(
+                &setup,
+                &mut sc.pairs,
+                &mut sc.wall_contacts,
+                &mut sc.bodies,
+                &mut sc.solver_walls,
+            );
+            (solved, 1)
+        };
         let t3 = Instant::now();
 
         let order = &sc.cells.order;
@@ -487,9 +512,15 @@ impl SphereWorld {
             time_contacts_s: (t2 - t1).as_secs_f64(),
             time_solve_s: (t3 - t2).as_secs_f64(),
             time_integrate_s: (t4 - t3).as_secs_f64(),
-            threads: 1,
+            threads,
             ..Default::default()
         };
+        if strips > 1 && stats.contact_updates > 0 {
+            sc.split.policy.record(
+                threads,
+                (t4 - t1).as_secs_f64() / stats.contact_updates as f64,
+            );
+        }
         if let Some(v) = solved.verdict {
             stats.impulse_change = v.impulse_change;
             stats.mean_overlap = v.mean_overlap;
