@@ -1,11 +1,11 @@
 //! A benchmark of the 3D core: a jittered lattice of a few thousand spheres compacted under a
-//! piston for a fixed number of steps, timed on one core. Prints nothing itself; see
-//! `examples/sphere_bench.rs`.
+//! piston for a fixed number of steps, timed on one core or, with `solver.strips` > 1, on a
+//! pool of threads. Prints nothing itself; see `examples/sphere_bench.rs`.
 
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, positive};
+use crate::error::{DemError, Result, positive};
 use crate::measure::Packing;
 use crate::params::SolverParams;
 use crate::sphere::boundary::{Face, Periodicity, SphereWall};
@@ -81,6 +81,13 @@ pub struct SphereBenchReport {
     pub packing: Packing,
     /// Golden hash of the final state.
     pub state_hash: String,
+    /// Threads the run was allowed (the size of its rayon pool).
+    pub threads: usize,
+    /// Steps that swept on a team of threads (a split domain, `solver.strips` > 1).
+    pub team_steps: u64,
+    /// CPU time of the whole process during the steps (s; every thread's, the other threads
+    /// of the process included), where the platform tells it (Linux), else NaN.
+    pub cpu_time_s: f64,
 }
 
 impl SphereBench {
@@ -120,9 +127,26 @@ impl SphereBench {
         Ok(w)
     }
 
-    /// Build the world and time `steps` steps of its compaction.
+    /// Build the world and time `steps` steps of its compaction on the current rayon pool
+    /// (a split domain steps on a team while it pays off, see [`SphereWorld::set_always_team`]).
     pub fn run(&self) -> Result<SphereBenchReport> {
+        self.run_steps(false)
+    }
+
+    /// The same on a fresh pool of `threads` threads; `always_team`: every split step on the
+    /// team of all of them, even where the machine is loaded (a measurement of the team).
+    pub fn run_on(&self, threads: usize, always_team: bool) -> Result<SphereBenchReport> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| DemError::InvalidConfiguration(format!("thread pool: {e}")))?;
+        pool.install(|| self.run_steps(always_team))
+    }
+
+    fn run_steps(&self, always_team: bool) -> Result<SphereBenchReport> {
         let mut w = self.world()?;
+        w.set_always_team(always_team);
+        let cpu = process_cpu_time_s();
         let start = std::time::Instant::now();
         let mut contacts = 0usize;
         for _ in 0..self.steps {
@@ -154,7 +178,32 @@ impl SphereBench {
             bytes_per_sphere: w.memory_bytes() as f64 / n.max(1) as f64,
             packing: box_packing(&w)?,
             state_hash: w.state_hash(),
+            threads: rayon::current_num_threads(),
+            team_steps: t.team_steps,
+            cpu_time_s: process_cpu_time_s() - cpu,
         })
+    }
+}
+
+/// User plus system CPU time of this process so far (s), from `/proc/self/stat` (clock ticks
+/// of 1/100 s, the Linux default); NaN where that file does not exist.
+fn process_cpu_time_s() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the command name (which may hold spaces, hence the last ')'): utime and
+    // stime are the 12th and 13th.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<f64> = rest
+        .split_whitespace()
+        .skip(11)
+        .take(2)
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    if f.len() == 2 {
+        (f[0] + f[1]) / 100.0
+    } else {
+        f64::NAN
     }
 }
 

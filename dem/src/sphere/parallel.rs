@@ -338,7 +338,7 @@ impl Team<'_> {
                 list.shuffle(p.rng);
             }
             let mut block = lock(&self.blocks[k]);
-            sweep_walls(list, &mut *block, p.walls, &st.wall_law, st.dt, &mut norms);
+            sweep_walls(list, &mut block, p.walls, &st.wall_law, st.dt, &mut norms);
         }
         norms
     }
