@@ -199,6 +199,11 @@ impl JobNorms<'_> {
     pub fn put(&self, job: usize, norms: Norms) {
         self.slots.put(self.iteration, job, norms);
     }
+
+    /// The sweep these norms belong to (0-based).
+    pub fn iteration(&self) -> u32 {
+        self.iteration
+    }
 }
 
 /// The sweeps of one thread: every phase of the schedule (`phase(phase, shuffle, norms)` runs

@@ -109,6 +109,13 @@ fn split_compaction_reaches_the_serial_packing() {
             let crit = StaticCriteria::scaled(1.0, 1.0, 1.0);
             let rep = w.run_until_static(&crit, 20_000).unwrap();
             let f = box_packing(&w).unwrap().solid_fraction;
+            // The split piston (mass splitting) carries σ A at rest like the serial one.
+            let area = w.wall_area(1).unwrap();
+            let piston = w.wall_forces(1).normal_force;
+            assert!(
+                (piston - area).abs() < 1e-3 * area,
+                "piston {piston} vs σA {area}"
+            );
             (rep.reached_static, f, rep.steps)
         });
         eprintln!(

@@ -1,19 +1,28 @@
 //! Stage 3 of a 3D step on a split domain: the Gauss–Seidel sweeps on a team of threads, the
 //! design of the 2D split step ([`crate::team`]): the box is cut into `strips` bands of whole
 //! cell columns along x (contiguous solver bodies), and every sweep runs the same phases in the
-//! same order — strip interiors (their sphere pairs, then their contacts with massless walls),
-//! the boundaries `k | k+1` for even `k`, for odd `k`, the periodic wrap `S−1 | 0` when `S` is
-//! odd, then the piston contacts on thread 0. Within a phase the jobs touch disjoint strips, so
-//! the result depends on `strips` but never on the number of threads; the norms are merged in
-//! job order.
+//! same order — strip interiors (their sphere pairs, then their wall contacts), the boundaries
+//! `k | k+1` for even `k`, for odd `k`, and the periodic wrap `S−1 | 0` when `S` is odd.
+//! Within a phase the jobs touch disjoint strips, so the result depends on `strips` but never
+//! on the number of threads; the norms are merged in job order.
 //!
 //! Each strip's bodies sit behind a mutex of their own: a job locks the strips it touches (one
-//! for an interior, two for a boundary, each in turn for the pistons). The phases never let two
-//! jobs want the same strip, so no lock is ever contended; they are what lets the threads hand
-//! the blocks to one another without `unsafe`, and they cost a few per phase, not per contact.
+//! for an interior, two for a boundary). The phases never let two jobs want the same strip, so
+//! no lock is ever contended; they are what lets the threads hand the blocks to one another
+//! without `unsafe`, and they cost a few per phase, not per contact.
+//!
+//! **Pistons: mass splitting.** A piston touches every strip, and the 2D step sweeps its
+//! contacts in a last phase on one thread: here that phase was a seventh of the work, serial,
+//! and capped two threads well below 2×. Instead each strip sweeps its own piston contacts in
+//! its interior job against a private copy of the piston of mass `M / S`, and before the next
+//! sweep the copies' velocities are averaged (in strip order, so on every thread the same):
+//! the average moves the piston by the sum of all the impulses over `M`, as one body, and once
+//! the impulses stop changing the copies agree, so the fixed point is the serial solve's
+//! (Tonge, Benevolenski & Voroshilov, "Mass splitting for jitter-free parallel rigid body
+//! simulation", 2012). Massless walls need no splitting: their velocity never changes.
 //!
 //! The contact lists and the warm start are built by the serial code and the lists are then
-//! dealt to the strips, so a split step differs from the serial one only in the sweep order.
+//! dealt to the strips, so a split step differs from the serial one only in the sweeps.
 
 use std::sync::{Mutex, MutexGuard};
 
@@ -27,8 +36,8 @@ use crate::sphere::local::{
 };
 use crate::sphere::solve::{Setup, Solved, sweep_rng};
 use crate::team::{
-    INTERIOR, JobNorms, NormSlots, PISTONS, PoisonOnPanic, Schedule, SpinBarrier, TeamPolicy, deal,
-    launch, sweep_until,
+    INTERIOR, JobNorms, NormSlots, PoisonOnPanic, Schedule, SpinBarrier, TeamPolicy, deal, launch,
+    sweep_until,
 };
 
 /// The contacts of one strip.
@@ -40,6 +49,8 @@ pub(crate) struct StripLists3 {
     pub boundary: Vec<SpherePair>,
     /// Contacts of the strip's spheres with massless (fixed, kinematic) walls.
     pub walls: Vec<SphereWallContact>,
+    /// Contacts of the strip's spheres with pistons (their `wnn` with the split mass).
+    pub pistons: Vec<SphereWallContact>,
 }
 
 /// The buffers of the split step (reused from step to step; not saved).
@@ -50,8 +61,6 @@ pub(crate) struct Split {
     /// Solver-body bounds of the strips (`strips + 1`).
     pub bounds: Vec<usize>,
     pub lists: Vec<StripLists3>,
-    /// Each strip's contacts with pistons (swept on thread 0, strip after strip).
-    pub pistons: Vec<Vec<SphereWallContact>>,
     /// Strip of each solver body.
     strip_of: Vec<u32>,
     /// When the split step uses a team of threads.
@@ -60,7 +69,13 @@ pub(crate) struct Split {
 
 impl Split {
     /// Deal the contacts to the strips, keeping their order within each list.
-    fn deal(&mut self, pairs: &[SpherePair], walls: &[SphereWallContact], w: &[SolverWall3]) {
+    fn deal(
+        &mut self,
+        pairs: &[SpherePair],
+        walls: &[SphereWallContact],
+        w: &[SolverWall3],
+        bodies: &[Body3],
+    ) {
         let s = self.bounds.len() - 1;
         self.strip_of.clear();
         for k in 0..s {
@@ -68,13 +83,12 @@ impl Split {
             self.strip_of.extend(std::iter::repeat_n(k as u32, n));
         }
         self.lists.resize_with(s, StripLists3::default);
-        self.pistons.resize_with(s, Vec::new);
         for l in &mut self.lists {
             l.interior.clear();
             l.boundary.clear();
             l.walls.clear();
+            l.pistons.clear();
         }
-        self.pistons.iter_mut().for_each(Vec::clear);
         for c in pairs {
             let (ka, kb) = (
                 self.strip_of[c.a as usize] as usize,
@@ -95,8 +109,11 @@ impl Split {
         }
         for c in walls {
             let k = self.strip_of[c.sphere as usize] as usize;
-            if w[c.wall as usize].inv_m > 0.0 {
-                self.pistons[k].push(*c);
+            let inv_m = w[c.wall as usize].inv_m;
+            if inv_m > 0.0 {
+                // The strip's copy of the piston has mass M / S (only the solve reads wnn).
+                let wnn = bodies[c.sphere as usize].inv_m + s as f64 * inv_m;
+                self.lists[k].pistons.push(SphereWallContact { wnn, ..*c });
             } else {
                 self.lists[k].walls.push(*c);
             }
@@ -112,8 +129,8 @@ impl Split {
             pairs.extend_from_slice(&l.boundary);
             walls.extend_from_slice(&l.walls);
         }
-        for p in &self.pistons {
-            walls.extend_from_slice(p);
+        for l in &self.lists {
+            walls.extend_from_slice(&l.pistons);
         }
     }
 }
@@ -148,26 +165,33 @@ pub(crate) fn run(
         };
         return (none, 1);
     }
-    split.deal(pairs, walls, solver_walls);
+    split.deal(pairs, walls, solver_walls, bodies);
     let s = split.lists.len();
     let threads = split.policy.threads(rayon::current_num_threads()).min(s);
-    let has_pistons = split.pistons.iter().any(|p| !p.is_empty());
-    let schedule = Schedule::new(s, periodic_x, has_pistons, setup.order);
-    let mut rngs: Vec<ChaCha8Rng> = (0..schedule.jobs())
-        .map(|g| sweep_rng(setup, 2 + g as u64))
-        .collect();
+    // No piston phase: the strips sweep their piston contacts themselves (mass splitting).
+    let schedule = Schedule::new(s, periodic_x, false, setup.order);
+    let mut rngs: Vec<ChaCha8Rng> = (0..2 * s).map(|g| sweep_rng(setup, 2 + g as u64)).collect();
     let (judge, max_iterations) = (setup.judge, setup.max_iterations);
     let done = |it: u32, n: &SweepNorms| judge.judge(it, n).converged || it >= max_iterations;
     let team = Team {
         blocks: blocks(bodies, &split.bounds),
         schedule,
         slots: NormSlots::new(schedule.jobs()),
+        velocities: (0..2 * s).map(|_| Mutex::new(Vec::new())).collect(),
         barrier: SpinBarrier::new(threads),
         done: &done,
         setup,
     };
-    let (interior_rngs, rest) = rngs.split_at_mut(s);
-    let (boundary_rngs, piston_rng) = rest.split_at_mut(s);
+    // Each strip's copy of the walls: a piston with the split mass M / S. The massless walls
+    // never move (a contact subtracts a zero share), so the copy serves every sweep.
+    let split_walls: Vec<SolverWall3> = solver_walls
+        .iter()
+        .map(|w| SolverWall3 {
+            inv_m: s as f64 * w.inv_m,
+            ..*w
+        })
+        .collect();
+    let (interior_rngs, boundary_rngs) = rngs.split_at_mut(s);
     let owned = split
         .lists
         .iter_mut()
@@ -178,21 +202,12 @@ pub(crate) fn run(
             lists,
             interior_rng,
             boundary_rng,
-            // The massless walls never move (a contact subtracts a zero share), so a private
-            // copy per strip serves every sweep, whichever thread runs it.
-            walls: solver_walls.to_vec(),
-        })
-        .collect::<Vec<_>>();
-    let mut pistons = Some(Pistons {
-        lists: &mut split.pistons,
-        walls: solver_walls,
-        rng: &mut piston_rng[0],
-    });
-    let work: Vec<_> = deal(owned, s, threads)
-        .into_iter()
-        .map(|strips| (strips, pistons.take()))
-        .collect();
-    let (iterations, norms) = launch(work, |_, (strips, pistons)| team.run(strips, pistons));
+            walls: split_walls.clone(),
+        });
+    let work = deal(owned, s, threads);
+    let (iterations, norms) = launch(work, |_, strips| team.run(strips));
+    // The piston moves with the copies' mean after the last sweep.
+    team.merge_pistons(iterations - 1, solver_walls);
     split.gather(pairs, walls);
     let verdict = judge.judge(iterations, &norms);
     let solved = Solved {
@@ -224,14 +239,8 @@ struct Owned<'a> {
     lists: &'a mut StripLists3,
     interior_rng: &'a mut ChaCha8Rng,
     boundary_rng: &'a mut ChaCha8Rng,
+    /// The strip's copy of the walls (pistons split).
     walls: Vec<SolverWall3>,
-}
-
-/// Thread 0's extra: the piston contacts of every strip and the walls they move.
-struct Pistons<'a> {
-    lists: &'a mut [Vec<SphereWallContact>],
-    walls: &'a mut [SolverWall3],
-    rng: &'a mut ChaCha8Rng,
 }
 
 /// What every thread of the team shares.
@@ -239,44 +248,51 @@ struct Team<'a> {
     blocks: Vec<Mutex<Block<'a>>>,
     schedule: Schedule,
     slots: NormSlots,
+    /// Each strip's wall velocities after its interior job, two sets by sweep parity (as the
+    /// norms: a fast thread writes sweep n+1 while a slow one still reads sweep n).
+    velocities: Vec<Mutex<Vec<f64>>>,
     barrier: SpinBarrier,
     done: &'a (dyn Fn(u32, &SweepNorms) -> bool + Sync),
     setup: &'a Setup,
 }
 
-fn lock<'m, 'a>(m: &'m Mutex<Block<'a>>) -> MutexGuard<'m, Block<'a>> {
-    // A panic in another job would poison the block; the barrier stops the team anyway.
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // A panic in another job would poison the lock; the barrier stops the team anyway.
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 impl Team<'_> {
     /// One thread's sweeps; every thread returns the same sweep count and norms.
-    fn run(
-        &self,
-        mut strips: Vec<Owned<'_>>,
-        mut pistons: Option<Pistons<'_>>,
-    ) -> (u32, SweepNorms) {
+    fn run(&self, mut strips: Vec<Owned<'_>>) -> (u32, SweepNorms) {
         let _poison = PoisonOnPanic(&self.barrier);
         let sc = &self.schedule;
         let s = sc.strips;
         let phase = |phase: usize, shuffle: bool, out: &JobNorms<'_>| {
             for o in strips.iter_mut() {
                 if phase == INTERIOR {
-                    out.put(o.k, self.interior(o, shuffle));
+                    out.put(o.k, self.interior(o, shuffle, out.iteration()));
                 } else if phase == sc.boundary_phase(o.k) {
                     out.put(s + o.k, self.boundary(o, shuffle));
                 }
-            }
-            if phase == PISTONS
-                && let Some(p) = pistons.as_mut()
-            {
-                out.put(2 * s, self.pistons(p, shuffle));
             }
         };
         sweep_until(sc, &self.slots, &self.barrier, self.done, phase)
     }
 
-    fn interior(&self, o: &mut Owned<'_>, shuffle: bool) -> SweepNorms {
+    /// Set the pistons of `walls` to the mean of the strips' copies after sweep `iteration`,
+    /// summed in strip order.
+    fn merge_pistons(&self, iteration: u32, walls: &mut [SolverWall3]) {
+        let s = self.schedule.strips;
+        let set = (iteration % 2) as usize * s;
+        for (w, wall) in walls.iter_mut().enumerate() {
+            if wall.inv_m > 0.0 {
+                let sum: f64 = (0..s).map(|k| lock(&self.velocities[set + k])[w]).sum();
+                wall.velocity = sum / s as f64;
+            }
+        }
+    }
+
+    fn interior(&self, o: &mut Owned<'_>, shuffle: bool, iteration: u32) -> SweepNorms {
         let st = self.setup;
         let c2 = st.judge.velocity_norms();
         let mut norms = SweepNorms::default();
@@ -284,9 +300,14 @@ impl Team<'_> {
         if shuffle {
             lists.interior.shuffle(o.interior_rng);
             lists.walls.shuffle(o.interior_rng);
+            lists.pistons.shuffle(o.interior_rng);
+        }
+        if iteration > 0 {
+            self.merge_pistons(iteration - 1, &mut o.walls);
         }
         let mut block = lock(&self.blocks[o.k]);
         let block = &mut *block;
+        let k = &st.wall_law;
         sweep_pairs(
             &mut lists.interior,
             block,
@@ -295,14 +316,19 @@ impl Team<'_> {
             c2,
             &mut norms,
         );
+        sweep_walls(&mut lists.walls, block, &mut o.walls, k, st.dt, &mut norms);
         sweep_walls(
-            &mut lists.walls,
+            &mut lists.pistons,
             block,
             &mut o.walls,
-            &st.wall_law,
+            k,
             st.dt,
             &mut norms,
         );
+        let set = (iteration % 2) as usize * self.schedule.strips;
+        let mut mine = lock(&self.velocities[set + o.k]);
+        mine.clear();
+        mine.extend(o.walls.iter().map(|w| w.velocity));
         norms
     }
 
@@ -327,19 +353,6 @@ impl Team<'_> {
             c2,
             &mut norms,
         );
-        norms
-    }
-
-    fn pistons(&self, p: &mut Pistons<'_>, shuffle: bool) -> SweepNorms {
-        let st = self.setup;
-        let mut norms = SweepNorms::default();
-        for (k, list) in p.lists.iter_mut().enumerate() {
-            if shuffle {
-                list.shuffle(p.rng);
-            }
-            let mut block = lock(&self.blocks[k]);
-            sweep_walls(list, &mut block, p.walls, &st.wall_law, st.dt, &mut norms);
-        }
         norms
     }
 }
