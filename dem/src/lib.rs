@@ -11,7 +11,7 @@
 //! * [`experiment`] runs the compaction experiment of Fig. 4 of the paper and writes CSV / SVG.
 //! * [`sphere`] is the 3D core for rigid spheres ([`sphere::SphereWorld`]): six unknowns per
 //!   contact (normal with cohesion, tangential, rolling, torsion), walls on the six faces of the
-//!   box, x/y periodicity; serial for now.
+//!   box, x/y periodicity; the sweeps split into strips along x on a team of threads like 2D.
 //!
 //! Units: DEM units, i.e. lengths in disc radii `r`, forces in units of the cohesion force scale,
 //! masses in disc masses (a disc of radius 1 has mass 1 in the generators). In 2D a stress is a

@@ -294,7 +294,7 @@ fn bad_parameters_name_the_parameter() {
         ),
         (
             "solver.strips",
-            new(l, wl, SolverParams { strips: 4, ..s }, vec![]),
+            new(l, wl, SolverParams { strips: 0, ..s }, vec![]),
         ),
         (
             "wall.piston.mass",

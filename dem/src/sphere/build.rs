@@ -2,12 +2,12 @@
 //! warm-start impulses, and the solver bodies with their free velocities.
 
 use crate::sphere::boundary::{Periodicity, SphereWall};
-use crate::sphere::cells::CellList3;
+use crate::sphere::cells::{Candidate3, CellList3};
 use crate::sphere::impulses::{Lookup, SphereImpulse, pair_key, wall_key};
 use crate::sphere::law::{SphereLaw, SphereWallLaw};
 use crate::sphere::local::{
-    Body3, Coefficients, SolverWall3, SpherePair, SphereWallContact, V3, axpy, cross, project_disc,
-    project_interval, tangential_part,
+    Body3, BodyAccess, Coefficients, SolverWall3, SpherePair, SphereWallContact, V3, axpy, cross,
+    project_disc, project_interval, tangential_part,
 };
 use crate::sphere::spheres::Spheres;
 use crate::wall::WallKind;
@@ -54,24 +54,43 @@ fn warm_start(
 }
 
 impl Build<'_> {
-    /// Fill `bodies` (solver order) with the free velocities `v + Δt F_ext / m − Δt g ẑ`,
+    /// Solver body `sb` (sphere `order[sb]`): the free velocities `v + Δt F_ext / m − Δt g ẑ`,
     /// `ω + Δt T_ext / I` and the inverse mass and inertia.
-    pub fn bodies(&self, bodies: &mut Vec<Body3>) {
+    #[inline]
+    fn body(&self, sb: usize) -> Body3 {
         let s = self.spheres;
         let dt = self.dt;
+        let i = self.cells.order[sb] as usize;
+        let (inv_m, inv_i) = (1.0 / s.mass[i], 1.0 / s.inertia(i));
+        let mut v = axpy(dt * inv_m, s.force[i], s.v[i]);
+        v[2] -= dt * self.gravity;
+        Body3 {
+            v,
+            w: axpy(dt * inv_i, s.torque[i], s.omega[i]),
+            inv_m,
+            inv_i,
+        }
+    }
+
+    /// Fill `bodies` (solver order) with every sphere's body.
+    pub fn bodies(&self, bodies: &mut Vec<Body3>) {
         bodies.clear();
-        bodies.extend(self.cells.order.iter().map(|&i| {
-            let i = i as usize;
-            let (inv_m, inv_i) = (1.0 / s.mass[i], 1.0 / s.inertia(i));
-            let mut v = axpy(dt * inv_m, s.force[i], s.v[i]);
-            v[2] -= dt * self.gravity;
-            Body3 {
-                v,
-                w: axpy(dt * inv_i, s.torque[i], s.omega[i]),
-                inv_m,
-                inv_i,
-            }
-        }));
+        bodies.extend((0..self.cells.order.len()).map(|sb| self.body(sb)));
+    }
+
+    /// Fill a block of bodies (solver indices from `base`) in place.
+    pub fn fill_bodies(&self, base: usize, out: &mut [Body3]) {
+        for (j, b) in out.iter_mut().enumerate() {
+            *b = self.body(base + j);
+        }
+    }
+
+    /// The inverse mass and inertia of solver body `sb`, from the spheres (the same bits as
+    /// its body's): a strip's contact update reads them for bodies of the next strip, whose
+    /// block another thread may be filling.
+    pub fn inverse_inertia(&self, sb: usize) -> (f64, f64) {
+        let i = self.cells.order[sb] as usize;
+        (1.0 / self.spheres.mass[i], 1.0 / self.spheres.inertia(i))
     }
 
     /// Fill `out` with the sphere–sphere candidates (gap below the alert distance), oriented
@@ -79,55 +98,67 @@ impl Build<'_> {
     pub fn pairs(&self, bodies: &[Body3], out: &mut Vec<SpherePair>) {
         out.clear();
         let s = self.spheres;
+        let pos = [&s.x[..], &s.y[..], &s.z[..]];
+        let inv = |sb: usize| (bodies[sb].inv_m, bodies[sb].inv_i);
+        self.cells
+            .for_each_pair(pos, self.reach, &self.period, |cand| {
+                if let Some(c) = self.pair(cand, inv) {
+                    out.push(c);
+                }
+            });
+    }
+
+    /// The contact of candidate `cand` (None when its gap is not below the alert distance);
+    /// `inv(sb)` gives the inverse mass and inertia of solver body `sb`.
+    #[inline]
+    pub fn pair(&self, cand: Candidate3, inv: impl Fn(usize) -> (f64, f64)) -> Option<SpherePair> {
+        let s = self.spheres;
         let law = self.law;
         let k = law.coefficients();
         let dt = self.dt;
         let cells = self.cells;
-        let pos = [&s.x[..], &s.y[..], &s.z[..]];
-        cells.for_each_pair(pos, self.reach, &self.period, |cand| {
-            let (sa, sb) = (cand.a as usize, cand.b as usize);
-            let (ia, ib) = (cells.order[sa] as usize, cells.order[sb] as usize);
-            let gap = cand.dist - s.radius[ia] - s.radius[ib];
-            if gap >= self.alert || cand.dist <= 0.0 {
-                return;
-            }
-            let (sa, sb, ia, ib, sign) = if ia < ib {
-                (sa, sb, ia, ib, 1.0)
-            } else {
-                (sb, sa, ib, ia, -1.0)
-            };
-            let (ra, rb) = (s.radius[ia], s.radius[ib]);
-            let inv = sign / cand.dist;
-            let n = [cand.d[0] * inv, cand.d[1] * inv, cand.d[2] * inv];
-            let (ba, bb) = (&bodies[sa], &bodies[sb]);
-            let wnn = ba.inv_m + bb.inv_m;
-            let wtt = wnn + ra * ra * ba.inv_i + rb * rb * bb.inv_i;
-            let wrr = ba.inv_i + bb.inv_i;
-            let chi = gap <= law.cohesion_range && law.cohesion_force > 0.0;
-            let shift = if chi { law.cohesion_force * dt } else { 0.0 };
-            let lever = law.lever(ra, rb);
-            let mut c = SpherePair {
-                a: sa as u32,
-                b: sb as u32,
-                n,
-                ra,
-                rb,
-                rhs_n: gap.max(0.0) / dt,
-                shift,
-                inv_wnn: 1.0 / wnn,
-                inv_wtt: 1.0 / wtt,
-                inv_wrr: 1.0 / wrr,
-                wtr: ra * ba.inv_i - rb * bb.inv_i,
-                lever,
-                inv_rm: 2.0 / (ra + rb),
-                gap,
-                ..Default::default()
-            };
-            if let Some(p) = self.lookup.pair(ia, pair_key(ia, ib)) {
-                (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, lever);
-            }
-            out.push(c);
-        });
+        let (sa, sb) = (cand.a as usize, cand.b as usize);
+        let (ia, ib) = (cells.order[sa] as usize, cells.order[sb] as usize);
+        let gap = cand.dist - s.radius[ia] - s.radius[ib];
+        if gap >= self.alert || cand.dist <= 0.0 {
+            return None;
+        }
+        let (sa, sb, ia, ib, sign) = if ia < ib {
+            (sa, sb, ia, ib, 1.0)
+        } else {
+            (sb, sa, ib, ia, -1.0)
+        };
+        let (ra, rb) = (s.radius[ia], s.radius[ib]);
+        let inv_d = sign / cand.dist;
+        let n = [cand.d[0] * inv_d, cand.d[1] * inv_d, cand.d[2] * inv_d];
+        let ((ma, ja), (mb, jb)) = (inv(sa), inv(sb));
+        let wnn = ma + mb;
+        let wtt = wnn + ra * ra * ja + rb * rb * jb;
+        let wrr = ja + jb;
+        let chi = gap <= law.cohesion_range && law.cohesion_force > 0.0;
+        let shift = if chi { law.cohesion_force * dt } else { 0.0 };
+        let lever = law.lever(ra, rb);
+        let mut c = SpherePair {
+            a: sa as u32,
+            b: sb as u32,
+            n,
+            ra,
+            rb,
+            rhs_n: gap.max(0.0) / dt,
+            shift,
+            inv_wnn: 1.0 / wnn,
+            inv_wtt: 1.0 / wtt,
+            inv_wrr: 1.0 / wrr,
+            wtr: ra * ja - rb * jb,
+            lever,
+            inv_rm: 2.0 / (ra + rb),
+            gap,
+            ..Default::default()
+        };
+        if let Some(p) = self.lookup.pair(ia, pair_key(ia, ib)) {
+            (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, lever);
+        }
+        Some(c)
     }
 
     /// Fill `out` with the sphere–wall candidates, wall by wall.
@@ -139,40 +170,55 @@ impl Build<'_> {
         out: &mut Vec<SphereWallContact>,
     ) {
         out.clear();
+        for kw in 0..walls.len() {
+            self.wall_contacts(walls, solver_walls, kw, 0, bodies, out);
+        }
+    }
+
+    /// Append the candidates of wall `kw` with the bodies of a block (solver indices from
+    /// `base`).
+    pub fn wall_contacts(
+        &self,
+        walls: &[SphereWall],
+        solver_walls: &[SolverWall3],
+        kw: usize,
+        base: usize,
+        bodies: &[Body3],
+        out: &mut Vec<SphereWallContact>,
+    ) {
         let s = self.spheres;
         let law = self.law;
         let k = self.wall_law.coefficients(&law);
         let dt = self.dt;
-        for (kw, w) in walls.iter().enumerate() {
-            let n = w.face.normal();
-            for (sb, &i) in self.cells.order.iter().enumerate() {
-                let i = i as usize;
-                let r = s.radius[i];
-                let gap = w.face.gap(w.position, s.centre(i), r);
-                if gap >= self.alert {
-                    continue;
-                }
-                let b = &bodies[sb];
-                let chi =
-                    self.wall_law.cohesive && gap <= law.cohesion_range && law.cohesion_force > 0.0;
-                let shift = if chi { law.cohesion_force * dt } else { 0.0 };
-                let mut c = SphereWallContact {
-                    sphere: sb as u32,
-                    wall: kw as u32,
-                    n_axis: w.face.sign(),
-                    r,
-                    rhs_n: gap.max(0.0) / dt,
-                    shift,
-                    wnn: b.inv_m + solver_walls[kw].inv_m,
-                    wtt: b.inv_m + r * r * b.inv_i,
-                    wrr: b.inv_i,
-                    ..Default::default()
-                };
-                if let Some(p) = self.lookup.wall(wall_key(kw, i)) {
-                    (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, r);
-                }
-                out.push(c);
+        let w = &walls[kw];
+        let n = w.face.normal();
+        for (j, b) in bodies.iter().enumerate() {
+            let sb = base + j;
+            let i = self.cells.order[sb] as usize;
+            let r = s.radius[i];
+            let gap = w.face.gap(w.position, s.centre(i), r);
+            if gap >= self.alert {
+                continue;
             }
+            let chi =
+                self.wall_law.cohesive && gap <= law.cohesion_range && law.cohesion_force > 0.0;
+            let shift = if chi { law.cohesion_force * dt } else { 0.0 };
+            let mut c = SphereWallContact {
+                sphere: sb as u32,
+                wall: kw as u32,
+                n_axis: w.face.sign(),
+                r,
+                rhs_n: gap.max(0.0) / dt,
+                shift,
+                wnn: b.inv_m + solver_walls[kw].inv_m,
+                wtt: b.inv_m + r * r * b.inv_i,
+                wrr: b.inv_i,
+                ..Default::default()
+            };
+            if let Some(p) = self.lookup.wall(wall_key(kw, i)) {
+                (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, r);
+            }
+            out.push(c);
         }
     }
 }
@@ -205,15 +251,17 @@ pub(crate) fn solver_walls(
 pub(crate) fn warm(
     pairs: &[SpherePair],
     walls: &[SphereWallContact],
-    bodies: &mut [Body3],
+    bodies: &mut (impl BodyAccess + ?Sized),
     solver_walls: &mut [SolverWall3],
 ) {
     for c in pairs {
         let j = axpy(c.pn - c.shift, c.n, c.pt);
         let nxpt = cross(c.n, c.pt);
         let m = axpy(c.mtor, c.n, c.mr);
-        bodies[c.a as usize].apply([-j[0], -j[1], -j[2]], axpy(c.ra, nxpt, m).map(|v| -v));
-        bodies[c.b as usize].apply(j, axpy(-c.rb, nxpt, m));
+        bodies
+            .get_mut(c.a as usize)
+            .apply([-j[0], -j[1], -j[2]], axpy(c.ra, nxpt, m).map(|v| -v));
+        bodies.get_mut(c.b as usize).apply(j, axpy(-c.rb, nxpt, m));
     }
     for c in walls {
         let sw = &mut solver_walls[c.wall as usize];
@@ -221,7 +269,9 @@ pub(crate) fn warm(
         let pn = c.pn - c.shift;
         let j = axpy(pn, n, c.pt);
         let m = axpy(c.mtor, n, c.mr);
-        bodies[c.sphere as usize].apply(j, axpy(-c.r, cross(n, c.pt), m));
+        bodies
+            .get_mut(c.sphere as usize)
+            .apply(j, axpy(-c.r, cross(n, c.pt), m));
         sw.velocity -= pn * c.n_axis * sw.inv_m;
     }
 }

@@ -152,12 +152,30 @@ impl CellList3 {
         pos: [&[f64]; 3],
         reach: f64,
         period: &Periodicity,
+        f: impl FnMut(Candidate3),
+    ) {
+        self.pairs_from_columns(pos, reach, period, 0..self.dims[0], false, f);
+    }
+
+    /// The pairs found from the cells of `columns` (x indices), each with the cells after it.
+    /// With `wrap_forward` the pairs across a periodic x wrap are found from the last column
+    /// (its next column is column 0) instead of from column 0: a split step's strip then finds
+    /// only pairs with itself and with the next strip. The union over all columns is every
+    /// pair once either way.
+    pub fn pairs_from_columns(
+        &self,
+        pos: [&[f64]; 3],
+        reach: f64,
+        period: &Periodicity,
+        columns: std::ops::Range<usize>,
+        wrap_forward: bool,
         mut f: impl FnMut(Candidate3),
     ) {
         let d = self.dims;
+        let column = d[1] * d[2];
         let reach2 = reach * reach;
         let mut near = Vec::with_capacity(27);
-        for ci in 0..d[0] {
+        for ci in columns {
             for cj in 0..d[1] {
                 for ck in 0..d[2] {
                     let c = (ci * d[1] + cj) * d[2] + ck;
@@ -166,7 +184,18 @@ impl CellList3 {
                         continue;
                     }
                     self.neighbours([ci, cj, ck], period, &mut near);
-                    for &o in near.iter().filter(|&&o| o >= c) {
+                    let after = |o: usize| {
+                        if !wrap_forward || d[0] < 3 {
+                            return o >= c;
+                        }
+                        let oi = o / column;
+                        match (ci, oi) {
+                            (0, x) if x == d[0] - 1 => false,
+                            (x, 0) if x == d[0] - 1 => true,
+                            _ => o >= c,
+                        }
+                    };
+                    for &o in near.iter().filter(|&&o| after(o)) {
                         let (t0, t1) =
                             (self.cell_start[o] as usize, self.cell_start[o + 1] as usize);
                         for sa in s0..s1 {
@@ -273,6 +302,18 @@ mod tests {
                 }
             }
             assert_eq!(got, want, "l={l}, {px}, {py}");
+            // Column blocks (a split step's strips) with the wrap found forward: the same
+            // pairs, once.
+            let d0 = cl.columns();
+            let mut split = Vec::new();
+            for (c0, c1) in [(0, d0 / 3), (d0 / 3, d0 - 1), (d0 - 1, d0)] {
+                cl.pairs_from_columns(pos, reach, &period, c0..c1, px, |c| {
+                    let (i, j) = (cl.order[c.a as usize], cl.order[c.b as usize]);
+                    split.push((i.min(j), i.max(j)));
+                });
+            }
+            split.sort_unstable();
+            assert_eq!(split, want, "split: l={l}, {px}, {py}");
         }
     }
 }

@@ -19,7 +19,9 @@
 //!   both, and the 3D-cross hierarchical fractal; [`experiment`] runs the compaction of Fig. 4
 //!   against x₃ = F_C / (σ r²).
 //!
-//! Serial and deterministic for a given seed; a saved world continues bit-identically.
+//! Deterministic for a given seed and `solver.strips` (one strip: the serial sweep; more: the
+//! split sweep of the private `parallel` module on rayon's current pool, bit-identical on any
+//! number of threads); a saved world continues bit-identically.
 
 pub mod bench;
 pub(crate) mod boundary;

@@ -21,15 +21,21 @@
 //! (Tonge, Benevolenski & Voroshilov, "Mass splitting for jitter-free parallel rigid body
 //! simulation", 2012). Massless walls need no splitting: their velocity never changes.
 //!
-//! The contact lists and the warm start are built by the serial code and the lists are then
-//! dealt to the strips, so a split step differs from the serial one only in the sweeps.
+//! The team stays together for the whole contact update too: each thread fills its strips'
+//! bodies, builds their contacts from their cell columns (a strip finds the pairs with itself
+//! and with the next strip) and warm-starts them in the sweep's phases, so no list changes
+//! hands.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
+use std::time::Instant;
 
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
 use crate::contact::SweepNorms;
+use crate::sphere::boundary::SphereWall;
+use crate::sphere::build::{Build, warm};
 use crate::sphere::local::{
     Block, Body3, Coefficients, SolverWall3, SpherePair, SphereWallContact, TwoBlocks,
     contact_sphere_wall, sweep_pairs,
@@ -61,66 +67,13 @@ pub(crate) struct Split {
     /// Solver-body bounds of the strips (`strips + 1`).
     pub bounds: Vec<usize>,
     pub lists: Vec<StripLists3>,
-    /// Strip of each solver body.
-    strip_of: Vec<u32>,
     /// When the split step uses a team of threads.
     pub policy: TeamPolicy,
 }
 
 impl Split {
-    /// Deal the contacts to the strips, keeping their order within each list.
-    fn deal(
-        &mut self,
-        pairs: &[SpherePair],
-        walls: &[SphereWallContact],
-        w: &[SolverWall3],
-        bodies: &[Body3],
-    ) {
-        let s = self.bounds.len() - 1;
-        self.strip_of.clear();
-        for k in 0..s {
-            let n = self.bounds[k + 1] - self.bounds[k];
-            self.strip_of.extend(std::iter::repeat_n(k as u32, n));
-        }
-        self.lists.resize_with(s, StripLists3::default);
-        for l in &mut self.lists {
-            l.interior.clear();
-            l.boundary.clear();
-            l.walls.clear();
-            l.pistons.clear();
-        }
-        for c in pairs {
-            let (ka, kb) = (
-                self.strip_of[c.a as usize] as usize,
-                self.strip_of[c.b as usize] as usize,
-            );
-            let (lo, hi) = (ka.min(kb), ka.max(kb));
-            if lo == hi {
-                self.lists[lo].interior.push(*c);
-            } else if hi == lo + 1 {
-                // (with two strips, a pair across the wrap lands here too: both boundaries
-                // join the same two strips)
-                self.lists[lo].boundary.push(*c);
-            } else {
-                // Across the periodic wrap: the cell columns only reach their neighbours.
-                debug_assert!(lo == 0 && hi == s - 1, "pair across strips {lo} and {hi}");
-                self.lists[hi].boundary.push(*c);
-            }
-        }
-        for c in walls {
-            let k = self.strip_of[c.sphere as usize] as usize;
-            let inv_m = w[c.wall as usize].inv_m;
-            if inv_m > 0.0 {
-                // The strip's copy of the piston has mass M / S (only the solve reads wnn).
-                let wnn = bodies[c.sphere as usize].inv_m + s as f64 * inv_m;
-                self.lists[k].pistons.push(SphereWallContact { wnn, ..*c });
-            } else {
-                self.lists[k].walls.push(*c);
-            }
-        }
-    }
-
-    /// Put the solved contacts back into the flat lists the later stages read.
+    /// Put the solved contacts into the flat lists the later stages read (strip by strip;
+    /// the piston contacts last, with their split `wnn`, which only the solve reads).
     fn gather(&self, pairs: &mut Vec<SpherePair>, walls: &mut Vec<SphereWallContact>) {
         pairs.clear();
         walls.clear();
@@ -135,38 +88,41 @@ impl Split {
     }
 }
 
-/// The contacts and bodies the split sweeps work on.
+/// What the split step reads and fills.
 pub(crate) struct Lists<'a> {
-    pub pairs: &'a mut Vec<SpherePair>,
-    pub walls: &'a mut Vec<SphereWallContact>,
-    pub bodies: &'a mut [Body3],
+    pub build: &'a Build<'a>,
+    pub walls: &'a [SphereWall],
+    /// Filled with every contact, for the later stages.
+    pub pair_contacts: &'a mut Vec<SpherePair>,
+    pub wall_contacts: &'a mut Vec<SphereWallContact>,
+    pub bodies: &'a mut Vec<Body3>,
+    /// The walls as the solver sees them (set up; the pistons move).
     pub solver_walls: &'a mut [SolverWall3],
 }
 
-/// Sweep the split domain until converged or capped (`split.bounds` set, at least two strips).
-/// Returns what the sweeps did and the threads they ran on.
-pub(crate) fn run(
-    setup: &Setup,
-    split: &mut Split,
-    lists: Lists<'_>,
-    periodic_x: bool,
-) -> (Solved, usize) {
+/// What the split step did.
+pub(crate) struct Report {
+    pub solved: Solved,
+    /// Threads it ran on.
+    pub threads: usize,
+    /// When the contact update (with the warm start) ended and the sweeps began.
+    pub sweeps_started: Instant,
+}
+
+/// Fill the bodies, build and warm-start the contacts and sweep the split domain until
+/// converged or capped (`split.bounds` set, at least two strips).
+pub(crate) fn run(setup: &Setup, split: &mut Split, lists: Lists<'_>, periodic_x: bool) -> Report {
     let Lists {
-        pairs,
+        build,
         walls,
+        pair_contacts,
+        wall_contacts,
         bodies,
         solver_walls,
     } = lists;
-    if pairs.is_empty() && walls.is_empty() {
-        let none = Solved {
-            iterations: 0,
-            converged: true,
-            verdict: None,
-        };
-        return (none, 1);
-    }
-    split.deal(pairs, walls, solver_walls, bodies);
-    let s = split.lists.len();
+    let s = split.bounds.len() - 1;
+    bodies.resize(build.cells.order.len(), Body3::default());
+    split.lists.resize_with(s, StripLists3::default);
     let threads = split.policy.threads(rayon::current_num_threads()).min(s);
     // No piston phase: the strips sweep their piston contacts themselves (mass splitting).
     let schedule = Schedule::new(s, periodic_x, false, setup.order);
@@ -175,9 +131,14 @@ pub(crate) fn run(
     let done = |it: u32, n: &SweepNorms| judge.judge(it, n).converged || it >= max_iterations;
     let team = Team {
         blocks: blocks(bodies, &split.bounds),
+        columns: &split.columns,
+        build,
+        walls,
+        periodic_x,
         schedule,
         slots: NormSlots::new(schedule.jobs()),
         velocities: (0..2 * s).map(|_| Mutex::new(Vec::new())).collect(),
+        counts: (0..threads).map(|_| AtomicUsize::new(0)).collect(),
         barrier: SpinBarrier::new(threads),
         done: &done,
         setup,
@@ -205,17 +166,30 @@ pub(crate) fn run(
             walls: split_walls.clone(),
         });
     let work = deal(owned, s, threads);
-    let (iterations, norms) = launch(work, |_, strips| team.run(strips));
-    // The piston moves with the copies' mean after the last sweep.
-    team.merge_pistons(iterations - 1, solver_walls);
-    split.gather(pairs, walls);
-    let verdict = judge.judge(iterations, &norms);
-    let solved = Solved {
-        iterations,
-        converged: verdict.converged,
-        verdict: Some(verdict),
+    let (iterations, norms, sweeps_started) =
+        launch(work, |thread, strips| team.run(thread, strips));
+    let solved = if iterations == 0 {
+        Solved {
+            iterations: 0,
+            converged: true,
+            verdict: None,
+        }
+    } else {
+        // The piston moves with the copies' mean after the last sweep.
+        team.merge_pistons(iterations - 1, solver_walls);
+        let verdict = judge.judge(iterations, &norms);
+        Solved {
+            iterations,
+            converged: verdict.converged,
+            verdict: Some(verdict),
+        }
     };
-    (solved, threads)
+    split.gather(pair_contacts, wall_contacts);
+    Report {
+        solved,
+        threads,
+        sweeps_started,
+    }
 }
 
 /// Cut the bodies into one locked block per strip.
@@ -246,11 +220,19 @@ struct Owned<'a> {
 /// What every thread of the team shares.
 struct Team<'a> {
     blocks: Vec<Mutex<Block<'a>>>,
+    /// Cell-column bounds of the strips.
+    columns: &'a [usize],
+    build: &'a Build<'a>,
+    walls: &'a [SphereWall],
+    periodic_x: bool,
     schedule: Schedule,
     slots: NormSlots,
     /// Each strip's wall velocities after its interior job, two sets by sweep parity (as the
-    /// norms: a fast thread writes sweep n+1 while a slow one still reads sweep n).
+    /// norms: a fast thread writes sweep n+1 while a slow one still reads sweep n). The warm
+    /// start writes the set of sweep −1 (odd).
     velocities: Vec<Mutex<Vec<f64>>>,
+    /// Contacts built per thread (to tell "no contacts at all").
+    counts: Vec<AtomicUsize>,
     barrier: SpinBarrier,
     done: &'a (dyn Fn(u32, &SweepNorms) -> bool + Sync),
     setup: &'a Setup,
@@ -262,11 +244,45 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 impl Team<'_> {
-    /// One thread's sweeps; every thread returns the same sweep count and norms.
-    fn run(&self, mut strips: Vec<Owned<'_>>) -> (u32, SweepNorms) {
+    /// One thread's share of the step: bodies, contacts, warm start, sweeps. Every thread
+    /// returns the same sweep count and norms (no sweep without contacts), and when its
+    /// sweeps began.
+    fn run(&self, thread: usize, mut strips: Vec<Owned<'_>>) -> (u32, SweepNorms, Instant) {
         let _poison = PoisonOnPanic(&self.barrier);
         let sc = &self.schedule;
         let s = sc.strips;
+        // Bodies first: a strip's contacts read the next strip's spheres.
+        for o in &strips {
+            let mut block = lock(&self.blocks[o.k]);
+            let base = block.base;
+            self.build.fill_bodies(base, block.bodies);
+        }
+        self.barrier.wait();
+        let built: usize = strips.iter_mut().map(|o| self.contacts(o)).sum();
+        self.counts[thread].store(built, Ordering::Relaxed);
+        self.barrier.wait();
+        let total: usize = self.counts.iter().map(|c| c.load(Ordering::Relaxed)).sum();
+        for phase in sc.phases() {
+            for o in strips.iter_mut() {
+                if phase == INTERIOR {
+                    self.warm_interior(o);
+                } else if phase == sc.boundary_phase(o.k) {
+                    let next = (o.k + 1) % s;
+                    let (mut a, mut b) = (lock(&self.blocks[o.k]), lock(&self.blocks[next]));
+                    warm(
+                        &o.lists.boundary,
+                        &[],
+                        &mut TwoBlocks(&mut a, &mut b),
+                        &mut o.walls,
+                    );
+                }
+            }
+            self.barrier.wait();
+        }
+        let sweeps_started = Instant::now();
+        if total == 0 {
+            return (0, SweepNorms::default(), sweeps_started);
+        }
         let phase = |phase: usize, shuffle: bool, out: &JobNorms<'_>| {
             for o in strips.iter_mut() {
                 if phase == INTERIOR {
@@ -276,7 +292,63 @@ impl Team<'_> {
                 }
             }
         };
-        sweep_until(sc, &self.slots, &self.barrier, self.done, phase)
+        let (iterations, norms) = sweep_until(sc, &self.slots, &self.barrier, self.done, phase);
+        (iterations, norms, sweeps_started)
+    }
+
+    /// Build strip `o`'s contacts from its cell columns; returns how many.
+    fn contacts(&self, o: &mut Owned<'_>) -> usize {
+        let b = self.build;
+        let l = &mut *o.lists;
+        l.interior.clear();
+        l.boundary.clear();
+        l.walls.clear();
+        l.pistons.clear();
+        let block = lock(&self.blocks[o.k]);
+        let (b0, b1) = (block.base, block.base + block.bodies.len());
+        let s = b.spheres;
+        let pos = [&s.x[..], &s.y[..], &s.z[..]];
+        let columns = self.columns[o.k]..self.columns[o.k + 1];
+        let inv = |sb: usize| b.inverse_inertia(sb);
+        b.cells
+            .pairs_from_columns(pos, b.reach, &b.period, columns, self.periodic_x, |cand| {
+                if let Some(c) = b.pair(cand, inv) {
+                    let inside = |i: u32| (b0..b1).contains(&(i as usize));
+                    if inside(c.a) && inside(c.b) {
+                        l.interior.push(c);
+                    } else {
+                        l.boundary.push(c);
+                    }
+                }
+            });
+        for kw in 0..self.walls.len() {
+            // A piston's contacts get wnn with the split mass (the copy's inverse mass).
+            let list = if o.walls[kw].inv_m > 0.0 {
+                &mut l.pistons
+            } else {
+                &mut l.walls
+            };
+            b.wall_contacts(self.walls, &o.walls, kw, b0, block.bodies, list);
+        }
+        l.interior.len() + l.boundary.len() + l.walls.len() + l.pistons.len()
+    }
+
+    /// Warm-start a strip interior and its wall contacts; the pistons' copies take their
+    /// share, to be merged before the first sweep.
+    fn warm_interior(&self, o: &mut Owned<'_>) {
+        let l = &*o.lists;
+        let mut block = lock(&self.blocks[o.k]);
+        warm(&l.interior, &l.walls, &mut *block, &mut o.walls);
+        warm(&[], &l.pistons, &mut *block, &mut o.walls);
+        self.publish(u32::MAX, o);
+    }
+
+    /// Leave strip `o`'s wall velocities after sweep `iteration` for the merge.
+    fn publish(&self, iteration: u32, o: &Owned<'_>) {
+        let set = (iteration % 2) as usize * self.schedule.strips;
+        let mut mine = lock(&self.velocities[set + o.k]);
+        mine.clear();
+        mine.extend(o.walls.iter().map(|w| w.velocity));
     }
 
     /// Set the pistons of `walls` to the mean of the strips' copies after sweep `iteration`,
@@ -296,39 +368,22 @@ impl Team<'_> {
         let st = self.setup;
         let c2 = st.judge.velocity_norms();
         let mut norms = SweepNorms::default();
-        let lists = &mut *o.lists;
         if shuffle {
-            lists.interior.shuffle(o.interior_rng);
-            lists.walls.shuffle(o.interior_rng);
-            lists.pistons.shuffle(o.interior_rng);
+            let l = &mut *o.lists;
+            l.interior.shuffle(o.interior_rng);
+            l.walls.shuffle(o.interior_rng);
+            l.pistons.shuffle(o.interior_rng);
         }
-        if iteration > 0 {
-            self.merge_pistons(iteration - 1, &mut o.walls);
-        }
+        // The last sweep's (or the warm start's) piston copies, merged.
+        self.merge_pistons(iteration.wrapping_sub(1), &mut o.walls);
+        let l = &mut *o.lists;
         let mut block = lock(&self.blocks[o.k]);
         let block = &mut *block;
         let k = &st.wall_law;
-        sweep_pairs(
-            &mut lists.interior,
-            block,
-            &st.pair_law,
-            st.dt,
-            c2,
-            &mut norms,
-        );
-        sweep_walls(&mut lists.walls, block, &mut o.walls, k, st.dt, &mut norms);
-        sweep_walls(
-            &mut lists.pistons,
-            block,
-            &mut o.walls,
-            k,
-            st.dt,
-            &mut norms,
-        );
-        let set = (iteration % 2) as usize * self.schedule.strips;
-        let mut mine = lock(&self.velocities[set + o.k]);
-        mine.clear();
-        mine.extend(o.walls.iter().map(|w| w.velocity));
+        sweep_pairs(&mut l.interior, block, &st.pair_law, st.dt, c2, &mut norms);
+        sweep_walls(&mut l.walls, block, &mut o.walls, k, st.dt, &mut norms);
+        sweep_walls(&mut l.pistons, block, &mut o.walls, k, st.dt, &mut norms);
+        self.publish(iteration, o);
         norms
     }
 

@@ -1,4 +1,4 @@
-//! Stage 3 of a 3D step: the nonlinear Gauss–Seidel sweeps, serial, in a seeded shuffled (or
+//! Stage 3 of a 3D step on one strip: the nonlinear Gauss–Seidel sweeps, serial, in a seeded shuffled (or
 //! the spatial) order, until the convergence criteria hold or the iteration cap is reached.
 //! Pairs first, then the wall contacts, as in the 2D serial step.
 

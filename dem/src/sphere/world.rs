@@ -43,6 +43,26 @@ pub(crate) struct Scratch3 {
     pub split: Split,
 }
 
+/// The serial contact update, warm start and sweeps (one strip). Returns what the sweeps did
+/// and when they began.
+fn serial(
+    b: &Build<'_>,
+    walls: &[SphereWall],
+    setup: &Setup,
+    bodies: &mut Vec<Body3>,
+    pairs: &mut Vec<SpherePair>,
+    contacts: &mut Vec<SphereWallContact>,
+    solver_walls: &mut [SolverWall3],
+) -> (solve::Solved, Instant) {
+    b.bodies(bodies);
+    b.pairs(bodies, pairs);
+    b.walls(walls, solver_walls, bodies, contacts);
+    build::warm(pairs, contacts, &mut bodies[..], solver_walls);
+    let t2 = Instant::now();
+    let solved = solve::run(setup, pairs, contacts, bodies, solver_walls);
+    (solved, t2)
+}
+
 /// A 3D contact-dynamics world of rigid spheres.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SphereWorld {
@@ -417,23 +437,7 @@ impl SphereWorld {
             reach,
             period: self.periodic,
         };
-        b.bodies(&mut sc.bodies);
         build::solver_walls(&self.walls, &areas, dt, &mut sc.solver_walls);
-        b.pairs(&sc.bodies, &mut sc.pairs);
-        b.walls(
-            &self.walls,
-            &sc.solver_walls,
-            &sc.bodies,
-            &mut sc.wall_contacts,
-        );
-        build::warm(
-            &sc.pairs,
-            &sc.wall_contacts,
-            &mut sc.bodies,
-            &mut sc.solver_walls,
-        );
-        let t2 = Instant::now();
-
         let setup = Setup {
             judge: Judge {
                 convergence: self.solver.convergence,
@@ -456,23 +460,28 @@ impl SphereWorld {
             &mut sc.split.columns,
             &mut sc.split.bounds,
         );
-        let (solved, threads) = if strips > 1 {
+        let (solved, threads, t2) = if strips > 1 {
             let lists = parallel::Lists {
-                pairs: &mut sc.pairs,
-                walls: &mut sc.wall_contacts,
+                build: &b,
+                walls: &self.walls,
+                pair_contacts: &mut sc.pairs,
+                wall_contacts: &mut sc.wall_contacts,
                 bodies: &mut sc.bodies,
                 solver_walls: &mut sc.solver_walls,
             };
-            parallel::run(&setup, &mut sc.split, lists, self.periodic.x.is_some())
+            let r = parallel::run(&setup, &mut sc.split, lists, self.periodic.x.is_some());
+            (r.solved, r.threads, r.sweeps_started)
         } else {
-            let solved = solve::run(
+            let (solved, t2) = serial(
+                &b,
+                &self.walls,
                 &setup,
+                &mut sc.bodies,
                 &mut sc.pairs,
                 &mut sc.wall_contacts,
-                &mut sc.bodies,
                 &mut sc.solver_walls,
             );
-            (solved, 1)
+            (solved, 1, t2)
         };
         let t3 = Instant::now();
 
