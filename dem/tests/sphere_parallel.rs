@@ -131,3 +131,28 @@ fn split_compaction_reaches_the_serial_packing() {
         );
     }
 }
+
+/// A split world saved mid-run continues bit-identically (the split is a pure function of the
+/// state, rebuilt every step), here on two threads.
+#[test]
+fn split_save_and_restart_continue_bit_identically() {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let mut a = world(4, 4, false);
+        a.set_always_team(true);
+        for _ in 0..150 {
+            a.step().unwrap();
+        }
+        let mut b = SphereWorld::from_json(&a.to_json().unwrap()).unwrap();
+        assert_eq!(a, b);
+        for _ in 0..150 {
+            a.step().unwrap();
+            b.step().unwrap();
+        }
+        assert_eq!(a.state_hash(), b.state_hash());
+        assert_eq!(a.wall_forces(1), b.wall_forces(1));
+    });
+}
