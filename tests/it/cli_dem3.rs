@@ -15,28 +15,19 @@ fn ok(out: Output) -> (String, String) {
 }
 
 fn failed(out: Output) -> String {
-    assert!(
-        !out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stdout)
-    );
+    assert!(!out.status.success(), "{}", String::from_utf8_lossy(&out.stdout));
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 fn deposit(dir: &Path) -> std::path::PathBuf {
     let path = dir.join("d3.json");
     let (stdout, _) = ok(biax()
-        .args([
-            "dem", "deposit", "--dim", "3", "--count", "120", "--width", "7",
-        ])
+        .args(["dem", "deposit", "--dim", "3", "--count", "120", "--width", "7"])
         .args(["--capture-radius", "2.5", "--out"])
         .arg(&path)
         .output()
         .unwrap());
-    assert!(
-        stdout.contains("120 spheres, box solid fraction 0."),
-        "{stdout}"
-    );
+    assert!(stdout.contains("120 spheres, box solid fraction 0."), "{stdout}");
     path
 }
 
@@ -89,19 +80,11 @@ fn dem_compact_and_sweep_in_3d() {
     assert_eq!(rows.len(), 2, "{csv}");
     assert!(rows.iter().all(|r| r.split(',').count() == header.len()));
     let table = std::fs::read_to_string(dir.join("out/initial_solid_fractions.md")).unwrap();
-    assert!(
-        table.contains("| spheres |") && table.contains("| d3 | 120 |"),
-        "{table}"
-    );
+    assert!(table.contains("| spheres |") && table.contains("| d3 | 120 |"), "{table}");
     let svg = std::fs::read_to_string(dir.join("out/sweep.svg"))
         .unwrap()
         .replace("&lt;", "<");
-    for text in [
-        "Fc/(σ r²)",
-        "3D contact dynamics",
-        "μ_t = 0.05",
-        "Σ(4/3)πr³",
-    ] {
+    for text in ["Fc/(σ r²)", "3D contact dynamics", "μ_t = 0.05", "Σ(4/3)πr³"] {
         assert!(svg.contains(text), "no {text:?} in the figure");
     }
 }
@@ -117,45 +100,29 @@ fn dem_3d_names_what_is_wrong() {
         .arg(&flat)
         .output()
         .unwrap());
-    let e = failed(
-        biax()
-            .args(["dem", "compact", "--dim", "3", "--input"])
-            .arg(&flat)
-            .output()
-            .unwrap(),
-    );
+    let e = failed(biax()
+        .args(["dem", "compact", "--dim", "3", "--input"])
+        .arg(&flat)
+        .output()
+        .unwrap());
     assert!(e.contains("as a 3D (sphere) configuration"), "{e}");
-    let e = failed(
-        biax()
-            .args(["dem", "deposit", "--dim", "3", "--width", "3", "--out"])
-            .arg(dir.join("x.json"))
-            .output()
-            .unwrap(),
-    );
-    assert!(
-        e.contains("deposit.lx") && e.contains("two capture radii"),
-        "{e}"
-    );
-    let e = failed(
-        biax()
-            .args(["dem", "deposit", "--dim", "4"])
-            .output()
-            .unwrap(),
-    );
+    let e = failed(biax()
+        .args(["dem", "deposit", "--dim", "3", "--width", "3", "--out"])
+        .arg(dir.join("x.json"))
+        .output()
+        .unwrap());
+    assert!(e.contains("deposit.lx") && e.contains("two capture radii"), "{e}");
+    let e = failed(biax().args(["dem", "deposit", "--dim", "4"]).output().unwrap());
     assert!(e.contains("--dim"), "{e}");
-    let e = failed(
-        biax()
-            .args(["dem", "bench", "--dim", "3", "--threads", "2"])
-            .output()
-            .unwrap(),
-    );
+    let e = failed(biax()
+        .args(["dem", "bench", "--dim", "3", "--threads", "2"])
+        .output()
+        .unwrap());
     assert!(e.contains("serial"), "{e}");
-    let e = failed(
-        biax()
-            .args(["dem", "deposit", "--depth", "9", "--out"])
-            .arg(dir.join("y.json"))
-            .output()
-            .unwrap(),
-    );
+    let e = failed(biax()
+        .args(["dem", "deposit", "--depth", "9", "--out"])
+        .arg(dir.join("y.json"))
+        .output()
+        .unwrap());
     assert!(e.contains("--depth") && e.contains("--dim 3"), "{e}");
 }

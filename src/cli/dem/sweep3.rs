@@ -11,10 +11,10 @@ use biax_dem::sphere::generators::{
     SphereConfiguration, SphereDeposition, SphereFractal, SpherePrecompaction,
 };
 
-use super::sweep::{mode_text, velocity_criterion};
 use super::three::{
     DEFAULT_HIERARCHIES_3D, DEFAULT_WIDTH_3D, bulk_solid_fraction, read_config, write_config,
 };
+use super::sweep::{mode_text, velocity_criterion};
 use super::{ModeArg, SweepArgs, write_png};
 use crate::analysis::figures::{SweepCaption, SweepCurve, SweepPoint, scientific, sweep_svg};
 
@@ -45,11 +45,7 @@ fn standard_set(a: &SweepArgs, params: &SphereCompactionParams) -> anyhow::Resul
         "  {} + {} steps (static: {})",
         rep.squeeze_steps, rep.relax_steps, rep.reached_static
     );
-    configs.push((
-        "r_capt = 2.5, precompacted 75 % in x and y".into(),
-        pre,
-        None,
-    ));
+    configs.push(("r_capt = 2.5, precompacted 75 % in x and y".into(), pre, None));
     let f = SphereFractal {
         hierarchies: a.hierarchies.unwrap_or(DEFAULT_HIERARCHIES_3D),
         grains_per_side: 1,
@@ -160,10 +156,7 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
 fn caption(a: &SweepArgs, params: &SphereCompactionParams, configs: &[Labelled]) -> SweepCaption {
     let law = &params.law;
     let s = &params.solver;
-    let counts: Vec<String> = configs
-        .iter()
-        .map(|(_, c, _)| c.len().to_string())
-        .collect();
+    let counts: Vec<String> = configs.iter().map(|(_, c, _)| c.len().to_string()).collect();
     let c2 = velocity_criterion(s);
     let mode = mode_text(a.mode);
     SweepCaption {
