@@ -602,7 +602,7 @@ fn run_bench(a: BenchArgs) -> anyhow::Result<()> {
 }
 
 /// CPU time of this process (user + system, s) from `/proc/self/stat` (Linux; USER_HZ = 100).
-pub(super) fn process_cpu_s() -> Option<f64> {
+fn process_cpu_s() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
     // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
     let rest = &stat[stat.rfind(')')? + 2..];

@@ -107,7 +107,7 @@ fn dem_compact_and_sweep_in_3d() {
 }
 
 /// What a user gets wrong: a 2D configuration given to a 3D compaction, a box narrower than
-/// two capture radii, a dimension that does not exist, threads for the serial 3D solver.
+/// two capture radii, a dimension that does not exist, no strips.
 #[test]
 fn dem_3d_names_what_is_wrong() {
     let dir = crate::common::temp_dir("dem3-errors");
@@ -145,11 +145,13 @@ fn dem_3d_names_what_is_wrong() {
     assert!(e.contains("--dim"), "{e}");
     let e = failed(
         biax()
-            .args(["dem", "bench", "--dim", "3", "--threads", "2"])
+            .args([
+                "dem", "bench", "--dim", "3", "--count", "50", "--strips", "0",
+            ])
             .output()
             .unwrap(),
     );
-    assert!(e.contains("serial"), "{e}");
+    assert!(e.contains("solver.strips"), "{e}");
     let e = failed(
         biax()
             .args(["dem", "deposit", "--depth", "9", "--out"])
@@ -158,4 +160,22 @@ fn dem_3d_names_what_is_wrong() {
             .unwrap(),
     );
     assert!(e.contains("--depth") && e.contains("--dim 3"), "{e}");
+}
+
+/// A small 3D benchmark on one and two threads: the same state either way.
+#[test]
+fn dem_bench_in_3d_gives_the_same_result_on_two_threads() {
+    let (stdout, _) = ok(biax()
+        .args([
+            "dem", "bench", "--dim", "3", "--count", "150", "--width", "8",
+        ])
+        .args(["--x", "10", "--max-steps", "300", "--threads", "2"])
+        .output()
+        .unwrap());
+    assert!(
+        stdout.contains("threads  1:") && stdout.contains("threads  2:"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("identical results: true"), "{stdout}");
+    assert!(stdout.contains("B/sphere"), "{stdout}");
 }

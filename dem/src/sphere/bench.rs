@@ -187,7 +187,7 @@ impl SphereBench {
 
 /// User plus system CPU time of this process so far (s), from `/proc/self/stat` (clock ticks
 /// of 1/100 s, the Linux default); NaN where that file does not exist.
-fn process_cpu_time_s() -> f64 {
+pub(crate) fn process_cpu_time_s() -> f64 {
     let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
         return f64::NAN;
     };

@@ -27,6 +27,7 @@ pub mod bench;
 pub(crate) mod boundary;
 pub(crate) mod build;
 pub(crate) mod cells;
+pub mod deposit_bench;
 pub mod experiment;
 pub mod generators;
 pub(crate) mod impulses;

@@ -5,18 +5,19 @@
 use std::path::Path;
 
 use anyhow::{Context, bail};
+use biax_dem::SolverParams;
 use biax_dem::generators::PrecompactTarget;
 use biax_dem::measure::SlabRules;
 use biax_dem::sphere::SphereLaw;
+use biax_dem::sphere::deposit_bench::SphereDepositBench;
 use biax_dem::sphere::experiment::{self, SphereCompactionParams};
 use biax_dem::sphere::generators::{
     SphereConfiguration, SphereDeposition, SphereFractal, SpherePrecompaction, Squeeze,
 };
-use biax_dem::{Convergence, SolverParams};
 
 use super::{
     BenchArgs, CompactArgs, CompactionArgs, DepositArgs, FractalArgs, LawArgs, PrecompactArgs,
-    SqueezeArg, TargetKind, process_cpu_s,
+    SqueezeArg, TargetKind,
 };
 
 /// Default box width of a 3D deposit (length, in radii).
@@ -132,65 +133,72 @@ pub(super) fn compact(a: CompactArgs) -> anyhow::Result<()> {
 
 /// `biax dem bench --dim 3`: a plain 3D ballistic deposit compacted at x₃ to static with the
 /// 2D benchmark's pinned solver settings (it_max as given, C1 1e-5, no C2), so the figures
-/// compare with the 2D ones. The 3D sweep is serial: one thread.
+/// compare with the 2D ones; on one thread and on all, with the speed-up and whether both gave
+/// the same result.
 pub(super) fn bench(a: BenchArgs) -> anyhow::Result<()> {
-    if a.threads.is_some_and(|t| t > 1) {
-        bail!(
-            "--threads {}: the 3D solver is serial (no parallel strips in 3D yet); run with one thread",
-            a.threads.unwrap_or(1)
-        );
-    }
-    let width = a.width.unwrap_or(30.0);
-    let c = SphereDeposition {
-        count: a.count,
-        lx: width,
-        ly: width,
-        capture_radius: 2.0,
-        ..Default::default()
-    }
-    .generate()?;
-    let mut p = SphereCompactionParams::default();
-    p.solver.max_iterations = a.max_iterations;
-    p.solver.convergence = Convergence::default();
-    p.max_steps = a.max_steps;
+    let mut b = SphereDepositBench::default();
+    b.deposit.count = a.count;
+    let width = a.width.unwrap_or(b.deposit.lx);
+    (b.deposit.lx, b.deposit.ly) = (width, width);
+    b.x = a.x;
+    b.params.solver.max_iterations = a.max_iterations;
+    b.params.solver.strips = a.strips;
+    b.params.max_steps = a.max_steps;
+    let all = a.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
     println!(
-        "bench --dim 3: {} spheres, box {width} x {width}, plain ballistic deposit (box φ {:.4}), x₃ = {}, it_max {}, C1 1e-5, serial",
-        c.len(),
-        c.box_solid_fraction(),
-        a.x,
-        a.max_iterations
+        "bench --dim 3: {} spheres, box {width} x {width}, plain ballistic deposit, x₃ = {}, it_max {}, C1 1e-5, strips {}",
+        a.count, a.x, a.max_iterations, a.strips
     );
-    let cpu0 = process_cpu_s();
-    let start = std::time::Instant::now();
-    let (r, world) = experiment::compact(&c, experiment::stress_of(&c, a.x, &p), &p)?;
-    let wall = start.elapsed().as_secs_f64();
-    let cpu = process_cpu_s().zip(cpu0).map(|(b, a)| b - a);
-    let t = world.totals();
-    println!(
-        "threads  1: wall {wall:8.2} s, steps {:7}, static {}, mean iterations {:6.1} ({:.1} % of steps capped), updates {:.3e}, \
-         updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4}, {:.0} B/sphere, hash {}",
-        r.steps,
-        r.reached_static,
-        r.mean_iterations,
-        100.0 * r.capped_fraction,
-        r.contact_updates as f64,
-        t.contact_updates as f64 / t.time_solve_s.max(1e-12),
-        r.contact_updates as f64 / wall.max(1e-12),
-        r.porosity,
-        world.memory_bytes() as f64 / world.spheres.len().max(1) as f64,
-        &world.state_hash()[..16]
-    );
-    println!(
-        "            stages: neighbour search {:.2} s, contact update {:.2} s, solve {:.2} s, integrate {:.2} s",
-        t.time_neighbour_s, t.time_contacts_s, t.time_solve_s, t.time_integrate_s
-    );
-    if let Some(cpu) = cpu {
+    let mut reports = Vec::new();
+    for threads in [1, all] {
+        let r = b.run(threads)?;
+        let c = &r.result;
         println!(
-            "            process CPU {cpu:8.2} s, updates per CPU-second {:.3e}",
-            r.contact_updates as f64 / cpu.max(1e-9)
+            "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1} ({:.1} % of steps capped), updates {:.3e}, \
+             updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4} (as built {:.4}), {:.0} B/sphere, hash {}",
+            r.threads,
+            r.wall_time_s,
+            c.steps,
+            c.reached_static,
+            c.mean_iterations,
+            100.0 * c.capped_fraction,
+            c.contact_updates as f64,
+            r.updates_per_s_solver,
+            r.updates_per_s_total,
+            c.porosity,
+            1.0 - r.as_built_solid_fraction,
+            r.bytes_per_sphere,
+            &r.state_hash[..16]
+        );
+        let [ns, cu, so, it] = r.stage_times_s;
+        println!(
+            "            stages: neighbour search {ns:.2} s, contact update {cu:.2} s, solve {so:.2} s, integrate {it:.2} s; \
+             {} of {} steps on the team",
+            r.team_steps, c.steps
+        );
+        // CPU time is robust against other load on a shared machine; wall time is not.
+        println!(
+            "            process CPU {:8.2} s, updates per CPU-second {:.3e}",
+            r.cpu_time_s,
+            c.contact_updates as f64 / r.cpu_time_s.max(1e-9)
+        );
+        reports.push(r);
+        if all == 1 {
+            break;
+        }
+    }
+    if let [one, many] = &reports[..] {
+        println!(
+            "speed-up {:.2}x on {} threads; identical results: {}",
+            one.wall_time_s / many.wall_time_s,
+            many.threads,
+            one.state_hash == many.state_hash
         );
     }
-    println!("two threads: not run (the 3D solver has no parallel strips yet)");
     Ok(())
 }
 
