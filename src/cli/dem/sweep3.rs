@@ -4,6 +4,7 @@
 
 use anyhow::{Context, bail};
 use biax_dem::experiment::{SweepMode, log_spaced};
+use biax_dem::generators::Sides;
 use biax_dem::sphere::experiment::{
     self, CSV_HEADER, SphereCompactionParams, SphereCompactionResult, csv_rows,
 };
@@ -35,9 +36,15 @@ fn standard_set(a: &SweepArgs, params: &SphereCompactionParams) -> anyhow::Resul
     for rc in [2.0, 2.5, 3.0, 4.0] {
         configs.push((format!("r_capt = {rc}"), dep(rc).generate()?, None));
     }
-    println!("precompacting the r_capt = 2.5 deposit to 75 % of its extents in x and y ...");
+    println!(
+        "precompacting the r_capt = 2.5 deposit to 75 % of its extents in x and y (periodic after) ..."
+    );
+    // Periodic after the squeeze: four walls around a box of 7.5 r leave a wall layer that
+    // kept the 500-sphere P at ε 0.513 at x₃ = 0.1 where the same packing with periodic sides
+    // reaches 0.453 (the plain deposits: 0.42–0.44).
     let p = SpherePrecompaction {
         law: params.law,
+        sides_after: Sides::Periodic,
         ..Default::default()
     };
     let (pre, rep) = p.run(&dep(2.5).generate()?)?;
@@ -46,7 +53,7 @@ fn standard_set(a: &SweepArgs, params: &SphereCompactionParams) -> anyhow::Resul
         rep.squeeze_steps, rep.relax_steps, rep.reached_static
     );
     configs.push((
-        "r_capt = 2.5, precompacted 75 % in x and y".into(),
+        "r_capt = 2.5, precompacted 75 % in x and y, periodic".into(),
         pre,
         None,
     ));
