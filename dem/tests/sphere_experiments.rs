@@ -12,23 +12,11 @@ use biax_dem::generators::Sides;
 use biax_dem::sphere::experiment::{
     CSV_HEADER, SphereCompactionParams, SphereCompactionResult, compact, csv_rows, stress_of, sweep,
 };
-use biax_dem::sphere::generators::{
-    SphereConfiguration, SphereDeposition, SpherePrecompaction, Squeeze,
-};
+use biax_dem::sphere::generators::{SphereConfiguration, SpherePrecompaction, Squeeze};
 use biax_dem::sphere::{SphereLaw, SphereWallLaw};
 
-fn deposit(count: usize, side: f64, capture: f64, seed: u64) -> SphereConfiguration {
-    SphereDeposition {
-        count,
-        lx: side,
-        ly: side,
-        radius: 1.0,
-        capture_radius: capture,
-        seed,
-    }
-    .generate()
-    .unwrap()
-}
+mod sphere_common;
+use sphere_common::deposit;
 
 /// One compaction of `c` at σ, which must end static; prints ε and the time.
 fn run(

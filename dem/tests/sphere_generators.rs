@@ -8,18 +8,8 @@ use biax_dem::generators::Sides;
 use biax_dem::measure::SlabRules;
 use biax_dem::sphere::generators::{SphereConfiguration, SphereDeposition, SphereFractal};
 
-fn deposit(count: usize, side: f64, capture: f64, seed: u64) -> SphereConfiguration {
-    SphereDeposition {
-        count,
-        lx: side,
-        ly: side,
-        radius: 1.0,
-        capture_radius: capture,
-        seed,
-    }
-    .generate()
-    .unwrap()
-}
+mod sphere_common;
+use sphere_common::deposit;
 
 /// Every pair of spheres whose centres are closer than `reach` (minimal image in the periodic
 /// axes), with the centre distance: the spheres sorted by z, each compared with those above it

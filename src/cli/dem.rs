@@ -552,9 +552,9 @@ fn run_bench(a: BenchArgs) -> anyhow::Result<()> {
     );
     let mut reports = Vec::new();
     for threads in [1, all] {
-        let cpu0 = process_cpu_s();
+        let cpu0 = biax_dem::bench::process_cpu_time_s();
         let r = bench::run(&problem, threads)?;
-        let cpu = process_cpu_s().zip(cpu0).map(|(b, a)| b - a);
+        let cpu = biax_dem::bench::process_cpu_time_s() - cpu0;
         println!(
             "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1} ({:.1} % of steps capped), updates {:.3e}, \
              updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4}, {:.0} B/disc, hash {}",
@@ -577,38 +577,41 @@ fn run_bench(a: BenchArgs) -> anyhow::Result<()> {
              {} of {} steps on {} threads",
             r.team_steps, r.steps, r.threads
         );
-        if let Some(cpu) = cpu {
-            // CPU time is robust against other load on a shared machine; wall time is not.
-            println!(
-                "            process CPU {:8.2} s, updates per CPU-second {:.3e}",
-                cpu,
-                r.contact_updates as f64 / cpu.max(1e-9)
-            );
-        }
+        print_cpu(cpu, r.contact_updates);
         reports.push(r);
         if all == 1 {
             break;
         }
     }
     if let [one, many] = &reports[..] {
-        println!(
-            "speed-up {:.2}x on {} threads; identical results: {}",
-            one.wall_time_s / many.wall_time_s,
+        print_speed_up(
+            one.wall_time_s,
+            many.wall_time_s,
             many.threads,
-            one.state_hash == many.state_hash
+            one.state_hash == many.state_hash,
         );
     }
     Ok(())
 }
 
-/// CPU time of this process (user + system, s) from `/proc/self/stat` (Linux; USER_HZ = 100).
-fn process_cpu_s() -> Option<f64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    Some(ticks / 100.0)
+/// The CPU line of a benchmark run (CPU time is robust against other load on a shared
+/// machine; wall time is not). Nothing where `/proc` gave no CPU time.
+fn print_cpu(cpu_s: f64, contact_updates: u64) {
+    if cpu_s.is_finite() {
+        println!(
+            "            process CPU {cpu_s:8.2} s, updates per CPU-second {:.3e}",
+            contact_updates as f64 / cpu_s.max(1e-9)
+        );
+    }
+}
+
+/// The last line of a benchmark on one thread and on `threads`: speed-up and whether the two
+/// final states are the same.
+fn print_speed_up(one_wall_s: f64, many_wall_s: f64, threads: usize, identical: bool) {
+    println!(
+        "speed-up {:.2}x on {threads} threads; identical results: {identical}",
+        one_wall_s / many_wall_s
+    );
 }
 
 /// The configuration's solid fractions; `period` is the vertical period of a regular

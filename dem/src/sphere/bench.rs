@@ -5,6 +5,7 @@
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
+use crate::bench::process_cpu_time_s;
 use crate::error::{DemError, Result, positive};
 use crate::measure::Packing;
 use crate::params::SolverParams;
@@ -182,28 +183,6 @@ impl SphereBench {
             team_steps: t.team_steps,
             cpu_time_s: process_cpu_time_s() - cpu,
         })
-    }
-}
-
-/// User plus system CPU time of this process so far (s), from `/proc/self/stat` (clock ticks
-/// of 1/100 s, the Linux default); NaN where that file does not exist.
-pub(crate) fn process_cpu_time_s() -> f64 {
-    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
-        return f64::NAN;
-    };
-    // Fields after the command name (which may hold spaces, hence the last ')'): utime and
-    // stime are the 12th and 13th.
-    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
-    let f: Vec<f64> = rest
-        .split_whitespace()
-        .skip(11)
-        .take(2)
-        .filter_map(|v| v.parse().ok())
-        .collect();
-    if f.len() == 2 {
-        (f[0] + f[1]) / 100.0
-    } else {
-        f64::NAN
     }
 }
 

@@ -5,9 +5,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::bench::process_cpu_time_s;
 use crate::error::{DemError, Result};
 use crate::params::Convergence;
-use crate::sphere::bench::process_cpu_time_s;
 use crate::sphere::experiment::{
     SphereCompactionParams, SphereCompactionResult, compact_world, compaction_world, stress_of,
 };

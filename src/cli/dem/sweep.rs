@@ -73,9 +73,8 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
         )?
         .progress_chars("=> "),
     );
-    let mut csv = format!("{CSV_HEADER}\n");
-    let mut series = Vec::new();
     let caption = sweep_caption(&a, &params, &configs);
+    let mut files = SweepFiles::new(&a.out_dir, CSV_HEADER, caption);
     for (label, c, _) in &configs {
         for &mode in &modes {
             let name = if mode == SweepMode::Ramp && modes.len() > 1 {
@@ -105,35 +104,17 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
                 ));
             };
             let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
-            csv.push_str(&csv_rows(&name, &results));
-            std::fs::write(a.out_dir.join("sweep.csv"), &csv)?;
-            series.push(SweepCurve {
-                label: name,
-                points: results
-                    .iter()
-                    .map(|r| SweepPoint {
-                        x: r.x,
-                        porosity: r.porosity,
-                        reached_static: r.reached_static,
-                    })
-                    .collect(),
-                as_built: Some(1.0 - c.box_solid_fraction()),
-            });
-            let svg = sweep_svg(&series, &caption)?;
-            std::fs::write(a.out_dir.join("sweep.svg"), svg)?;
+            let points = results.iter().map(|r| (r.x, r.porosity, r.reached_static));
+            files.add(
+                &name,
+                &csv_rows(&name, &results),
+                points,
+                c.box_solid_fraction(),
+            )?;
         }
     }
     bar.finish();
-    println!(
-        "wrote {} and {}",
-        a.out_dir.join("sweep.csv").display(),
-        a.out_dir.join("sweep.svg").display()
-    );
-    // The PNG needs a system font; without one the SVG and CSV stand, with a note.
-    match write_png(&a.out_dir.join("sweep.svg"), None) {
-        Ok(p) => println!("wrote {}", p.display()),
-        Err(e) => eprintln!("biax dem sweep: no PNG: {e:#}"),
-    }
+    files.finish();
     Ok(())
 }
 
@@ -229,4 +210,67 @@ pub(super) fn table_row(
         .map(|(p, _)| format!("{p:.4}"))
         .unwrap_or_else(|e| format!("— ({e})"));
     format!("| {label} | {count} | {box_solid_fraction:.4} | {bulk} |\n")
+}
+
+/// What a sweep writes as it goes: the CSV and the SVG rewritten after each series (a long
+/// sweep stopped part-way keeps every finished series), the PNG at the end.
+pub(super) struct SweepFiles {
+    dir: std::path::PathBuf,
+    csv: String,
+    series: Vec<SweepCurve>,
+    caption: SweepCaption,
+}
+
+impl SweepFiles {
+    pub(super) fn new(dir: &std::path::Path, header: &str, caption: SweepCaption) -> Self {
+        Self {
+            dir: dir.to_path_buf(),
+            csv: format!("{header}\n"),
+            series: Vec::new(),
+            caption,
+        }
+    }
+
+    /// Add one series: its CSV rows and its points (x, ε, static), drawn with the
+    /// configuration's as-built porosity.
+    pub(super) fn add(
+        &mut self,
+        label: &str,
+        rows: &str,
+        points: impl Iterator<Item = (f64, f64, bool)>,
+        as_built_solid_fraction: f64,
+    ) -> anyhow::Result<()> {
+        self.csv.push_str(rows);
+        std::fs::write(self.dir.join("sweep.csv"), &self.csv)?;
+        self.series.push(SweepCurve {
+            label: label.to_string(),
+            points: points
+                .map(|(x, porosity, reached_static)| SweepPoint {
+                    x,
+                    porosity,
+                    reached_static,
+                })
+                .collect(),
+            as_built: Some(1.0 - as_built_solid_fraction),
+        });
+        std::fs::write(
+            self.dir.join("sweep.svg"),
+            sweep_svg(&self.series, &self.caption)?,
+        )?;
+        Ok(())
+    }
+
+    /// Say what was written, and rasterise the figure.
+    pub(super) fn finish(&self) {
+        println!(
+            "wrote {} and {}",
+            self.dir.join("sweep.csv").display(),
+            self.dir.join("sweep.svg").display()
+        );
+        // The PNG needs a system font; without one the SVG and CSV stand, with a note.
+        match write_png(&self.dir.join("sweep.svg"), None) {
+            Ok(p) => println!("wrote {}", p.display()),
+            Err(e) => eprintln!("biax dem sweep: no PNG: {e:#}"),
+        }
+    }
 }

@@ -12,12 +12,14 @@ use biax_dem::sphere::generators::{
     SphereConfiguration, SphereDeposition, SphereFractal, SpherePrecompaction,
 };
 
-use super::sweep::{label_of, mode_text, sweep_modes, table_header, table_row, velocity_criterion};
+use super::SweepArgs;
+use super::sweep::{
+    SweepFiles, label_of, mode_text, sweep_modes, table_header, table_row, velocity_criterion,
+};
 use super::three::{
     DEFAULT_HIERARCHIES_3D, DEFAULT_WIDTH_3D, bulk_solid_fraction, read_config, write_config,
 };
-use super::{SweepArgs, write_png};
-use crate::analysis::figures::{SweepCaption, SweepCurve, SweepPoint, scientific, sweep_svg};
+use crate::analysis::figures::{SweepCaption, scientific};
 
 /// A configuration of the sweep: its label, geometry and vertical period (the fractal's).
 type Labelled = (String, SphereConfiguration, Option<f64>);
@@ -95,9 +97,7 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     }
     std::fs::write(a.out_dir.join("initial_solid_fractions.md"), &table)?;
     print!("{table}");
-    let mut csv = format!("{CSV_HEADER}\n");
-    let mut series = Vec::new();
-    let caption = caption(&a, &params, &configs);
+    let mut files = SweepFiles::new(&a.out_dir, CSV_HEADER, caption(&a, &params, &configs));
     for (label, c, _) in &configs {
         for &mode in &modes {
             let name = if mode == SweepMode::Ramp && modes.len() > 1 {
@@ -118,32 +118,16 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
                 );
             };
             let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
-            csv.push_str(&csv_rows(&name, &results));
-            std::fs::write(a.out_dir.join("sweep.csv"), &csv)?;
-            series.push(SweepCurve {
-                label: name,
-                points: results
-                    .iter()
-                    .map(|r| SweepPoint {
-                        x: r.x,
-                        porosity: r.porosity,
-                        reached_static: r.reached_static,
-                    })
-                    .collect(),
-                as_built: Some(1.0 - c.box_solid_fraction()),
-            });
-            std::fs::write(a.out_dir.join("sweep.svg"), sweep_svg(&series, &caption)?)?;
+            let points = results.iter().map(|r| (r.x, r.porosity, r.reached_static));
+            files.add(
+                &name,
+                &csv_rows(&name, &results),
+                points,
+                c.box_solid_fraction(),
+            )?;
         }
     }
-    println!(
-        "wrote {} and {}",
-        a.out_dir.join("sweep.csv").display(),
-        a.out_dir.join("sweep.svg").display()
-    );
-    match write_png(&a.out_dir.join("sweep.svg"), None) {
-        Ok(p) => println!("wrote {}", p.display()),
-        Err(e) => eprintln!("biax dem sweep: no PNG: {e:#}"),
-    }
+    files.finish();
     Ok(())
 }
 

@@ -17,7 +17,7 @@ use biax_dem::sphere::generators::{
 
 use super::{
     BenchArgs, CompactArgs, CompactionArgs, DepositArgs, FractalArgs, LawArgs, PrecompactArgs,
-    SqueezeArg, TargetKind,
+    SqueezeArg, TargetKind, print_cpu, print_speed_up,
 };
 
 /// Default box width of a 3D deposit (length, in radii).
@@ -180,23 +180,18 @@ pub(super) fn bench(a: BenchArgs) -> anyhow::Result<()> {
              {} of {} steps on the team",
             r.team_steps, c.steps
         );
-        // CPU time is robust against other load on a shared machine; wall time is not.
-        println!(
-            "            process CPU {:8.2} s, updates per CPU-second {:.3e}",
-            r.cpu_time_s,
-            c.contact_updates as f64 / r.cpu_time_s.max(1e-9)
-        );
+        print_cpu(r.cpu_time_s, c.contact_updates);
         reports.push(r);
         if all == 1 {
             break;
         }
     }
     if let [one, many] = &reports[..] {
-        println!(
-            "speed-up {:.2}x on {} threads; identical results: {}",
-            one.wall_time_s / many.wall_time_s,
+        print_speed_up(
+            one.wall_time_s,
+            many.wall_time_s,
             many.threads,
-            one.state_hash == many.state_hash
+            one.state_hash == many.state_hash,
         );
     }
     Ok(())
