@@ -2,6 +2,7 @@
 //! warm-start impulses, and the solver bodies with their free velocities.
 
 use crate::sphere::boundary::{Periodicity, SphereWall};
+use crate::sphere::capacity::{clear_for_refill, trim_after_refill};
 use crate::sphere::cells::{Candidate3, CellList3};
 use crate::sphere::impulses::{Lookup, SphereImpulse, pair_key, wall_key};
 use crate::sphere::law::{SphereLaw, SphereWallLaw};
@@ -96,20 +97,20 @@ impl Build<'_> {
     /// Fill `out` with the sphere–sphere candidates (gap below the alert distance), oriented
     /// from the lower sphere index to the higher.
     pub fn pairs(&self, bodies: &[Body3], out: &mut Vec<SpherePair>) {
-        out.clear();
+        clear_for_refill(out);
+        let inv = |sb: usize| (bodies[sb].inv_m, bodies[sb].inv_i);
         let s = self.spheres;
         let pos = [&s.x[..], &s.y[..], &s.z[..]];
-        let inv = |sb: usize| (bodies[sb].inv_m, bodies[sb].inv_i);
         self.cells
             .for_each_pair(pos, self.reach, &self.period, |cand| {
                 if let Some(c) = self.pair(cand, inv) {
                     out.push(c);
                 }
             });
+        trim_after_refill(out);
     }
 
-    /// The contact of candidate `cand` (None when its gap is not below the alert distance);
-    /// `inv(sb)` gives the inverse mass and inertia of solver body `sb`.
+    /// The contact of candidate `cand` (None when its gap is not below the alert distance).
     #[inline]
     pub fn pair(&self, cand: Candidate3, inv: impl Fn(usize) -> (f64, f64)) -> Option<SpherePair> {
         let s = self.spheres;
@@ -131,32 +132,25 @@ impl Build<'_> {
         let (ra, rb) = (s.radius[ia], s.radius[ib]);
         let inv_d = sign / cand.dist;
         let n = [cand.d[0] * inv_d, cand.d[1] * inv_d, cand.d[2] * inv_d];
+        let chi = gap <= law.cohesion_range && law.cohesion_force > 0.0;
         let ((ma, ja), (mb, jb)) = (inv(sa), inv(sb));
         let wnn = ma + mb;
         let wtt = wnn + ra * ra * ja + rb * rb * jb;
         let wrr = ja + jb;
-        let chi = gap <= law.cohesion_range && law.cohesion_force > 0.0;
-        let shift = if chi { law.cohesion_force * dt } else { 0.0 };
-        let lever = law.lever(ra, rb);
-        let mut c = SpherePair {
-            a: sa as u32,
-            b: sb as u32,
+        let mut c = SpherePair::new(
+            sa as u32,
+            sb as u32,
+            chi,
             n,
             ra,
             rb,
-            rhs_n: gap.max(0.0) / dt,
-            shift,
-            inv_wnn: 1.0 / wnn,
-            inv_wtt: 1.0 / wtt,
-            inv_wrr: 1.0 / wrr,
-            wtr: ra * ja - rb * jb,
-            lever,
-            inv_rm: 2.0 / (ra + rb),
+            gap.max(0.0) / dt,
             gap,
-            ..Default::default()
-        };
+            [1.0 / wnn, 1.0 / wtt, 1.0 / wrr],
+        );
         if let Some(p) = self.lookup.pair(ia, pair_key(ia, ib)) {
-            (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, lever);
+            let shift = c.shift(&k, dt);
+            (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, k.lever(ra, rb));
         }
         Some(c)
     }
@@ -169,10 +163,11 @@ impl Build<'_> {
         bodies: &[Body3],
         out: &mut Vec<SphereWallContact>,
     ) {
-        out.clear();
+        clear_for_refill(out);
         for kw in 0..walls.len() {
             self.wall_contacts(walls, solver_walls, kw, 0, bodies, out);
         }
+        trim_after_refill(out);
     }
 
     /// Append the candidates of wall `kw` with the bodies of a block (solver indices from
@@ -253,15 +248,19 @@ pub(crate) fn warm(
     walls: &[SphereWallContact],
     bodies: &mut (impl BodyAccess + ?Sized),
     solver_walls: &mut [SolverWall3],
+    cohesion: (&Coefficients, f64),
 ) {
+    let (k, dt) = cohesion;
     for c in pairs {
-        let j = axpy(c.pn - c.shift, c.n, c.pt);
+        let j = axpy(c.pn - c.shift(k, dt), c.n, c.pt);
         let nxpt = cross(c.n, c.pt);
         let m = axpy(c.mtor, c.n, c.mr);
         bodies
             .get_mut(c.a as usize)
             .apply([-j[0], -j[1], -j[2]], axpy(c.ra, nxpt, m).map(|v| -v));
-        bodies.get_mut(c.b as usize).apply(j, axpy(-c.rb, nxpt, m));
+        bodies
+            .get_mut(c.b() as usize)
+            .apply(j, axpy(-c.rb, nxpt, m));
     }
     for c in walls {
         let sw = &mut solver_walls[c.wall as usize];

@@ -67,6 +67,8 @@ pub struct SphereDepositBenchReport {
     pub stage_times_s: [f64; 4],
     /// Estimated heap memory per sphere at the end (bytes).
     pub bytes_per_sphere: f64,
+    /// The most estimated heap memory per sphere after any step (bytes).
+    pub peak_bytes_per_sphere: f64,
     /// Golden hash of the final state (the same on any thread count).
     pub state_hash: String,
 }
@@ -109,6 +111,7 @@ impl SphereDepositBench {
                 t.time_integrate_s,
             ],
             bytes_per_sphere: w.memory_bytes() as f64 / w.spheres.len().max(1) as f64,
+            peak_bytes_per_sphere: w.peak_memory_bytes() as f64 / w.spheres.len().max(1) as f64,
             state_hash: w.state_hash(),
         })
     }

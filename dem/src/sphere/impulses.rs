@@ -3,7 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::sphere::local::{SpherePair, SphereWallContact, V3};
+use crate::sphere::capacity::{clear_for_refill, trim_after_refill};
+use crate::sphere::local::{Coefficients, SpherePair, SphereWallContact, V3};
 
 /// Impulses of one contact kept for the next step's warm start.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -50,16 +51,19 @@ fn impulse_of(key: u64, pn: f64, shift: f64, pt: V3, mr: V3, mtor: f64) -> Optio
 
 /// Replace `stored` by this step's non-zero impulses, sorted by key. `order` maps solver
 /// bodies to spheres (the pair contacts name solver bodies).
-pub(crate) fn store(
-    pairs: &[SpherePair],
-    walls: &[SphereWallContact],
+pub(crate) fn store<'a>(
+    pairs: impl Iterator<Item = &'a SpherePair>,
+    walls: impl Iterator<Item = &'a SphereWallContact>,
     order: &[u32],
+    cohesion: (&Coefficients, f64),
     stored: &mut Vec<SphereImpulse>,
 ) {
-    stored.clear();
+    let (k, dt) = cohesion;
+    clear_for_refill(stored);
     for c in pairs {
-        let (i, j) = (order[c.a as usize] as usize, order[c.b as usize] as usize);
-        if let Some(p) = impulse_of(pair_key(i, j), c.pn, c.shift, c.pt, c.mr, c.mtor) {
+        let (i, j) = (order[c.a as usize] as usize, order[c.b() as usize] as usize);
+        let shift = c.shift(k, dt);
+        if let Some(p) = impulse_of(pair_key(i, j), c.pn, shift, c.pt, c.mr, c.mtor) {
             stored.push(p);
         }
     }
@@ -69,6 +73,7 @@ pub(crate) fn store(
             stored.push(p);
         }
     }
+    trim_after_refill(stored);
     stored.sort_unstable_by_key(|p| p.key);
 }
 

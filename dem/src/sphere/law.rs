@@ -60,10 +60,7 @@ impl SphereLaw {
 
     /// Lever arm of a pair of radii `ra`, `rb` (length).
     pub fn lever(&self, ra: f64, rb: f64) -> f64 {
-        match self.rolling_lever {
-            RollingLever::Radius => 0.5 * (ra + rb),
-            RollingLever::ReducedRadius => ra * rb / (ra + rb),
-        }
+        self.coefficients().lever(ra, rb)
     }
 
     pub(crate) fn coefficients(&self) -> Coefficients {
@@ -72,6 +69,8 @@ impl SphereLaw {
             roll: self.rolling_friction,
             twist: self.torsion_friction,
             normal_only: self.rolling_load == RollingLoad::NormalOnly,
+            reduced_lever: self.rolling_lever == RollingLever::ReducedRadius,
+            cohesion_force: self.cohesion_force,
         }
     }
 }
@@ -118,6 +117,9 @@ impl SphereWallLaw {
             roll: self.rolling_friction,
             twist: self.torsion_friction,
             normal_only: law.rolling_load == RollingLoad::NormalOnly,
+            // A wall contact's lever is the sphere radius and its shift is its own.
+            reduced_lever: false,
+            cohesion_force: law.cohesion_force,
         }
     }
 }

@@ -159,8 +159,8 @@ impl BodyAccess for TwoBlocks<'_, '_> {
     }
 }
 
-/// The friction coefficients of one law, shared by all its contacts (kept out of the contact
-/// so the hot list stays small).
+/// The coefficients of one law, shared by all its contacts (kept out of the contact so the
+/// hot list stays small).
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct Coefficients {
     /// Coulomb μ.
@@ -171,6 +171,10 @@ pub(crate) struct Coefficients {
     pub twist: f64,
     /// Bound rolling and torsion by `N` alone instead of `P'`.
     pub normal_only: bool,
+    /// The lever arm of a pair is its reduced radius `ra rb / (ra + rb)`, not its mean radius.
+    pub reduced_lever: bool,
+    /// Cohesion force F_C (force): a cohesive contact's shift is `F_C Δt`.
+    pub cohesion_force: f64,
 }
 
 impl Coefficients {
@@ -183,42 +187,111 @@ impl Coefficients {
             pn
         }
     }
+
+    /// Lever arm of the rolling and torsion bounds of radii `ra`, `rb` (the same arithmetic
+    /// as [`crate::sphere::SphereLaw::lever`]).
+    #[inline(always)]
+    pub fn lever(&self, ra: f64, rb: f64) -> f64 {
+        if self.reduced_lever {
+            ra * rb / (ra + rb)
+        } else {
+            0.5 * (ra + rb)
+        }
+    }
 }
 
+/// The top bit of [`SpherePair`]'s second index: cohesion acts on the pair this step.
+const COHESIVE: u32 = 1 << 31;
+
+/// Most spheres a world may hold: the pair keeps a flag in its index's top bit.
+pub(crate) const MAX_SPHERES: usize = COHESIVE as usize;
+
 /// A sphere–sphere candidate contact as the solver sees it (hot data, streamed in sweep order):
-/// 192 bytes, three whole cache lines.
+/// 152 bytes. It holds the frame, the gap, the radii, the three inverse Delassus terms and the
+/// impulses; the tangential–rolling coupling, the lever, the norm weight and the cohesive shift
+/// are recomputed in every local solve (cheap, no division on the solve's path) with the
+/// arithmetic the contact update used when it stored them, so the results are the bits of the
+/// 192-byte layout before it. Measured on the 3D benchmark's states: 5–8 % more updates per
+/// second than 192 bytes; 128 bytes (the Delassus terms recomputed too: three more divisions
+/// per solve) was 5 % slower than 192.
 #[derive(Debug, Clone, Copy, Default)]
-#[repr(C, align(64))]
+#[repr(C)]
 pub(crate) struct SpherePair {
-    /// Solver indices of the two bodies (a has the lower sphere index).
+    /// Solver index of body a (the lower sphere index).
     pub a: u32,
-    pub b: u32,
+    /// Solver index of body b, with [`COHESIVE`] set while cohesion acts (see [`Self::b`]).
+    b_tagged: u32,
     /// Unit normal from a to b.
     pub n: V3,
     pub ra: f64,
     pub rb: f64,
     /// `max(g, 0) / Δt`.
     pub rhs_n: f64,
-    /// `χ F_C Δt`: the shift between the true normal impulse and P'.
-    pub shift: f64,
-    pub inv_wnn: f64,
-    pub inv_wtt: f64,
-    pub inv_wrr: f64,
-    /// `ra/Ia − rb/Ib`: the tangential–rolling coupling (0 for identical spheres).
-    pub wtr: f64,
-    /// Lever arm of the rolling and torsion bounds (length).
-    pub lever: f64,
-    /// `2 / (ra + rb)`: weighs the moments in the convergence norms (a division saved per
-    /// update).
-    pub inv_rm: f64,
+    /// Gap at the step start (length).
+    pub gap: f64,
+    /// Inverse Delassus terms: normal `1/W_nn`, tangential `1/W_tt` and rolling (= torsion)
+    /// `1/W_rr`.
+    pub inv_w: [f64; 3],
     /// Shifted normal impulse P' ≥ 0, tangential impulse (in the tangent plane), rolling
     /// torque impulse (in the tangent plane) and torsion impulse (about n), all on b.
     pub pn: f64,
     pub pt: V3,
     pub mr: V3,
     pub mtor: f64,
-    /// Gap at the step start (length).
-    pub gap: f64,
+}
+
+const _: () = assert!(std::mem::size_of::<SpherePair>() == 152);
+
+impl SpherePair {
+    /// A contact between solver bodies `a` and `b` (`b < 2³¹`), cohesive or not, with zero
+    /// impulses; `inv_w` = `[1/W_nn, 1/W_tt, 1/W_rr]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        a: u32,
+        b: u32,
+        cohesive: bool,
+        n: V3,
+        ra: f64,
+        rb: f64,
+        rhs_n: f64,
+        gap: f64,
+        inv_w: [f64; 3],
+    ) -> Self {
+        debug_assert!(b < COHESIVE);
+        Self {
+            a,
+            b_tagged: b | if cohesive { COHESIVE } else { 0 },
+            n,
+            ra,
+            rb,
+            rhs_n,
+            gap,
+            inv_w,
+            ..Default::default()
+        }
+    }
+
+    /// Solver index of body b.
+    #[inline(always)]
+    pub fn b(&self) -> u32 {
+        self.b_tagged & !COHESIVE
+    }
+
+    /// Whether cohesion acts (the gap at the step start within d_c, F_C > 0).
+    #[inline(always)]
+    pub fn cohesive(&self) -> bool {
+        self.b_tagged & COHESIVE != 0
+    }
+
+    /// `χ F_C Δt`: the shift between the true normal impulse and P'.
+    #[inline(always)]
+    pub fn shift(&self, k: &Coefficients, dt: f64) -> f64 {
+        if self.cohesive() {
+            k.cohesion_force * dt
+        } else {
+            0.0
+        }
+    }
 }
 
 /// One local solve of a sphere–sphere contact: update its impulses and both bodies.
@@ -230,11 +303,16 @@ pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
     dt: f64,
     norms: &mut SweepNorms,
 ) {
-    let (ia, ib) = (c.a as usize, c.b as usize);
+    let (ia, ib) = (c.a as usize, c.b() as usize);
     let (ba, bb) = (bodies.get(ia), bodies.get(ib));
     let n = c.n;
+    let (ra, rb) = (c.ra, c.rb);
+    let [inv_wnn, inv_wtt, inv_wrr] = c.inv_w;
+    // `ra/Ia − rb/Ib`: the tangential–rolling coupling (0 for identical spheres).
+    let wtr = ra * ba.inv_i - rb * bb.inv_i;
+    let shift = c.shift(k, dt);
     // Relative velocity of b's contact point with respect to a's.
-    let s = axpy(c.ra, ba.w, [c.rb * bb.w[0], c.rb * bb.w[1], c.rb * bb.w[2]]);
+    let s = axpy(ra, ba.w, [rb * bb.w[0], rb * bb.w[1], rb * bb.w[2]]);
     let u = sub(sub(bb.v, ba.v), cross(s, n));
     let un = dot(u, n);
     let ut = axpy(-un, n, u);
@@ -244,25 +322,22 @@ pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
 
     let viol = un + c.rhs_n;
     norms.sum_overlap += (-viol).max(0.0) * dt;
-    let pn = (c.pn - viol * c.inv_wnn).max(0.0);
+    let pn = (c.pn - viol * inv_wnn).max(0.0);
     let dpn = pn - c.pn;
-    let load = k.load(pn, c.shift);
+    let load = k.load(pn, shift);
+    let lever = k.lever(ra, rb);
 
-    let pt = project_disc(axpy(-c.inv_wtt, ut, c.pt), k.mu * pn);
+    let pt = project_disc(axpy(-inv_wtt, ut, c.pt), k.mu * pn);
     let dpt = sub(pt, c.pt);
     let nxdpt = cross(n, dpt);
     // The rolling block sees the tangential update through W_tr (block Gauss–Seidel). Skipped
     // when W_tr = 0 (identical spheres): then the rolling projection need not wait for the
     // tangential one's square root and division.
-    let wr = if c.wtr != 0.0 {
-        axpy(c.wtr, nxdpt, wr)
-    } else {
-        wr
-    };
-    let mr = project_disc(axpy(-c.inv_wrr, wr, c.mr), k.roll * c.lever * load);
+    let wr = if wtr != 0.0 { axpy(wtr, nxdpt, wr) } else { wr };
+    let mr = project_disc(axpy(-inv_wrr, wr, c.mr), k.roll * lever * load);
     let dmr = sub(mr, c.mr);
     // Torsion: W = 1/Ia + 1/Ib = W_rr.
-    let mtor = project_interval(c.mtor - wn * c.inv_wrr, k.twist * c.lever * load);
+    let mtor = project_interval(c.mtor - wn * inv_wrr, k.twist * lever * load);
     let dmtor = mtor - c.mtor;
     c.pn = pn;
     c.pt = pt;
@@ -273,20 +348,21 @@ pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
     let m = axpy(dmtor, n, dmr);
     let ba = bodies.get_mut(ia);
     ba.v = axpy(-ba.inv_m, j, ba.v);
-    ba.w = axpy(-ba.inv_i, axpy(c.ra, nxdpt, m), ba.w);
+    ba.w = axpy(-ba.inv_i, axpy(ra, nxdpt, m), ba.w);
     let bb = bodies.get_mut(ib);
     bb.v = axpy(bb.inv_m, j, bb.v);
-    bb.w = axpy(bb.inv_i, axpy(-c.rb, nxdpt, m), bb.w);
+    bb.w = axpy(bb.inv_i, axpy(-rb, nxdpt, m), bb.w);
 
-    let inv_rm = c.inv_rm;
+    // `2 / (ra + rb)` weighs the moments in the convergence norms.
+    let inv_rm = 2.0 / (ra + rb);
     // L1 norms of the vector parts: cheaper than Euclidean, and within √3 of them.
     norms.sum_dp += dpn.abs() + l1(dpt) + (l1(dmr) + dmtor.abs()) * inv_rm;
     norms.sum_p += pn + l1(pt) + (l1(mr) + mtor.abs()) * inv_rm;
     norms.count += 1;
     if VELOCITY_NORMS {
-        let wnn = 1.0 / c.inv_wnn;
-        let wtt = 1.0 / c.inv_wtt;
-        let wrr_r = 1.0 / (c.inv_wrr * inv_rm);
+        let wnn = 1.0 / inv_wnn;
+        let wtt = 1.0 / inv_wtt;
+        let wrr_r = 1.0 / (inv_wrr * inv_rm);
         let du2 = (wnn * dpn).powi(2)
             + wtt * wtt * dot(dpt, dpt)
             + wrr_r * wrr_r * (dot(dmr, dmr) + dmtor * dmtor);
@@ -473,6 +549,10 @@ mod tests {
         }
     }
 
+    const X: V3 = [1.0, 0.0, 0.0];
+    /// `[1/W_nn, 1/W_tt, 1/W_rr]` of two spheres of inverse mass 1 and inverse inertia 2.5.
+    const IDENTICAL: [f64; 3] = [0.5, 1.0 / 7.0, 0.2];
+
     fn pair() -> (SpherePair, Vec<Body3>) {
         let body = Body3 {
             v: [0.0; 3],
@@ -480,21 +560,8 @@ mod tests {
             inv_m: 1.0,
             inv_i: 2.5,
         };
-        let wnn = 2.0;
-        let wtt = wnn + 2.0 * 2.5;
-        let c = SpherePair {
-            a: 0,
-            b: 1,
-            n: [1.0, 0.0, 0.0],
-            ra: 1.0,
-            rb: 1.0,
-            inv_wnn: 1.0 / wnn,
-            inv_wtt: 1.0 / wtt,
-            inv_wrr: 1.0 / 5.0,
-            lever: 1.0,
-            inv_rm: 1.0,
-            ..Default::default()
-        };
+        // W_nn = 2, W_tt = 2 + 2 · 2.5, W_rr = 5; lever 1 (the mean radius).
+        let c = SpherePair::new(0, 1, false, X, 1.0, 1.0, 0.0, 0.0, IDENTICAL);
         (c, vec![body, body])
     }
 
@@ -509,7 +576,7 @@ mod tests {
             mu: 10.0,
             roll: 10.0,
             twist: 10.0,
-            normal_only: false,
+            ..Default::default()
         };
         let mut norms = SweepNorms::default();
         contact_sphere_sphere::<true>(&mut c, &mut bodies[..], &k, 1e-2, &mut norms);
@@ -527,20 +594,24 @@ mod tests {
     #[test]
     fn cohesion_shift_enters_the_rolling_and_torsion_bounds() {
         for normal_only in [false, true] {
-            let (mut c, mut bodies) = pair();
-            c.shift = 0.01;
-            c.pn = c.shift; // resting contact: P' = F_C Δt, N = 0
-            bodies[1].w = [3.0, 3.0, 0.0]; // twisting about x = n, rolling about y
+            let (_, mut bodies) = pair();
+            let mut c = SpherePair::new(0, 1, true, X, 1.0, 1.0, 0.0, 0.0, IDENTICAL);
             let k = Coefficients {
                 mu: 0.5,
                 roll: 0.1,
                 twist: 0.2,
                 normal_only,
+                cohesion_force: 1.0,
+                ..Default::default()
             };
+            let shift = c.shift(&k, 1e-2);
+            assert_eq!(shift, 0.01);
+            c.pn = shift; // resting contact: P' = F_C Δt, N = 0
+            bodies[1].w = [3.0, 3.0, 0.0]; // twisting about x = n, rolling about y
             let mut norms = SweepNorms::default();
             contact_sphere_sphere::<false>(&mut c, &mut bodies[..], &k, 1e-2, &mut norms);
-            let load = if normal_only { c.pn - c.shift } else { c.pn };
-            assert!(c.pn >= c.shift, "P' = {}", c.pn);
+            let load = if normal_only { c.pn - shift } else { c.pn };
+            assert!(c.pn >= shift, "P' = {}", c.pn);
             assert!(
                 (c.mtor.abs() - 0.2 * load).abs() < 1e-15,
                 "{} vs {}",
@@ -576,26 +647,19 @@ mod tests {
                 inv_i: 1.0 / ib,
             },
         ];
+        // W_tr = ra/Ia − rb/Ib ≠ 0; lever (ra + rb)/2 = 0.75.
         let wnn = 1.0 / ma + 1.0 / mb;
-        let mut c = SpherePair {
-            a: 0,
-            b: 1,
-            n: [1.0, 0.0, 0.0],
-            ra,
-            rb,
-            inv_wnn: 1.0 / wnn,
-            inv_wtt: 1.0 / (wnn + ra * ra / ia + rb * rb / ib),
-            inv_wrr: 1.0 / (1.0 / ia + 1.0 / ib),
-            wtr: ra / ia - rb / ib,
-            lever: 0.75,
-            inv_rm: 2.0 / (ra + rb),
-            ..Default::default()
-        };
+        let inv_w = [
+            1.0 / wnn,
+            1.0 / (wnn + ra * ra / ia + rb * rb / ib),
+            1.0 / (1.0 / ia + 1.0 / ib),
+        ];
+        let mut c = SpherePair::new(0, 1, false, X, ra, rb, 0.0, 0.0, inv_w);
         let k = Coefficients {
             mu: 10.0,
             roll: 10.0,
             twist: 10.0,
-            normal_only: false,
+            ..Default::default()
         };
         let slip = |bodies: &[Body3], c: &SpherePair| {
             let (a, b) = (bodies[0], bodies[1]);

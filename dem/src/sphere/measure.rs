@@ -57,13 +57,14 @@ impl SphereWorld {
         let sc = &self.scratch;
         let dt = sc.last_dt;
         let k = self.law.coefficients();
-        sc.pairs
-            .iter()
+        sc.pair_lists()
+            .flatten()
             .map(|c| {
-                let (a, b) = (sc.cells.order[c.a as usize], sc.cells.order[c.b as usize]);
+                let (a, b) = (sc.cells.order[c.a as usize], sc.cells.order[c.b() as usize]);
+                let shift = c.shift(&k, dt);
                 let key = pair_key(a as usize, b as usize);
                 let load = if k.normal_only {
-                    (c.pn - c.shift).max(0.0)
+                    (c.pn - shift).max(0.0)
                 } else {
                     c.pn
                 };
@@ -74,14 +75,14 @@ impl SphereWorld {
                     j: (key & 0xFFFF_FFFF) as u32,
                     gap: c.gap,
                     branch: c.n.map(|v| v * dist),
-                    normal_force: (c.pn - c.shift) / dt,
+                    normal_force: (c.pn - shift) / dt,
                     tangential_force: c.pt.map(|v| v / dt),
                     rolling_torque: c.mr.map(|v| v / dt),
                     torsion_torque: c.mtor / dt,
                     sliding: at(norm(c.pt), k.mu * c.pn),
-                    rolling: at(norm(c.mr), k.roll * c.lever * load),
-                    twisting: at(c.mtor.abs(), k.twist * c.lever * load),
-                    cohesive: c.shift > 0.0,
+                    rolling: at(norm(c.mr), k.roll * k.lever(c.ra, c.rb) * load),
+                    twisting: at(c.mtor.abs(), k.twist * k.lever(c.ra, c.rb) * load),
+                    cohesive: c.cohesive(),
                     touching: c.pn > 0.0,
                 }
             })

@@ -26,6 +26,7 @@
 pub mod bench;
 pub(crate) mod boundary;
 pub(crate) mod build;
+pub(crate) mod capacity;
 pub(crate) mod cells;
 pub mod deposit_bench;
 pub mod experiment;

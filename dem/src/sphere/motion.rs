@@ -46,9 +46,9 @@ pub(crate) fn integrate(
 /// Book this step's reactions on the walls (the opposite of what the contacts gave the
 /// spheres), then move the walls by one step.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn walls(
+pub(crate) fn walls<'a>(
     walls: &mut [SphereWall],
-    contacts: &[SphereWallContact],
+    contacts: impl Iterator<Item = &'a SphereWallContact>,
     solver_walls: &[SolverWall3],
     spheres: &Spheres,
     order: &[u32],

@@ -36,6 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::contact::SweepNorms;
 use crate::sphere::boundary::SphereWall;
 use crate::sphere::build::{Build, warm};
+use crate::sphere::capacity::{clear_for_refill, trim_after_refill};
 use crate::sphere::local::{
     Block, Body3, Coefficients, SolverWall3, SpherePair, SphereWallContact, TwoBlocks,
     contact_sphere_wall, sweep_pairs,
@@ -71,30 +72,10 @@ pub(crate) struct Split {
     pub policy: TeamPolicy,
 }
 
-impl Split {
-    /// Put the solved contacts into the flat lists the later stages read (strip by strip;
-    /// the piston contacts last, with their split `wnn`, which only the solve reads).
-    fn gather(&self, pairs: &mut Vec<SpherePair>, walls: &mut Vec<SphereWallContact>) {
-        pairs.clear();
-        walls.clear();
-        for l in &self.lists {
-            pairs.extend_from_slice(&l.interior);
-            pairs.extend_from_slice(&l.boundary);
-            walls.extend_from_slice(&l.walls);
-        }
-        for l in &self.lists {
-            walls.extend_from_slice(&l.pistons);
-        }
-    }
-}
-
 /// What the split step reads and fills.
 pub(crate) struct Lists<'a> {
     pub build: &'a Build<'a>,
     pub walls: &'a [SphereWall],
-    /// Filled with every contact, for the later stages.
-    pub pair_contacts: &'a mut Vec<SpherePair>,
-    pub wall_contacts: &'a mut Vec<SphereWallContact>,
     pub bodies: &'a mut Vec<Body3>,
     /// The walls as the solver sees them (set up; the pistons move).
     pub solver_walls: &'a mut [SolverWall3],
@@ -115,8 +96,6 @@ pub(crate) fn run(setup: &Setup, split: &mut Split, lists: Lists<'_>, periodic_x
     let Lists {
         build,
         walls,
-        pair_contacts,
-        wall_contacts,
         bodies,
         solver_walls,
     } = lists;
@@ -184,7 +163,6 @@ pub(crate) fn run(setup: &Setup, split: &mut Split, lists: Lists<'_>, periodic_x
             verdict: Some(verdict),
         }
     };
-    split.gather(pair_contacts, wall_contacts);
     Report {
         solved,
         threads,
@@ -274,6 +252,7 @@ impl Team<'_> {
                         &[],
                         &mut TwoBlocks(&mut a, &mut b),
                         &mut o.walls,
+                        (&self.setup.pair_law, self.setup.dt),
                     );
                 }
             }
@@ -300,21 +279,20 @@ impl Team<'_> {
     fn contacts(&self, o: &mut Owned<'_>) -> usize {
         let b = self.build;
         let l = &mut *o.lists;
-        l.interior.clear();
-        l.boundary.clear();
-        l.walls.clear();
-        l.pistons.clear();
+        clear_for_refill(&mut l.interior);
+        clear_for_refill(&mut l.boundary);
+        clear_for_refill(&mut l.walls);
+        clear_for_refill(&mut l.pistons);
         let block = lock(&self.blocks[o.k]);
         let (b0, b1) = (block.base, block.base + block.bodies.len());
         let s = b.spheres;
         let pos = [&s.x[..], &s.y[..], &s.z[..]];
         let columns = self.columns[o.k]..self.columns[o.k + 1];
-        let inv = |sb: usize| b.inverse_inertia(sb);
         b.cells
             .pairs_from_columns(pos, b.reach, &b.period, columns, self.periodic_x, |cand| {
-                if let Some(c) = b.pair(cand, inv) {
+                if let Some(c) = b.pair(cand, |sb| b.inverse_inertia(sb)) {
                     let inside = |i: u32| (b0..b1).contains(&(i as usize));
-                    if inside(c.a) && inside(c.b) {
+                    if inside(c.a) && inside(c.b()) {
                         l.interior.push(c);
                     } else {
                         l.boundary.push(c);
@@ -330,6 +308,10 @@ impl Team<'_> {
             };
             b.wall_contacts(self.walls, &o.walls, kw, b0, block.bodies, list);
         }
+        trim_after_refill(&mut l.interior);
+        trim_after_refill(&mut l.boundary);
+        trim_after_refill(&mut l.walls);
+        trim_after_refill(&mut l.pistons);
         l.interior.len() + l.boundary.len() + l.walls.len() + l.pistons.len()
     }
 
@@ -338,8 +320,9 @@ impl Team<'_> {
     fn warm_interior(&self, o: &mut Owned<'_>) {
         let l = &*o.lists;
         let mut block = lock(&self.blocks[o.k]);
-        warm(&l.interior, &l.walls, &mut *block, &mut o.walls);
-        warm(&[], &l.pistons, &mut *block, &mut o.walls);
+        let cohesion = (&self.setup.pair_law, self.setup.dt);
+        warm(&l.interior, &l.walls, &mut *block, &mut o.walls, cohesion);
+        warm(&[], &l.pistons, &mut *block, &mut o.walls, cohesion);
         self.publish(u32::MAX, o);
     }
 

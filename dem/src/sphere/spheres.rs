@@ -3,6 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{DemError, Result, finite, positive};
+use crate::sphere::local::MAX_SPHERES;
 
 /// The spheres, as a structure of arrays (one entry per sphere in every vector). No orientation
 /// is kept: the laws do not need it (angular velocities are).
@@ -46,8 +47,8 @@ impl Spheres {
         finite("sphere.z", centre[2])?;
         positive("sphere.radius", radius)?;
         positive("sphere.mass", mass)?;
-        if self.x.len() >= (u32::MAX - 8) as usize {
-            return Err(DemError::InvalidConfiguration("too many spheres".into()));
+        if self.x.len() >= MAX_SPHERES {
+            return Err(too_many(self.x.len() + 1));
         }
         self.x.push(centre[0]);
         self.y.push(centre[1]);
@@ -123,6 +124,15 @@ impl Spheres {
                 "sphere arrays have different lengths".into(),
             ));
         }
+        if n > MAX_SPHERES {
+            return Err(too_many(n));
+        }
         Ok(())
     }
+}
+
+fn too_many(n: usize) -> DemError {
+    DemError::InvalidConfiguration(format!(
+        "{n} spheres: a world holds at most {MAX_SPHERES} (2³¹, the solver's contact index)"
+    ))
 }

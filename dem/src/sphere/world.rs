@@ -22,7 +22,7 @@ use crate::sphere::impulses::{self, Lookup, SphereImpulse};
 use crate::sphere::law::{SphereLaw, SphereWallLaw};
 use crate::sphere::local::{Body3, SolverWall3, SpherePair, SphereWallContact};
 use crate::sphere::motion;
-use crate::sphere::parallel::{self, Split};
+use crate::sphere::parallel::{self, Split, StripLists3};
 use crate::sphere::solve::{self, Setup};
 use crate::sphere::spheres::Spheres;
 use crate::stats::{StepStats, StepTotals};
@@ -41,6 +41,71 @@ pub(crate) struct Scratch3 {
     pub last_dt: f64,
     /// The strips of a split step and their contacts.
     pub split: Split,
+    /// Whether the last step was split (its contacts are in the strips' lists, not in
+    /// `pairs` and `wall_contacts`).
+    pub split_step: bool,
+}
+
+impl Scratch3 {
+    /// The last step's sphere pairs, list by list: the serial list, or each strip's interior
+    /// and boundary in strip order (the contacts are never copied into one list).
+    pub fn pair_lists(&self) -> impl Iterator<Item = &[SpherePair]> + '_ {
+        let (serial, strips) = self.lists();
+        serial.map(|_| &self.pairs[..]).into_iter().chain(
+            strips
+                .iter()
+                .flat_map(|l| [&l.interior[..], &l.boundary[..]]),
+        )
+    }
+
+    /// The last step's wall contacts, list by list: the serial list, or each strip's contacts
+    /// with massless walls in strip order, then each strip's piston contacts.
+    pub fn wall_lists(&self) -> impl Iterator<Item = &[SphereWallContact]> + '_ {
+        let (serial, strips) = self.lists();
+        serial
+            .map(|_| &self.wall_contacts[..])
+            .into_iter()
+            .chain(strips.iter().map(|l| &l.walls[..]))
+            .chain(strips.iter().map(|l| &l.pistons[..]))
+    }
+
+    fn lists(&self) -> (Option<()>, &[StripLists3]) {
+        if self.split_step {
+            (None, &self.split.lists)
+        } else {
+            (Some(()), &[])
+        }
+    }
+
+    /// Sphere pairs and wall contacts of the last step.
+    pub fn counts(&self) -> (usize, usize) {
+        (
+            self.pair_lists().map(<[_]>::len).sum(),
+            self.wall_lists().map(<[_]>::len).sum(),
+        )
+    }
+
+    /// Heap bytes of the solver's buffers (from capacities).
+    fn bytes(&self) -> usize {
+        use std::mem::size_of;
+        let strips: usize = self
+            .split
+            .lists
+            .iter()
+            .map(|l| {
+                (l.interior.capacity() + l.boundary.capacity()) * size_of::<SpherePair>()
+                    + (l.walls.capacity() + l.pistons.capacity()) * size_of::<SphereWallContact>()
+            })
+            .sum();
+        self.cells.bytes()
+            + self.bodies.capacity() * size_of::<Body3>()
+            + self.pairs.capacity() * size_of::<SpherePair>()
+            + self.wall_contacts.capacity() * size_of::<SphereWallContact>()
+            + self.solver_walls.capacity() * size_of::<SolverWall3>()
+            + self.impulse_start.capacity() * 4
+            + strips
+            + (self.split.columns.capacity() + self.split.bounds.capacity()) * size_of::<usize>()
+    }
 }
 
 /// The serial contact update, warm start and sweeps (one strip). Returns what the sweeps did
@@ -57,7 +122,8 @@ fn serial(
     b.bodies(bodies);
     b.pairs(bodies, pairs);
     b.walls(walls, solver_walls, bodies, contacts);
-    build::warm(pairs, contacts, &mut bodies[..], solver_walls);
+    let cohesion = (&setup.pair_law, setup.dt);
+    build::warm(pairs, contacts, &mut bodies[..], solver_walls, cohesion);
     let t2 = Instant::now();
     let solved = solve::run(setup, pairs, contacts, bodies, solver_walls);
     (solved, t2)
@@ -93,6 +159,9 @@ pub struct SphereWorld {
     last_stats: StepStats,
     #[serde(skip)]
     totals: StepTotals,
+    /// The largest [`Self::memory_bytes`] after any step since this world was built or loaded.
+    #[serde(skip)]
+    peak_memory_bytes: usize,
     #[serde(skip)]
     pub(crate) scratch: Scratch3,
 }
@@ -140,6 +209,7 @@ impl SphereWorld {
             wall_contact_forces: Vec::new(),
             last_stats: StepStats::default(),
             totals: StepTotals::default(),
+            peak_memory_bytes: 0,
             scratch: Scratch3::default(),
         };
         w.validate_parameters()?;
@@ -224,17 +294,17 @@ impl SphereWorld {
         let spheres = (s.x.capacity() + s.y.capacity() + s.z.capacity()) * f
             + (s.radius.capacity() + s.mass.capacity()) * f
             + (s.v.capacity() + s.omega.capacity() + s.force.capacity() + s.torque.capacity()) * v3;
-        let sc = &self.scratch;
         spheres
-            + sc.cells.bytes()
-            + sc.bodies.capacity() * size_of::<Body3>()
-            + sc.pairs.capacity() * size_of::<SpherePair>()
-            + sc.wall_contacts.capacity() * size_of::<SphereWallContact>()
-            + sc.solver_walls.capacity() * size_of::<SolverWall3>()
-            + sc.impulse_start.capacity() * 4
+            + self.scratch.bytes()
             + self.impulses.capacity() * size_of::<SphereImpulse>()
             + self.wall_forces.capacity() * size_of::<SphereWallForces>()
             + self.wall_contact_forces.capacity() * size_of::<SphereWallContactForce>()
+    }
+
+    /// The largest [`Self::memory_bytes`] after any step since this world was built or loaded
+    /// (what a run needs, where the end figure may be lower).
+    pub fn peak_memory_bytes(&self) -> usize {
+        self.peak_memory_bytes
     }
 
     /// Reaction on wall `index` in the last step (zero before the first step).
@@ -464,8 +534,6 @@ impl SphereWorld {
             let lists = parallel::Lists {
                 build: &b,
                 walls: &self.walls,
-                pair_contacts: &mut sc.pairs,
-                wall_contacts: &mut sc.wall_contacts,
                 bodies: &mut sc.bodies,
                 solver_walls: &mut sc.solver_walls,
             };
@@ -485,8 +553,16 @@ impl SphereWorld {
         };
         let t3 = Instant::now();
 
+        sc.split_step = strips > 1;
         let order = &sc.cells.order;
-        impulses::store(&sc.pairs, &sc.wall_contacts, order, &mut self.impulses);
+        let cohesion = (&setup.pair_law, dt);
+        impulses::store(
+            sc.pair_lists().flatten(),
+            sc.wall_lists().flatten(),
+            order,
+            cohesion,
+            &mut self.impulses,
+        );
         motion::integrate(
             &mut self.spheres,
             &sc.bodies,
@@ -496,7 +572,7 @@ impl SphereWorld {
         );
         motion::walls(
             &mut self.walls,
-            &sc.wall_contacts,
+            sc.wall_lists().flatten(),
             &sc.solver_walls,
             &self.spheres,
             order,
@@ -509,10 +585,11 @@ impl SphereWorld {
         self.steps += 1;
         let t4 = Instant::now();
 
-        let contacts = sc.pairs.len() + sc.wall_contacts.len();
+        let (pair_contacts, wall_contacts) = sc.counts();
+        let contacts = pair_contacts + wall_contacts;
         let mut stats = StepStats {
-            pair_contacts: sc.pairs.len(),
-            wall_contacts: sc.wall_contacts.len(),
+            pair_contacts,
+            wall_contacts,
             iterations: solved.iterations,
             converged: solved.converged,
             contact_updates: solved.iterations as u64 * contacts as u64,
@@ -545,6 +622,7 @@ impl SphereWorld {
         }
         self.last_stats = stats;
         self.totals.add(&stats);
+        self.peak_memory_bytes = self.peak_memory_bytes.max(self.memory_bytes());
         Ok(stats)
     }
 }

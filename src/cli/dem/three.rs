@@ -159,7 +159,7 @@ pub(super) fn bench(a: BenchArgs) -> anyhow::Result<()> {
         let c = &r.result;
         println!(
             "threads {:2}: wall {:8.2} s, steps {:7}, static {}, mean iterations {:6.1} ({:.1} % of steps capped), updates {:.3e}, \
-             updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4} (as built {:.4}), {:.0} B/sphere, hash {}",
+             updates/s (solver) {:.3e}, updates/s (total) {:.3e}, ε {:.4} (as built {:.4}), {:.0} B/sphere (peak {:.0}), hash {}",
             r.threads,
             r.wall_time_s,
             c.steps,
@@ -172,6 +172,7 @@ pub(super) fn bench(a: BenchArgs) -> anyhow::Result<()> {
             c.porosity,
             1.0 - r.as_built_solid_fraction,
             r.bytes_per_sphere,
+            r.peak_bytes_per_sphere,
             &r.state_hash[..16]
         );
         let [ns, cu, so, it] = r.stage_times_s;
