@@ -36,6 +36,20 @@ impl StressPidController {
         dt_s: f64,
         max_rate_per_s: f64,
     ) -> f64 {
+        self.update_within(target_pa, measured_pa, dt_s, max_rate_per_s, true)
+    }
+
+    /// [`Self::update`], where `may_close` false keeps the output ≤ 0: the box may open or
+    /// stay, never close (an unload). Held against that bound the controller does not wind up,
+    /// so it opens again as soon as the stress is above the target.
+    pub fn update_within(
+        &mut self,
+        target_pa: f64,
+        measured_pa: f64,
+        dt_s: f64,
+        max_rate_per_s: f64,
+        may_close: bool,
+    ) -> f64 {
         let g = &self.gains;
         let scale = target_pa.abs().max(g.stress_floor_pa);
         let e = (target_pa - measured_pa) / scale;
@@ -45,15 +59,16 @@ impl StressPidController {
         };
         self.last_error = Some(e);
         let limit = g.max_strain_rate_per_s.min(max_rate_per_s).max(0.0);
+        let (lo, hi) = (-limit, if may_close { limit } else { 0.0 });
         let unclamped = g.kp_per_s * e + g.ki_per_s2 * (self.integral + e * dt_s) + g.kd * d;
         // Conditional integration: the integral grows only while the output is not pushed
-        // against its limit in the same direction (no wind-up while saturated).
-        let saturated = unclamped.abs() > limit && unclamped.signum() == e.signum();
+        // against a bound in the same direction (no wind-up while saturated).
+        let saturated = (unclamped > hi && e > 0.0) || (unclamped < lo && e < 0.0);
         if !saturated && dt_s > 0.0 {
             self.integral += e * dt_s;
         }
         let out = g.kp_per_s * e + g.ki_per_s2 * self.integral + g.kd * d;
-        out.clamp(-limit, limit)
+        out.clamp(lo, hi)
     }
 }
 
@@ -81,6 +96,19 @@ mod tests {
         // At target the output drops at once to near zero (no stored wind-up).
         let u = c.update(10_000.0, 10_000.0, 0.01, 0.01);
         assert!(u.abs() < 1e-3, "{u}");
+    }
+
+    #[test]
+    fn a_controller_that_may_not_close_holds_and_does_not_wind_up() {
+        let mut c = StressPidController::new(StressPid::default());
+        // Below the target for a long time (the stress fell faster than the ramp): it waits.
+        for _ in 0..10_000 {
+            let u = c.update_within(10_000.0, 0.0, 0.01, 0.01, false);
+            assert_eq!(u, 0.0);
+        }
+        // Above the target it opens at once (nothing stored from the wait).
+        let u = c.update_within(10_000.0, 12_000.0, 0.01, 0.01, false);
+        assert!(u < 0.0, "{u}");
     }
 
     #[test]

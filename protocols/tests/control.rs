@@ -9,6 +9,12 @@ use biax_protocols::plan::RigContext;
 
 /// Run a protocol, returning (time, σx) of every tick of the step with this index.
 fn stress_trace(json: &str, step_index: usize) -> (Vec<(f64, f64)>, ExecState) {
+    let (trace, state) = trace(json, step_index);
+    (trace.iter().map(|p| (p.0, p.1)).collect(), state)
+}
+
+/// Run a protocol, returning (time, σx, Lx) of every tick of the step with this index.
+fn trace(json: &str, step_index: usize) -> (Vec<(f64, f64, f64)>, ExecState) {
     let rig = common::rig();
     let plan = common::plan(json);
     let ctx = RigContext::from_rig(&rig);
@@ -29,7 +35,7 @@ fn stress_trace(json: &str, step_index: usize) -> (Vec<(f64, f64)>, ExecState) {
                 }
             }
             if current == Some(step_index) {
-                trace.push((s.time_s, s.derived.stress_x_pa));
+                trace.push((s.time_s, s.derived.stress_x_pa, s.derived.lx_m));
             }
         },
     )
@@ -86,4 +92,52 @@ fn a_stress_step_to_5_kpa_settles_without_overshoot() {
 #[test]
 fn a_stress_step_to_50_kpa_settles_without_overshoot() {
     step_to(50_000.0);
+}
+
+/// An unload never closes the box: where the powder's stress falls faster than the ramp (a
+/// plastic specimen barely springs back), the plates wait for the ramp instead of pushing in
+/// to raise the stress again, which recompacted the specimen (the twin closed its box by 6 mm
+/// and bursts of 400 kPa overloaded a load cell during `unload x`).
+#[test]
+fn an_unload_never_closes_the_box() {
+    for rate_pa_per_s in [2_000.0, 20_000.0] {
+        let json = common::with_steps(&format!(
+            r#"[
+            {{ "approach": {{ "plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.0005, "contact_force_n": 2.0 }} }},
+            {{ "compact": {{ "axis": "x", "drive": {{ "mode": "velocity", "speed_m_per_s": 0.0004 }} }},
+               "until": {{ "stress_pa": 50000.0 }} }},
+            {{ "unload": {{ "axis": "x", "rate_pa_per_s": {rate_pa_per_s}, "to_stress_pa": 0.0 }} }}
+            ]"#
+        ));
+        let (trace, state) = trace(&json, 2);
+        assert_eq!(state, ExecState::Done, "at {rate_pa_per_s} Pa/s");
+        // The plates come to rest from the compaction's 0.4 mm/s first (a few µm at their
+        // acceleration limit); from the first tick the box stops closing, it must never close.
+        let at_rest = trace
+            .windows(2)
+            .position(|w| w[1].2 >= w[0].2)
+            .expect("the plates stop");
+        let (t0, t_rest) = (trace[0].0, trace[at_rest].0);
+        assert!(
+            t_rest - t0 < 0.5,
+            "still closing {:.2} s into the unload",
+            t_rest - t0
+        );
+        let (mut widest, mut closed_m) = (f64::MIN, 0.0f64);
+        for &(_, _, lx) in &trace[at_rest..] {
+            widest = widest.max(lx);
+            closed_m = closed_m.max(widest - lx);
+        }
+        let peak = trace.iter().map(|p| p.1).fold(f64::MIN, f64::max);
+        println!(
+            "unload at {rate_pa_per_s} Pa/s: closed by {:.3} µm at most, peak σx {peak:.0} Pa",
+            closed_m * 1e6
+        );
+        // The plates' resolution, not a motion.
+        assert!(
+            closed_m < 1e-6,
+            "closed by {closed_m} m at {rate_pa_per_s} Pa/s"
+        );
+        assert!(peak <= trace[0].1 * 1.02 + 50.0, "σx rose to {peak} Pa");
+    }
 }

@@ -19,6 +19,9 @@ pub(super) enum AxisControl {
     Rate { dl_dt_m_per_s: f64, sides: Sides },
     /// Closed-loop stress.
     Stress { target_pa: f64, sides: Sides },
+    /// Closed-loop stress that never closes the box (an unload): below the target the plates
+    /// stay and wait for it.
+    Unload { target_pa: f64, sides: Sides },
     /// Follow a strain since the step's start (and its rate, 1/s).
     Strain {
         strain: f64,
@@ -70,11 +73,18 @@ impl Executor {
                     dl_dt_m_per_s,
                     sides,
                 } => Some((dl_dt_m_per_s, sides)),
-                AxisControl::Stress { target_pa, sides } => {
+                AxisControl::Stress { target_pa, sides }
+                | AxisControl::Unload { target_pa, sides } => {
+                    let may_close = matches!(control[k], AxisControl::Stress { .. });
                     let max_rate =
                         self.rig.max_closing_speed(axis, sides) / o.length_m[k].max(1e-6);
-                    let strain_rate =
-                        self.stress_pid[k].update(target_pa, o.stress_pa[k], dt, max_rate);
+                    let strain_rate = self.stress_pid[k].update_within(
+                        target_pa,
+                        o.stress_pa[k],
+                        dt,
+                        max_rate,
+                        may_close,
+                    );
                     Some((-strain_rate * o.length_m[k], sides))
                 }
                 AxisControl::Strain {

@@ -69,7 +69,7 @@ impl Executor {
         out.control[1 - k] = AxisControl::hold(&u.other_axis);
         let s0 = progress.start.stress_pa[k];
         let ramp = (s0 - u.rate_pa_per_s * now.elapsed_s).max(u.to_stress_pa);
-        out.control[k] = AxisControl::Stress {
+        out.control[k] = AxisControl::Unload {
             target_pa: ramp,
             sides: u.sides,
         };
