@@ -115,8 +115,8 @@ impl Build<'_> {
     pub fn pair(&self, cand: Candidate3, inv: impl Fn(usize) -> (f64, f64)) -> Option<SpherePair> {
         let s = self.spheres;
         let law = self.law;
-        let k = law.coefficients();
         let dt = self.dt;
+        let k = law.coefficients(dt);
         let cells = self.cells;
         let (sa, sb) = (cand.a as usize, cand.b as usize);
         let (ia, ib) = (cells.order[sa] as usize, cells.order[sb] as usize);
@@ -149,7 +149,7 @@ impl Build<'_> {
             [1.0 / wnn, 1.0 / wtt, 1.0 / wrr],
         );
         if let Some(p) = self.lookup.pair(ia, pair_key(ia, ib)) {
-            let shift = c.shift(&k, dt);
+            let shift = c.shift(&k);
             (c.pn, c.pt, c.mr, c.mtor) = warm_start(p, n, shift, &k, k.lever(ra, rb));
         }
         Some(c)
@@ -183,8 +183,8 @@ impl Build<'_> {
     ) {
         let s = self.spheres;
         let law = self.law;
-        let k = self.wall_law.coefficients(&law);
         let dt = self.dt;
+        let k = self.wall_law.coefficients(&law, dt);
         let w = &walls[kw];
         let n = w.face.normal();
         for (j, b) in bodies.iter().enumerate() {
@@ -248,11 +248,10 @@ pub(crate) fn warm(
     walls: &[SphereWallContact],
     bodies: &mut (impl BodyAccess + ?Sized),
     solver_walls: &mut [SolverWall3],
-    cohesion: (&Coefficients, f64),
+    k: &Coefficients,
 ) {
-    let (k, dt) = cohesion;
     for c in pairs {
-        let j = axpy(c.pn - c.shift(k, dt), c.n, c.pt);
+        let j = axpy(c.pn - c.shift(k), c.n, c.pt);
         let nxpt = cross(c.n, c.pt);
         let m = axpy(c.mtor, c.n, c.mr);
         bodies

@@ -55,14 +55,13 @@ pub(crate) fn store<'a>(
     pairs: impl Iterator<Item = &'a SpherePair>,
     walls: impl Iterator<Item = &'a SphereWallContact>,
     order: &[u32],
-    cohesion: (&Coefficients, f64),
+    k: &Coefficients,
     stored: &mut Vec<SphereImpulse>,
 ) {
-    let (k, dt) = cohesion;
     clear_for_refill(stored);
     for c in pairs {
         let (i, j) = (order[c.a as usize] as usize, order[c.b() as usize] as usize);
-        let shift = c.shift(k, dt);
+        let shift = c.shift(k);
         if let Some(p) = impulse_of(pair_key(i, j), c.pn, shift, c.pt, c.mr, c.mtor) {
             stored.push(p);
         }

@@ -60,17 +60,19 @@ impl SphereLaw {
 
     /// Lever arm of a pair of radii `ra`, `rb` (length).
     pub fn lever(&self, ra: f64, rb: f64) -> f64 {
-        self.coefficients().lever(ra, rb)
+        // The lever does not depend on the step length.
+        self.coefficients(0.0).lever(ra, rb)
     }
 
-    pub(crate) fn coefficients(&self) -> Coefficients {
+    /// The coefficients of a step of length `dt` (time).
+    pub(crate) fn coefficients(&self, dt: f64) -> Coefficients {
         Coefficients {
             mu: self.friction,
             roll: self.rolling_friction,
             twist: self.torsion_friction,
             normal_only: self.rolling_load == RollingLoad::NormalOnly,
             reduced_lever: self.rolling_lever == RollingLever::ReducedRadius,
-            cohesion_force: self.cohesion_force,
+            cohesion_impulse: self.cohesion_force * dt,
         }
     }
 }
@@ -111,7 +113,7 @@ impl SphereWallLaw {
     }
 
     /// The wall law's coefficients (the load convention is the sphere law's).
-    pub(crate) fn coefficients(&self, law: &SphereLaw) -> Coefficients {
+    pub(crate) fn coefficients(&self, law: &SphereLaw, dt: f64) -> Coefficients {
         Coefficients {
             mu: self.friction,
             roll: self.rolling_friction,
@@ -119,7 +121,7 @@ impl SphereWallLaw {
             normal_only: law.rolling_load == RollingLoad::NormalOnly,
             // A wall contact's lever is the sphere radius and its shift is its own.
             reduced_lever: false,
-            cohesion_force: law.cohesion_force,
+            cohesion_impulse: law.cohesion_force * dt,
         }
     }
 }

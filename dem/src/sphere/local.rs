@@ -173,8 +173,8 @@ pub(crate) struct Coefficients {
     pub normal_only: bool,
     /// The lever arm of a pair is its reduced radius `ra rb / (ra + rb)`, not its mean radius.
     pub reduced_lever: bool,
-    /// Cohesion force F_C (force): a cohesive contact's shift is `F_C Δt`.
-    pub cohesion_force: f64,
+    /// `F_C Δt` (impulse): the shift of a cohesive contact this step, computed once per step.
+    pub cohesion_impulse: f64,
 }
 
 impl Coefficients {
@@ -209,11 +209,11 @@ pub(crate) const MAX_SPHERES: usize = COHESIVE as usize;
 /// A sphere–sphere candidate contact as the solver sees it (hot data, streamed in sweep order):
 /// 152 bytes. It holds the frame, the gap, the radii, the three inverse Delassus terms and the
 /// impulses; the tangential–rolling coupling, the lever, the norm weight and the cohesive shift
-/// are recomputed in every local solve (cheap, no division on the solve's path) with the
-/// arithmetic the contact update used when it stored them, so the results are the bits of the
-/// 192-byte layout before it. Measured on the 3D benchmark's states: 5–8 % more updates per
-/// second than 192 bytes; 128 bytes (the Delassus terms recomputed too: three more divisions
-/// per solve) was 5 % slower than 192.
+/// are recomputed in every local solve (a few products, and a division off the impulses' path
+/// for the norm weight) with the arithmetic the contact update used when it stored them, so the
+/// results are the bits of the 192-byte layout before it. Measured on the 3D benchmark's
+/// states: 2–8 % more updates per second than 192 bytes; 128 bytes (the Delassus terms
+/// recomputed too: three more divisions per solve) was 5 % slower than 192.
 #[derive(Debug, Clone, Copy, Default)]
 #[repr(C)]
 pub(crate) struct SpherePair {
@@ -285,9 +285,9 @@ impl SpherePair {
 
     /// `χ F_C Δt`: the shift between the true normal impulse and P'.
     #[inline(always)]
-    pub fn shift(&self, k: &Coefficients, dt: f64) -> f64 {
+    pub fn shift(&self, k: &Coefficients) -> f64 {
         if self.cohesive() {
-            k.cohesion_force * dt
+            k.cohesion_impulse
         } else {
             0.0
         }
@@ -310,7 +310,7 @@ pub(crate) fn contact_sphere_sphere<const VELOCITY_NORMS: bool>(
     let [inv_wnn, inv_wtt, inv_wrr] = c.inv_w;
     // `ra/Ia − rb/Ib`: the tangential–rolling coupling (0 for identical spheres).
     let wtr = ra * ba.inv_i - rb * bb.inv_i;
-    let shift = c.shift(k, dt);
+    let shift = c.shift(k);
     // Relative velocity of b's contact point with respect to a's.
     let s = axpy(ra, ba.w, [rb * bb.w[0], rb * bb.w[1], rb * bb.w[2]]);
     let u = sub(sub(bb.v, ba.v), cross(s, n));
@@ -601,10 +601,10 @@ mod tests {
                 roll: 0.1,
                 twist: 0.2,
                 normal_only,
-                cohesion_force: 1.0,
+                cohesion_impulse: 0.01,
                 ..Default::default()
             };
-            let shift = c.shift(&k, 1e-2);
+            let shift = c.shift(&k);
             assert_eq!(shift, 0.01);
             c.pn = shift; // resting contact: P' = F_C Δt, N = 0
             bodies[1].w = [3.0, 3.0, 0.0]; // twisting about x = n, rolling about y

@@ -56,12 +56,12 @@ impl SphereWorld {
     pub fn contacts(&self) -> Vec<SphereContactRecord> {
         let sc = &self.scratch;
         let dt = sc.last_dt;
-        let k = self.law.coefficients();
+        let k = self.law.coefficients(dt);
         sc.pair_lists()
             .flatten()
             .map(|c| {
                 let (a, b) = (sc.cells.order[c.a as usize], sc.cells.order[c.b() as usize]);
-                let shift = c.shift(&k, dt);
+                let shift = c.shift(&k);
                 let key = pair_key(a as usize, b as usize);
                 let load = if k.normal_only {
                     (c.pn - shift).max(0.0)

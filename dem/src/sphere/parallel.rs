@@ -252,7 +252,7 @@ impl Team<'_> {
                         &[],
                         &mut TwoBlocks(&mut a, &mut b),
                         &mut o.walls,
-                        (&self.setup.pair_law, self.setup.dt),
+                        &self.setup.pair_law,
                     );
                 }
             }
@@ -320,9 +320,9 @@ impl Team<'_> {
     fn warm_interior(&self, o: &mut Owned<'_>) {
         let l = &*o.lists;
         let mut block = lock(&self.blocks[o.k]);
-        let cohesion = (&self.setup.pair_law, self.setup.dt);
-        warm(&l.interior, &l.walls, &mut *block, &mut o.walls, cohesion);
-        warm(&[], &l.pistons, &mut *block, &mut o.walls, cohesion);
+        let k = &self.setup.pair_law;
+        warm(&l.interior, &l.walls, &mut *block, &mut o.walls, k);
+        warm(&[], &l.pistons, &mut *block, &mut o.walls, k);
         self.publish(u32::MAX, o);
     }
 

@@ -50,9 +50,9 @@ impl Scratch3 {
     /// The last step's sphere pairs, list by list: the serial list, or each strip's interior
     /// and boundary in strip order (the contacts are never copied into one list).
     pub fn pair_lists(&self) -> impl Iterator<Item = &[SpherePair]> + '_ {
-        let (serial, strips) = self.lists();
-        serial.map(|_| &self.pairs[..]).into_iter().chain(
-            strips
+        let serial = (!self.split_step).then_some(&self.pairs[..]);
+        serial.into_iter().chain(
+            self.strip_lists()
                 .iter()
                 .flat_map(|l| [&l.interior[..], &l.boundary[..]]),
         )
@@ -61,19 +61,20 @@ impl Scratch3 {
     /// The last step's wall contacts, list by list: the serial list, or each strip's contacts
     /// with massless walls in strip order, then each strip's piston contacts.
     pub fn wall_lists(&self) -> impl Iterator<Item = &[SphereWallContact]> + '_ {
-        let (serial, strips) = self.lists();
+        let serial = (!self.split_step).then_some(&self.wall_contacts[..]);
+        let strips = self.strip_lists();
         serial
-            .map(|_| &self.wall_contacts[..])
             .into_iter()
             .chain(strips.iter().map(|l| &l.walls[..]))
             .chain(strips.iter().map(|l| &l.pistons[..]))
     }
 
-    fn lists(&self) -> (Option<()>, &[StripLists3]) {
+    /// The strips' lists of the last step: none after a serial step.
+    fn strip_lists(&self) -> &[StripLists3] {
         if self.split_step {
-            (None, &self.split.lists)
+            &self.split.lists
         } else {
-            (Some(()), &[])
+            &[]
         }
     }
 
@@ -122,8 +123,13 @@ fn serial(
     b.bodies(bodies);
     b.pairs(bodies, pairs);
     b.walls(walls, solver_walls, bodies, contacts);
-    let cohesion = (&setup.pair_law, setup.dt);
-    build::warm(pairs, contacts, &mut bodies[..], solver_walls, cohesion);
+    build::warm(
+        pairs,
+        contacts,
+        &mut bodies[..],
+        solver_walls,
+        &setup.pair_law,
+    );
     let t2 = Instant::now();
     let solved = solve::run(setup, pairs, contacts, bodies, solver_walls);
     (solved, t2)
@@ -518,8 +524,8 @@ impl SphereWorld {
             seed: self.solver.seed,
             step_index: self.steps,
             dt,
-            pair_law: self.law.coefficients(),
-            wall_law: self.wall_law.coefficients(&self.law),
+            pair_law: self.law.coefficients(dt),
+            wall_law: self.wall_law.coefficients(&self.law, dt),
         };
         let cells = &sc.cells;
         let strips = split_columns(
@@ -555,12 +561,11 @@ impl SphereWorld {
 
         sc.split_step = strips > 1;
         let order = &sc.cells.order;
-        let cohesion = (&setup.pair_law, dt);
         impulses::store(
             sc.pair_lists().flatten(),
             sc.wall_lists().flatten(),
             order,
-            cohesion,
+            &setup.pair_law,
             &mut self.impulses,
         );
         motion::integrate(
