@@ -14,6 +14,7 @@ use biax_dem::measure::SlabRules;
 use biax_dem::{ContactLaw, SolverParams, SweepOrder, VelocityNorm};
 use clap::{Args, Subcommand, ValueEnum};
 
+mod points;
 mod sweep;
 mod sweep3;
 mod three;
@@ -374,9 +375,15 @@ pub struct SweepArgs {
     /// Independent runs, ramp, or both.
     #[arg(long, value_enum, default_value_t = ModeArg::Independent)]
     mode: ModeArg,
-    /// Output folder (sweep.csv, sweep.svg, configurations, initial_solid_fractions.md).
+    /// Output folder (sweep.csv, sweep.svg, configurations, initial_solid_fractions.md, and
+    /// points/ with one file per finished independent point).
     #[arg(long, default_value = "dem-sweep")]
     out_dir: PathBuf,
+    /// Reuse the finished points an earlier run of the same sweep left in OUT_DIR/points
+    /// (same configuration, parameters, x and biax version; each file is named by a SHA-256
+    /// of them) instead of running them again: an interrupted sweep goes on where it stopped.
+    #[arg(long)]
+    resume: bool,
     #[command(flatten)]
     compaction: CompactionArgs,
 }

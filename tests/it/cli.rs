@@ -366,6 +366,72 @@ fn dem_sweep_marks_runs_that_never_became_static_and_labels_its_figure() {
     assert!(!svg.contains("1e-"), "e-notation in the figure");
 }
 
+/// A sweep keeps every finished point in its own file; `--resume` reuses them and runs only
+/// what is missing (or broken), and the table comes out as a sweep from scratch gives it.
+#[test]
+fn an_interrupted_dem_sweep_resumes_from_its_finished_points() {
+    let dir = crate::common::temp_dir("dem-sweep-resume");
+    let deposit = dir.join("d.json");
+    let out = biax()
+        .args(["dem", "deposit", "--count", "60", "--width", "12", "--out"])
+        .arg(&deposit)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sweep = |resume: bool| {
+        let mut c = biax();
+        c.args(["dem", "sweep", "--config"])
+            .arg(&deposit)
+            .args(["--x-min", "1", "--x-max", "100", "--per-decade", "1"])
+            .args(["--max-steps", "300", "--out-dir"])
+            .arg(dir.join("out"));
+        if resume {
+            c.arg("--resume");
+        }
+        let out = c.output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(out.status.success(), "{stderr}");
+        let csv = std::fs::read_to_string(dir.join("out/sweep.csv")).unwrap();
+        (stderr, csv)
+    };
+    // The table without the wall-time column (the one thing a rerun changes).
+    let table = |csv: &str| -> Vec<String> {
+        csv.lines()
+            .map(|l| {
+                let mut f: Vec<&str> = l.split(',').collect();
+                f.remove(14);
+                f.join(",")
+            })
+            .collect()
+    };
+    let (_, first) = sweep(false);
+    let points = dir.join("out/points");
+    let mut files: Vec<_> = std::fs::read_dir(&points)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 3, "one file per point: {files:?}");
+    // As a kill leaves it: one point never written, one cut short.
+    std::fs::remove_file(&files[0]).unwrap();
+    std::fs::write(&files[1], "{\"key\": \"").unwrap();
+    let (stderr, resumed) = sweep(true);
+    assert_eq!(stderr.matches("(reused: ").count(), 1, "{stderr}");
+    assert!(stderr.contains("does not parse"), "{stderr}");
+    assert_eq!(table(&resumed), table(&first));
+    // All three are back; a resume with nothing missing runs nothing.
+    let (stderr, again) = sweep(true);
+    assert_eq!(stderr.matches("(reused: ").count(), 3, "{stderr}");
+    assert_eq!(again, resumed, "reused points keep their wall times too");
+    // Without --resume every point runs again.
+    let (stderr, _) = sweep(false);
+    assert!(!stderr.contains("(reused: "), "{stderr}");
+}
+
 /// One row of fractal grains has no bulk: the slab would cut a single grain. Two rows do.
 #[test]
 fn dem_fractal_reports_no_bulk_for_one_row_of_grains() {

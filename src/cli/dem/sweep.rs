@@ -6,6 +6,7 @@ use biax_dem::VelocityNorm;
 use biax_dem::experiment::{self, CSV_HEADER, CompactionParams, SweepMode, csv_rows, log_spaced};
 use biax_dem::generators::{BallisticDeposition, Configuration, Fractal, Precompaction};
 
+use super::points::{self, Plan};
 use super::{ModeArg, SweepArgs, bulk_solid_fraction, read_config, write_config, write_png};
 use crate::analysis::figures::{SweepCaption, SweepCurve, SweepPoint, scientific, sweep_svg};
 
@@ -66,54 +67,25 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     }
     std::fs::write(a.out_dir.join("initial_solid_fractions.md"), &table)?;
     print!("{table}");
-    let bar = indicatif::ProgressBar::new((configs.len() * modes.len() * xs.len()) as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} points, eta {eta} {msg}",
-        )?
-        .progress_chars("=> "),
-    );
     let caption = sweep_caption(&a, &params, &configs);
     let mut files = SweepFiles::new(&a.out_dir, CSV_HEADER, caption);
-    for (label, c, _) in &configs {
-        for &mode in &modes {
-            let name = if mode == SweepMode::Ramp && modes.len() > 1 {
-                format!("{label} (ramp)")
-            } else {
-                label.clone()
-            };
-            bar.set_message(name.clone());
-            let progress = |r: &experiment::CompactionResult| {
-                bar.inc(1);
-                // A hidden bar (output not a terminal) swallows println: log to stderr then.
-                let log = |line: String| {
-                    if bar.is_hidden() {
-                        eprintln!("{line}")
-                    } else {
-                        bar.println(line)
-                    }
-                };
-                log(format!(
-                    "{name}: x = {:.3e}, ε = {:.4}, steps {}, static {}, mean sweeps {:.1}, capped {:.1} %",
-                    r.x,
-                    r.porosity,
-                    r.steps,
-                    r.reached_static,
-                    r.mean_iterations,
-                    100.0 * r.capped_fraction
-                ));
-            };
-            let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
-            let points = results.iter().map(|r| (r.x, r.porosity, r.reached_static));
-            files.add(
-                &name,
-                &csv_rows(&name, &results),
-                points,
-                c.box_solid_fraction(),
-            )?;
-        }
+    let series = points::series(&configs, Configuration::to_json)?;
+    let plan = Plan {
+        out_dir: &a.out_dir,
+        resume: a.resume,
+        dim: 2,
+        xs: &xs,
+        modes: &modes,
+        params_json: serde_json::to_string(&params)?,
+    };
+    let run = |c: &Configuration, xs: &[f64], mode, progress: &(dyn Fn(&_) + Sync)| {
+        experiment::sweep(c, xs, mode, &params, progress)
+    };
+    for curve in points::run(&plan, &series, &run)? {
+        let rows = csv_rows(&curve.name, &curve.results);
+        let as_built = configs[curve.series].1.box_solid_fraction();
+        files.add(&curve.name, &rows, curve.points(), as_built)?;
     }
-    bar.finish();
     files.finish();
     Ok(())
 }

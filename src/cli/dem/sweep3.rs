@@ -3,16 +3,15 @@
 //! CSV, SVG and PNG figure with its caption).
 
 use anyhow::{Context, bail};
-use biax_dem::experiment::{SweepMode, log_spaced};
+use biax_dem::experiment::log_spaced;
 use biax_dem::generators::Sides;
-use biax_dem::sphere::experiment::{
-    self, CSV_HEADER, SphereCompactionParams, SphereCompactionResult, csv_rows,
-};
+use biax_dem::sphere::experiment::{self, CSV_HEADER, SphereCompactionParams, csv_rows};
 use biax_dem::sphere::generators::{
     SphereConfiguration, SphereDeposition, SphereFractal, SpherePrecompaction,
 };
 
 use super::SweepArgs;
+use super::points::{self, Plan};
 use super::sweep::{
     SweepFiles, label_of, mode_text, sweep_modes, table_header, table_row, velocity_criterion,
 };
@@ -98,34 +97,22 @@ pub(super) fn sweep(a: SweepArgs) -> anyhow::Result<()> {
     std::fs::write(a.out_dir.join("initial_solid_fractions.md"), &table)?;
     print!("{table}");
     let mut files = SweepFiles::new(&a.out_dir, CSV_HEADER, caption(&a, &params, &configs));
-    for (label, c, _) in &configs {
-        for &mode in &modes {
-            let name = if mode == SweepMode::Ramp && modes.len() > 1 {
-                format!("{label} (ramp)")
-            } else {
-                label.clone()
-            };
-            let progress = |r: &SphereCompactionResult| {
-                eprintln!(
-                    "{name}: x₃ = {:.3e}, ε = {:.4}, steps {}, static {}, mean sweeps {:.1}, capped {:.1} %, {:.0} s",
-                    r.x,
-                    r.porosity,
-                    r.steps,
-                    r.reached_static,
-                    r.mean_iterations,
-                    100.0 * r.capped_fraction,
-                    r.wall_time_s
-                );
-            };
-            let results = experiment::sweep(c, &xs, mode, &params, &progress)?;
-            let points = results.iter().map(|r| (r.x, r.porosity, r.reached_static));
-            files.add(
-                &name,
-                &csv_rows(&name, &results),
-                points,
-                c.box_solid_fraction(),
-            )?;
-        }
+    let series = points::series(&configs, SphereConfiguration::to_json)?;
+    let plan = Plan {
+        out_dir: &a.out_dir,
+        resume: a.resume,
+        dim: 3,
+        xs: &xs,
+        modes: &modes,
+        params_json: serde_json::to_string(&params)?,
+    };
+    let run = |c: &SphereConfiguration, xs: &[f64], mode, progress: &(dyn Fn(&_) + Sync)| {
+        experiment::sweep(c, xs, mode, &params, progress)
+    };
+    for curve in points::run(&plan, &series, &run)? {
+        let rows = csv_rows(&curve.name, &curve.results);
+        let as_built = configs[curve.series].1.box_solid_fraction();
+        files.add(&curve.name, &rows, curve.points(), as_built)?;
     }
     files.finish();
     Ok(())
