@@ -53,8 +53,8 @@ pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunP
         let mut events = vec![(
             "twin".to_string(),
             format!(
-                "twin specimen: {} discs, {}; solid fraction {:.3} (void ratio {:.3}), {:.4} kg in the box; σ0 = {:.4e} Pa (F_C = {:.3e} N, r = {:.3e} m); σy is modelled (plane strain), not simulated; slice saved to {}",
-                report.discs,
+                "twin specimen: {}, {}; solid fraction {:.3} (void ratio {:.3}), {:.4} kg in the box; σ0 = {:.4e} Pa (F_C = {:.3e} N, r = {:.3e} m); saved to {}",
+                report.specimen_text(),
                 report.configuration,
                 report.solid_fraction,
                 report.void_ratio,

@@ -79,20 +79,21 @@ pub async fn get_rig(
         "you": { "name": caller.name, "role": caller.role },
         "backend": state.backend,
         // Quantities the backend models rather than measures or simulates: the twin's 2D
-        // slice has no y direction, so its σy is ν (σx + σz) (plane strain).
-        "modelled": if state.backend == Backend::Twin {
-            vec![json!({
+        // slice has no y direction, so its σy is ν (σx + σz) (plane strain); the 3D cell
+        // simulates all three.
+        "modelled": match (state.backend, biax_twin::TwinConfig::of(&state.rig)) {
+            (Backend::Twin, Ok(twin)) if twin.dim == 3 => Vec::new(),
+            (Backend::Twin, twin) => vec![json!({
                 "quantity": "stress_y_pa",
-                "how": match biax_twin::TwinConfig::of(&state.rig) {
+                "how": match twin {
                     Ok(twin) => format!(
                         "plane strain in the twin's 2D slice: σy = {} (σx + σz), not simulated",
                         twin.plane_strain_ratio
                     ),
                     Err(e) => format!("plane strain in the twin's 2D slice, not simulated ({e})"),
                 },
-            })]
-        } else {
-            Vec::new()
+            })],
+            _ => Vec::new(),
         },
         "control_rate_hz": state.ctx.control_rate_hz,
         "geometry": {

@@ -112,8 +112,11 @@ pub fn run(command: ProtocolCommand) -> anyhow::Result<i32> {
             } else {
                 if let Some(p) = &prep {
                     println!(
-                        "twin: {} discs, {}; solid fraction {:.3}, σ0 = {:.4e} Pa",
-                        p.discs, p.configuration, p.solid_fraction, p.units.sigma0_pa
+                        "twin: {}, {}; solid fraction {:.3}, σ0 = {:.4e} Pa",
+                        p.specimen_text(),
+                        p.configuration,
+                        p.solid_fraction,
+                        p.units.sigma0_pa
                     );
                     for w in &p.warnings {
                         println!("twin: note: {w}");

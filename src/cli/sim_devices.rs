@@ -126,8 +126,12 @@ fn twin_specimen(
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let r = prepared.specimen.report();
     eprintln!(
-        "biax sim-devices: the amplifiers read the twin: {} discs, {}; solid fraction {:.3}, {:.4} kg in the box, σ0 = {:.4e} Pa",
-        r.discs, r.configuration, r.solid_fraction, r.mass_kg, r.units.sigma0_pa
+        "biax sim-devices: the amplifiers read the twin: {}, {}; solid fraction {:.3}, {:.4} kg in the box, σ0 = {:.4e} Pa",
+        r.specimen_text(),
+        r.configuration,
+        r.solid_fraction,
+        r.mass_kg,
+        r.units.sigma0_pa
     );
     for w in &r.warnings {
         eprintln!("biax sim-devices: twin: {w}");

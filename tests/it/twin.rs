@@ -139,7 +139,12 @@ async fn the_papers_experiment_on_the_twin_shows_history_dependence_through_the_
                 .iter()
                 .find(|e| e["kind"] == "twin")
                 .unwrap_or_else(|| panic!("no twin event: {b}"));
-            assert!(twin["message"].as_str().unwrap().contains("σy is modelled"));
+            assert!(
+                twin["message"]
+                    .as_str()
+                    .unwrap()
+                    .contains("σy modelled by plane strain")
+            );
             let path = biax::twin::slice_path(&data_dir, id);
             let saved: serde_json::Value =
                 serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();

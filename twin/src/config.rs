@@ -38,8 +38,21 @@ pub enum CohesionModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TwinConfig {
+    /// The specimen model: 2, a slice of discs in the x–z plane (fast; σy modelled), or 3, a
+    /// cell of spheres with pistons on x± and y± (σy simulated). Default 2 until the 3D cell
+    /// has run every shipped protocol to done.
+    pub dim: u8,
     /// Discs in the slice (100–50 000). Default 2000. Cost per DEM step grows linearly.
     pub disc_count: usize,
+    /// Spheres in the 3D cell, about (100–50 000): the cell is cut from a deposit, so it holds
+    /// what lies below the cut. Default 2000.
+    pub sphere_count: usize,
+    /// Torsion friction μ_t of the 3D cell (0–1, multiplies the radius). Default 0.1.
+    pub torsion_friction: f64,
+    /// 3D cell: where the protocol's stated mass asks for a denser box than the deposit, settle
+    /// the deposit along z until the cell holds it (default true). A 3D ballistic deposit
+    /// (φ ≈ 0.16) is far looser than a sieved powder (φ ≈ 0.28); false keeps the deposit.
+    pub fill_to_stated_mass: bool,
     /// How the slice is built.
     pub configuration: TwinConfiguration,
     /// Capture radius of the deposit, centre to centre in radii (2–4; 2 is plain ballistic
@@ -101,7 +114,11 @@ pub struct TwinConfig {
 impl Default for TwinConfig {
     fn default() -> Self {
         TwinConfig {
+            dim: 2,
             disc_count: 2000,
+            sphere_count: 2000,
+            torsion_friction: 0.1,
+            fill_to_stated_mass: true,
             configuration: TwinConfiguration::Deposit,
             capture_radius: None,
             fractal_hierarchies: 3,
@@ -160,6 +177,16 @@ impl TwinConfig {
             }
         };
         range("disc_count", self.disc_count as f64, 100.0, 50_000.0, false);
+        range(
+            "sphere_count",
+            self.sphere_count as f64,
+            100.0,
+            50_000.0,
+            false,
+        );
+        range("torsion_friction", self.torsion_friction, 0.0, 1.0, false);
+        // An integer: 2 (the slice of discs) or 3 (the cell of spheres).
+        range("dim", f64::from(self.dim), 2.0, 3.0, false);
         if let Some(rc) = self.capture_radius {
             range("capture_radius", rc, 2.0, 4.0, false);
         }

@@ -13,14 +13,20 @@
 //! installs the result with [`biax_sim::SimHandle::install`] when the run starts.
 
 pub mod config;
+pub mod loads;
 pub mod model;
+pub mod model3;
 pub mod prepare;
+pub mod prepare3;
+pub mod specimen;
 pub mod threaded;
 pub mod units;
 
 pub use config::{CohesionModel, TwinConfig, TwinConfiguration};
-pub use model::{TwinSpecimen, TwinStats};
+pub use model::{SliceSpecimen, TwinStats};
+pub use model3::CellSpecimen;
 pub use prepare::{PreparationReport, TwinPrecompaction, TwinRecipe};
+pub use specimen::{Snapshot, TwinSpecimen};
 pub use threaded::ThreadedTwin;
 pub use units::TwinUnits;
 
@@ -40,17 +46,25 @@ pub struct PreparedSpecimen {
     pub initial_world_json: String,
 }
 
-/// Build the twin specimen for `recipe` (deposit, precompaction) with the rig's settings.
+/// Build the twin specimen for `recipe` (deposit, precompaction) with the rig's settings: the
+/// 2D slice or, with `twin.dim = 3`, the 3D cell.
 pub fn prepare_specimen(
     config: &TwinConfig,
     recipe: &TwinRecipe,
 ) -> Result<PreparedSpecimen, String> {
-    let slice = prepare::prepare(config, recipe)?;
-    let initial_world_json = slice
-        .world
-        .to_json()
-        .map_err(|e| format!("twin: saving the slice: {e}"))?;
-    let specimen = TwinSpecimen::new(slice, config.clone(), recipe.particle_density_kg_per_m3)?;
+    let density = recipe.particle_density_kg_per_m3;
+    let specimen = if config.dim == 3 {
+        let cell = prepare3::prepare_cell(config, recipe)?;
+        TwinSpecimen::Cell(Box::new(CellSpecimen::new(cell, config.clone(), density)?))
+    } else {
+        let slice = prepare::prepare(config, recipe)?;
+        TwinSpecimen::Slice(Box::new(SliceSpecimen::new(
+            slice,
+            config.clone(),
+            density,
+        )?))
+    };
+    let initial_world_json = specimen.world_json()?;
     Ok(PreparedSpecimen {
         specimen,
         initial_world_json,

@@ -98,9 +98,9 @@ pub(crate) struct WallMean {
     centre: f64,
 }
 
-/// A DEM specimen in the simulated box.
+/// The 2D slice in the simulated box (`twin.dim = 2`).
 #[derive(Debug)]
-pub struct TwinSpecimen {
+pub struct SliceSpecimen {
     world: World,
     units: TwinUnits,
     config: TwinConfig,
@@ -124,7 +124,7 @@ const LEFT: usize = 0;
 const RIGHT: usize = 1;
 const BOTTOM: usize = 2;
 
-impl TwinSpecimen {
+impl SliceSpecimen {
     /// A specimen from a prepared slice.
     pub fn new(
         slice: PreparedSlice,
@@ -144,7 +144,7 @@ impl TwinSpecimen {
             find(Side::Top)?,
         ];
         let height = world.box_height().ok_or("the twin's slice has no height")?;
-        Ok(TwinSpecimen {
+        Ok(SliceSpecimen {
             sides0: [
                 world.walls[walls[LEFT]].position,
                 world.walls[walls[RIGHT]].position,
@@ -473,7 +473,7 @@ impl LoadSnapshot {
     }
 }
 
-impl TwinSpecimen {
+impl SliceSpecimen {
     /// Whether an update is due at rig time `time_s`.
     pub fn due(&self, time_s: f64) -> bool {
         self.last_update_s
@@ -495,7 +495,7 @@ impl TwinSpecimen {
     }
 }
 
-impl SpecimenModel for TwinSpecimen {
+impl SpecimenModel for SliceSpecimen {
     fn wrenches(&mut self, state: &BoxState<'_>) -> [Wrench5; 3] {
         if self.due(state.time_s) {
             self.advance(state);

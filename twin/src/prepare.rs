@@ -79,8 +79,14 @@ pub struct PreparationReport {
     pub capture_radius: Option<f64>,
     /// Seed.
     pub seed: u64,
-    /// Discs in the slice.
+    /// 2 (the slice of discs) or 3 (the cell of spheres).
+    #[serde(default = "slice_dim")]
+    pub dim: u8,
+    /// Particles in the slice (discs) or the cell (spheres).
     pub discs: usize,
+    /// The 3D cell's extent after the preparation, x, y and z (radii).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell_radii: Option<[f64; 3]>,
     /// The unit conversion.
     pub units: TwinUnits,
     /// Slice width and height after the preparation (radii).
@@ -105,6 +111,29 @@ pub struct PreparationReport {
     pub warnings: Vec<String>,
 }
 
+impl PreparationReport {
+    /// What fills the box, for the operator: the model, its particles, and whether σy is
+    /// simulated.
+    pub fn specimen_text(&self) -> String {
+        if self.dim == 3 {
+            format!(
+                "3D cell of {} spheres (σx, σy and σz from the walls' reactions)",
+                self.discs
+            )
+        } else {
+            format!(
+                "2D slice of {} discs (σy modelled by plane strain, not simulated)",
+                self.discs
+            )
+        }
+    }
+}
+
+/// Records written before the 3D cell were slices.
+fn slice_dim() -> u8 {
+    2
+}
+
 /// A prepared slice: the world ready for the test and what was done.
 #[derive(Debug, Clone)]
 pub struct PreparedSlice {
@@ -116,7 +145,12 @@ pub struct PreparedSlice {
 
 /// The capture radius whose deposit has solid fraction `phi` (interpolated, clamped to 2–4).
 pub fn capture_radius_for(phi: f64) -> (f64, Option<String>) {
-    let t = &DEPOSIT_SOLID_FRACTION;
+    capture_radius_in(&DEPOSIT_SOLID_FRACTION, phi)
+}
+
+/// The capture radius whose deposit has solid fraction `phi` in a table of
+/// (r_capt, φ) for r_capt 2, 2.5, 3, 4 (interpolated, clamped to 2–4).
+pub(crate) fn capture_radius_in(t: &[(f64, f64); 4], phi: f64) -> (f64, Option<String>) {
     if phi >= t[0].1 {
         return (
             t[0].0,
@@ -148,7 +182,7 @@ pub fn capture_radius_for(phi: f64) -> (f64, Option<String>) {
     (2.5, None)
 }
 
-fn dem_error(what: &str) -> impl Fn(biax_dem::error::DemError) -> String + '_ {
+pub(crate) fn dem_error(what: &str) -> impl Fn(biax_dem::error::DemError) -> String + '_ {
     move |e| format!("twin preparation ({what}): {e}")
 }
 
@@ -322,7 +356,9 @@ pub fn prepare(config: &TwinConfig, recipe: &TwinRecipe) -> Result<PreparedSlice
         configuration: description,
         capture_radius: rc.is_finite().then_some(rc),
         seed: config.seed,
+        dim: 2,
         discs: world.discs.len(),
+        cell_radii: None,
         units,
         slice_radii: [
             world.box_width().unwrap_or(0.0),
@@ -428,7 +464,11 @@ fn walls_become_plates(world: &mut World, top_index: usize) -> Result<(), String
 }
 
 fn interpolate_phi(rc: f64) -> f64 {
-    let t = &DEPOSIT_SOLID_FRACTION;
+    interpolate_in(&DEPOSIT_SOLID_FRACTION, rc)
+}
+
+/// φ of a deposit of capture radius `rc` in a table of (r_capt, φ).
+pub(crate) fn interpolate_in(t: &[(f64, f64); 4], rc: f64) -> f64 {
     for w in t.windows(2) {
         let ((r0, p0), (r1, p1)) = (w[0], w[1]);
         if rc >= r0 && rc <= r1 {

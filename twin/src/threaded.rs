@@ -8,7 +8,8 @@
 use std::any::Any;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
-use crate::model::{LoadSnapshot, TwinSpecimen, TwinStats};
+use crate::model::TwinStats;
+use crate::specimen::{Snapshot, TwinSpecimen};
 use biax_rig::geometry::BoxGeometry;
 use biax_rig::types::{LoadCellLocation, SpecimenMass, Wrench5};
 use biax_sim::specimen::{BoxState, SpecimenModel};
@@ -24,7 +25,7 @@ struct Request {
 #[derive(Debug)]
 struct Slot {
     request: Option<Request>,
-    snapshot: LoadSnapshot,
+    snapshot: Snapshot,
     stats: TwinStats,
     error: Option<String>,
     stop: bool,

@@ -5,7 +5,8 @@
 //!   whole is scaled by strain to the box (see [`crate::model`]);
 //! - stress: σ = σ_DEM · σ0 with σ0 = F_C / (r · t), t = `slice_thickness_radii` · r — the 2D
 //!   force per length over the slice thickness. This is the paper's σ0 = F_C / r^(d−1) for
-//!   d = 2, made a pressure by the thickness; x = F_C / (σ r) in the DEM is σ0 / σ here.
+//!   d = 2, made a pressure by the thickness; x = F_C / (σ r) in the DEM is σ0 / σ here. In
+//!   the 3D cell (`dim = 3`) σ0 = F_C / r², the paper's d = 3 reading, and x₃ = σ0 / σ.
 
 use serde::{Deserialize, Serialize};
 
@@ -18,9 +19,9 @@ pub struct TwinUnits {
     pub radius_m: f64,
     /// Cohesion force F_C (N).
     pub cohesion_force_n: f64,
-    /// Slice thickness t (m).
-    pub slice_thickness_m: f64,
-    /// σ0 = F_C / (r t) (Pa): one DEM stress unit.
+    /// Slice thickness t (m) of the 2D slice; absent for the 3D cell.
+    pub slice_thickness_m: Option<f64>,
+    /// σ0 (Pa), one DEM stress unit: F_C / (r t) for the 2D slice, F_C / r² for the 3D cell.
     pub sigma0_pa: f64,
 }
 
@@ -34,11 +35,20 @@ impl TwinUnits {
         }
         let r = median_diameter_m / 2.0;
         let f = cohesion_force_n(config, r);
+        if config.dim == 3 {
+            // The paper's σ0 = F_C / r^(d−1) for d = 3: a force per area already.
+            return Ok(TwinUnits {
+                radius_m: r,
+                cohesion_force_n: f,
+                slice_thickness_m: None,
+                sigma0_pa: f / (r * r),
+            });
+        }
         let t = config.slice_thickness_radii * r;
         Ok(TwinUnits {
             radius_m: r,
             cohesion_force_n: f,
-            slice_thickness_m: t,
+            slice_thickness_m: Some(t),
             sigma0_pa: f / (r * t),
         })
     }
@@ -82,6 +92,18 @@ mod tests {
         let u2 = TwinUnits::new(&c, 4e-6).unwrap();
         assert!((u.sigma0_pa / u2.sigma0_pa - 2.0).abs() < 1e-9);
         assert!((u.to_pa(u.to_dem_stress(5e3)) - 5e3).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_3d_cell_s_sigma0_is_f_c_over_r_squared() {
+        let c = TwinConfig {
+            dim: 3,
+            ..TwinConfig::default()
+        };
+        let u = TwinUnits::new(&c, 2e-6).unwrap();
+        // The 2D slice's σ0 has t = 2r in the denominator: the cell's is twice it.
+        assert!((u.sigma0_pa / 1.2243e6 - 1.0).abs() < 1e-3, "{u:?}");
+        assert_eq!(u.slice_thickness_m, None);
     }
 
     #[test]
