@@ -5,11 +5,11 @@
 
 pub use biax_protocols::dry_run::{DryRunReport, StepReport, drive, ready, sim_powder_for};
 
-use biax_protocols::executor::{Executor, ExecutorConfig};
+use biax_protocols::executor::{Executor, ExecutorConfig, TickOutput};
 use biax_protocols::plan::{Plan, RigContext};
 use biax_protocols::spec::PrecompactionZ;
 use biax_rig::supervisor::SupervisedRig;
-use biax_rig::{Clock, Rig, SpecimenMass, ValidRig};
+use biax_rig::{Clock, Rig, Sample, SpecimenMass, ValidRig};
 use biax_sim::specimen::SpecimenModel;
 use biax_sim::{KinematicRig, SimHandle, kinematic_rig};
 use biax_twin::{
@@ -82,14 +82,27 @@ pub fn simulated_twin(
     Ok((supervised, handle, clock, report))
 }
 
-/// A dry run on the twin: like [`dry_run`], with the DEM slice as the specimen.
+/// A dry run on the twin: like [`dry_run`], with the DEM specimen (slice or cell).
 pub fn dry_run_twin(
     rig: &ValidRig,
     plan: Plan,
     max_duration_s: f64,
 ) -> Result<(DryRunReport, PreparationReport), biax_rig::Error> {
+    dry_run_twin_watched(rig, plan, max_duration_s, |_| {}, |_, _| {})
+}
+
+/// [`dry_run_twin`], telling `prepared` what the preparation made before the run starts and
+/// `on_tick` every sample (a twin run takes minutes: the command line shows its progress).
+pub fn dry_run_twin_watched(
+    rig: &ValidRig,
+    plan: Plan,
+    max_duration_s: f64,
+    prepared: impl FnOnce(&PreparationReport),
+    on_tick: impl FnMut(&Sample, &TickOutput),
+) -> Result<(DryRunReport, PreparationReport), biax_rig::Error> {
     let (mut sim, _handle, clock, prep) = simulated_twin(rig, &plan)?;
-    let report = run_to_end(rig, &mut sim, &clock, plan, max_duration_s)?;
+    prepared(&prep);
+    let report = run_to_end(rig, &mut sim, &clock, plan, max_duration_s, on_tick)?;
     Ok((report, prep))
 }
 
@@ -100,7 +113,7 @@ pub fn dry_run(
     max_duration_s: f64,
 ) -> Result<DryRunReport, biax_rig::Error> {
     let (mut sim, _handle, clock) = simulated_rig(rig, &plan)?;
-    run_to_end(rig, &mut sim, &clock, plan, max_duration_s)
+    run_to_end(rig, &mut sim, &clock, plan, max_duration_s, |_, _| {})
 }
 
 /// Run `plan` on a simulated rig on its stepped clock, as fast as the CPU allows.
@@ -110,6 +123,7 @@ fn run_to_end(
     clock: &Clock,
     plan: Plan,
     max_duration_s: f64,
+    on_tick: impl FnMut(&Sample, &TickOutput),
 ) -> Result<DryRunReport, biax_rig::Error> {
     let ctx = RigContext::from_rig(rig);
     let period = 1.0 / ctx.control_rate_hz;
@@ -120,6 +134,6 @@ fn run_to_end(
         period,
         max_duration_s,
         |dt| clock.advance(dt),
-        |_, _| {},
+        on_tick,
     )
 }

@@ -6,6 +6,7 @@ mod common;
 use biax_dry_run::{drive, simulated_rig};
 use biax_protocols::executor::{ExecState, Executor, ExecutorConfig};
 use biax_protocols::plan::RigContext;
+use biax_sim::SimFaults;
 
 /// Run a protocol, returning (time, σx) of every tick of the step with this index.
 fn stress_trace(json: &str, step_index: usize) -> (Vec<(f64, f64)>, ExecState) {
@@ -15,10 +16,20 @@ fn stress_trace(json: &str, step_index: usize) -> (Vec<(f64, f64)>, ExecState) {
 
 /// Run a protocol, returning (time, σx, Lx) of every tick of the step with this index.
 fn trace(json: &str, step_index: usize) -> (Vec<(f64, f64, f64)>, ExecState) {
+    trace_with(json, step_index, SimFaults::default())
+}
+
+/// [`trace`] on a simulator showing `faults`.
+fn trace_with(
+    json: &str,
+    step_index: usize,
+    faults: SimFaults,
+) -> (Vec<(f64, f64, f64)>, ExecState) {
     let rig = common::rig();
     let plan = common::plan(json);
     let ctx = RigContext::from_rig(&rig);
-    let (mut sim, _h, clock) = simulated_rig(&rig, &plan).unwrap();
+    let (mut sim, handle, clock) = simulated_rig(&rig, &plan).unwrap();
+    handle.set_faults(faults);
     let mut exec = Executor::new(plan, ctx, ExecutorConfig::default());
     let mut trace = Vec::new();
     let mut current = None;
@@ -140,4 +151,33 @@ fn an_unload_never_closes_the_box() {
         );
         assert!(peak <= trace[0].1 * 1.02 + 50.0, "σx rose to {peak} Pa");
     }
+}
+
+/// An unload to zero ends when the cell reads at or below zero, however far below: a cell
+/// whose zero has drifted (no tare in the protocol) reads a little negative once the powder is
+/// unloaded, and an unload never closes the box to bring it back up. It used to wait for the
+/// two-sided band around zero for ever (found on the 3D twin: σx settled at −90 Pa).
+#[test]
+fn an_unload_to_zero_ends_on_a_cell_that_reads_below_zero() {
+    let json = common::with_steps(
+        r#"[
+        { "approach": { "plates": ["x_minus", "x_plus"], "speed_m_per_s": 0.0005, "contact_force_n": 2.0 } },
+        { "compact": { "axis": "x", "drive": { "mode": "velocity", "speed_m_per_s": 0.0004 } },
+          "until": { "stress_pa": 20000.0 } },
+        { "unload": { "axis": "x", "rate_pa_per_s": 5000.0, "to_stress_pa": 0.0 } }
+        ]"#,
+    );
+    // LC2 (x+) reads 5 N low: about −1 kPa on its plate once the powder carries nothing.
+    let faults = SimFaults {
+        force_spike_n: [0.0, -5.0, 0.0],
+        ..SimFaults::default()
+    };
+    let (trace, state) = trace_with(&json, 2, faults);
+    let last = trace.last().unwrap();
+    assert_eq!(state, ExecState::Done, "unload ended at σx {} Pa", last.1);
+    assert!(
+        last.1 < -50.0,
+        "the cell should read below the band: {} Pa",
+        last.1
+    );
 }

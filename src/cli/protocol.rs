@@ -98,7 +98,7 @@ pub fn run(command: ProtocolCommand) -> anyhow::Result<i32> {
                 }
             };
             let (report, prep) = if twin {
-                let (r, p) = dry_run::dry_run_twin(&rig, plan, max_duration_s)?;
+                let (r, p) = twin_dry_run(&rig, plan, max_duration_s)?;
                 (r, Some(p))
             } else {
                 (dry_run::dry_run(&rig, plan, max_duration_s)?, None)
@@ -197,4 +197,48 @@ pub fn text_report(r: &dry_run::DryRunReport, on: &str) -> String {
         let _ = writeln!(out, "  limit hit at {t:.1} s: {why}");
     }
     out
+}
+
+/// A dry run on the twin with its progress on stderr: the preparation when it is done, then
+/// every 5 s of wall time the rig time reached, σx, σy, σz, the void ratio and the pace.
+fn twin_dry_run(
+    rig: &ValidRig,
+    plan: Plan,
+    max_duration_s: f64,
+) -> anyhow::Result<(dry_run::DryRunReport, biax_twin::PreparationReport)> {
+    let start = std::time::Instant::now();
+    let mut last = start;
+    eprintln!("twin: preparing the specimen ...");
+    let run_start = std::cell::Cell::new(start);
+    let (r, p) = dry_run::dry_run_twin_watched(
+        rig,
+        plan,
+        max_duration_s,
+        |p| {
+            eprintln!(
+                "twin: {} prepared in {:.1} s; running the protocol",
+                p.specimen_text(),
+                p.wall_time_s
+            );
+            run_start.set(std::time::Instant::now());
+        },
+        |s, _| {
+            let now = std::time::Instant::now();
+            if now.duration_since(last).as_secs_f64() >= 5.0 {
+                last = now;
+                let wall = now.duration_since(run_start.get()).as_secs_f64();
+                let d = &s.derived;
+                eprintln!(
+                    "twin: rig time {:.1} s after {wall:.0} s ({:.2} rig s per wall s): σx {:.2} kPa, σy {:.2} kPa, σz {:.2} kPa, void ratio {:.3}",
+                    s.time_s,
+                    s.time_s / wall.max(1e-9),
+                    d.stress_x_pa / 1e3,
+                    d.stress_y_pa / 1e3,
+                    d.stress_z_pa / 1e3,
+                    d.void_ratio.unwrap_or(f64::NAN)
+                );
+            }
+        },
+    )?;
+    Ok((r, p))
 }

@@ -73,7 +73,12 @@ impl Executor {
             target_pa: ramp,
             sides: u.sides,
         };
-        if ramp <= u.to_stress_pa && self.settled(&mut progress.phase, o, k, u.to_stress_pa) {
+        // One-sided: an unload never closes the box to bring a stress that fell below its
+        // level back up (a cell whose zero drifted reads a little negative once the powder is
+        // unloaded), so at or below the level it has unloaded.
+        if ramp <= u.to_stress_pa
+            && self.settled_within(&mut progress.phase, o, k, u.to_stress_pa, true)
+        {
             out.done = Some(format!("unloaded to {} Pa", u.to_stress_pa));
         }
         out
@@ -82,9 +87,22 @@ impl Executor {
     /// Whether the stress of axis `k` has stayed within max(2 %, 50 Pa) of the target for
     /// [`super::ExecutorConfig::ramp_settle_s`].
     fn settled(&self, phase: &mut StepPhase, o: &Observation, k: usize, target: f64) -> bool {
+        self.settled_within(phase, o, k, target, false)
+    }
+
+    /// [`Self::settled`], where `or_below` counts any stress under the band as in it.
+    fn settled_within(
+        &self,
+        phase: &mut StepPhase,
+        o: &Observation,
+        k: usize,
+        target: f64,
+        or_below: bool,
+    ) -> bool {
         let band = (target.abs() * 0.02).max(50.0);
         if let StepPhase::Settle { in_band_since_s } = phase {
-            if (o.stress_pa[k] - target).abs() <= band {
+            let error = o.stress_pa[k] - target;
+            if error.abs() <= band || (or_below && error < 0.0) {
                 let since = *in_band_since_s.get_or_insert(o.time_s);
                 return o.time_s - since >= self.cfg.ramp_settle_s;
             }
