@@ -197,7 +197,8 @@ async fn spawn_control(
     let spawn_sim = |sim: biax_sim::KinematicRig,
                      h: biax_sim::SimHandle,
                      prepare: control::RunPrepare,
-                     initial: Option<control::SpecimenInBox>| {
+                     initial: Option<control::SpecimenInBox>,
+                     settings: control::LoopSettings| {
         // A new specimen empties the simulated box before the tare.
         let empty: Arc<dyn Fn() + Send + Sync> =
             Arc::new(move || h.install(Box::new(biax_sim::specimen::EmptyBox)));
@@ -241,17 +242,25 @@ async fn spawn_control(
                 Some(control::SpecimenInBox::at_start_up(
                     "the rig file's simulated powder",
                 )),
+                settings,
             )
         }
         Backend::Twin => {
+            // The twin runs on its own clock: rig time is simulated time (see LoopSettings).
+            let clock = Clock::stepped();
+            let settings = control::LoopSettings {
+                rig_clock: Some(clock.clone()),
+                ..settings
+            };
             let (sim, sim_handle) =
-                biax_twin::twin_rig(rig.clone(), Clock::real()).context("starting the twin")?;
+                biax_twin::twin_rig(rig.clone(), clock).context("starting the twin")?;
             // The twin's box is empty until a run fills it.
             spawn_sim(
                 sim,
                 sim_handle.clone(),
                 crate::twin::run_prepare(rig, sim_handle, config.data_dir.clone()),
                 None,
+                settings,
             )
         }
         Backend::Real => {
@@ -329,9 +338,10 @@ pub async fn start(
         stream_capacity: config.stream_capacity,
         realtime_priority: (config.control_realtime_priority > 0)
             .then_some(config.control_realtime_priority),
+        rig_clock: None,
     };
     let (handle, control_task, links) =
-        spawn_control(&rig, backend, &config, settings, &store, &metrics).await?;
+        spawn_control(&rig, backend, &config, settings.clone(), &store, &metrics).await?;
     let ctx = RigContext::from_rig(&rig);
     let state = AppState {
         rig: Arc::new(rig),

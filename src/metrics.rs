@@ -173,6 +173,9 @@ pub struct Metrics {
     pub stream_drops: AtomicU64,
     /// Control loop rate (Hz, configured).
     pub rate_hz: Mutex<f64>,
+    /// Rig time per wall time over the last second or so: 1 on the wall clock; the twin's own
+    /// clock runs slower where the specimen takes longer to simulate than real time.
+    pub rig_time_per_wall_time: Mutex<Option<f64>>,
     /// Ticks in which sampling failed.
     pub sample_errors: AtomicU64,
     /// State-changing requests refused for want of a valid token (not audited row by row).
@@ -192,6 +195,16 @@ impl Metrics {
             "Configured control loop rate.",
             "gauge",
             rate,
+        );
+        let pace = *self
+            .rig_time_per_wall_time
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        out += &g(
+            "biax_rig_time_per_wall_time",
+            "Rig time per wall time over the last second (1 on the wall clock; the twin's own clock is slower where its specimen simulates slower than real time).",
+            "gauge",
+            pace.unwrap_or(1.0),
         );
         out += &g(
             "biax_loop_ticks_total",

@@ -78,9 +78,10 @@ pub fn run_prepare(rig: &ValidRig, handle: SimHandle, data_dir: PathBuf) -> RunP
             particle_density_kg_per_m3: recipe.particle_density_kg_per_m3,
         };
         let h = handle.clone();
-        // The daemon runs in real time: the slice gets a thread of its own, so a slow DEM
-        // update never stalls the control loop (the loads lag instead).
-        let specimen = biax_twin::ThreadedTwin::spawn(prepared.specimen)?;
+        // The daemon runs the twin on its own clock (rig time = simulated time, see
+        // `control::LoopSettings::rig_clock`): the specimen is updated inside the control
+        // loop's sample, so its loads never lag the plates; a slow update slows rig time.
+        let specimen = prepared.specimen;
         Ok(PreparedRun {
             install: Box::new(move || h.install(Box::new(specimen))),
             mass: Some(mass),

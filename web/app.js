@@ -817,6 +817,7 @@ async function poll() {
     renderLinks(rig.links || []);
     renderSpecimen(rig.specimen);
     renderLoopHealth(rig.loop_health);
+    renderClock(rig.clock);
   } catch (e) {
     $('#supervisor').textContent = `daemon: ${e.message}`;
     $('#supervisor').className = 'pill bad';
@@ -853,6 +854,20 @@ function renderLoopHealth(h) {
   const msg = h && h.message;
   el.hidden = !msg;
   if (msg) el.textContent = `${/control loop/i.test(msg) ? '' : 'Control loop: '}${msg}${h.stalls ? ` (${h.stalls} stall${h.stalls > 1 ? 's' : ''}${h.last_stall_s != null ? `, last ${h.last_stall_s.toFixed(2)} s long` : ''}${h.last_stall_ago_s != null ? `, ${fmtDuration(h.last_stall_ago_s)} ago` : ''})` : ''}`;
+}
+
+// The twin's own clock: rig time is simulated time; its pace against the wall clock, so an
+// operator knows a slow twin is slow, not stuck (the real rig and the simulator show nothing).
+function renderClock(c) {
+  const el = $('#clock');
+  el.hidden = !c || c.kind !== 'twin';
+  if (el.hidden) return;
+  const pace = c.rig_time_per_wall_time;
+  el.textContent = `twin clock ×${pace >= 0.095 ? pace.toFixed(2) : pace.toPrecision(2)}`;
+  el.className = pace < 0.999 ? 'pill warn' : 'pill ok';
+  el.title = pace < 0.999
+    ? `The twin simulates its specimen slower than real time: ${pace.toFixed(3)} s of rig time per second; the plates move only as far as the specimen has been simulated.`
+    : 'The twin keeps up with real time (rig time is simulated time).';
 }
 
 // "4 min 05 s", "37.2 s", "1 h 02 min".

@@ -116,6 +116,8 @@ pub async fn get_rig(
         // What is in the box (an idle rig's loads come from it), and the loop's stalls.
         "specimen": snap.specimen,
         "loop_health": snap.loop_health,
+        // The twin runs on its own clock: rig time is simulated time, and its pace.
+        "clock": snap.clock,
         "ticks": snap.ticks,
         "calibrations": calibrations,
         "provenance": provenance,

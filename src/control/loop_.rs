@@ -19,7 +19,7 @@ use super::estop::EstopSignal;
 use super::health::LoopHealth;
 use super::queue::Starting;
 use super::run::ActiveRun;
-use super::snapshot::{LoopStatus, Publisher, Snapshot};
+use super::snapshot::{ClockKind, ClockStatus, LoopStatus, Publisher, Snapshot};
 use super::specimen::{Filling, RunPrepare};
 use super::{AT_REST_M_PER_S, LATE_FRACTION, Request, RunAction, TIMER_GRAIN};
 use crate::metrics::Metrics;
@@ -64,6 +64,10 @@ pub(super) struct ControlLoop<R: Rig> {
     next_tick: Instant,
     period: Duration,
     last_tick_at: Option<Instant>,
+    /// The rig's own clock, advanced one period per tick (the twin's); None: the wall clock.
+    rig_clock: Option<biax_rig::Clock>,
+    /// Since when, and over how many ticks, the rig clock's pace is being measured.
+    pace_window: (Instant, u32),
 
     /// Runs waiting, in order.
     pub(super) queue: VecDeque<(RunId, Box<Plan>)>,
@@ -98,6 +102,7 @@ impl<R: Rig> ControlLoop<R> {
         services: Services,
         filling: Filling,
         rate_hz: f64,
+        rig_clock: Option<biax_rig::Clock>,
     ) -> Self {
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let ctx = RigContext::from_rig(rig.description());
@@ -121,16 +126,26 @@ impl<R: Rig> ControlLoop<R> {
             next_tick: Instant::now() + period,
             period,
             last_tick_at: None,
+            status: LoopStatus {
+                specimen: filling.initial,
+                health: LoopHealth::with_watchdog(watchdog_s),
+                clock: ClockStatus {
+                    kind: if rig_clock.is_some() {
+                        ClockKind::Twin
+                    } else {
+                        ClockKind::Wall
+                    },
+                    rig_time_per_wall_time: 1.0,
+                },
+                ..LoopStatus::default()
+            },
+            rig_clock,
+            pace_window: (Instant::now(), 0),
             queue: VecDeque::new(),
             starting: None,
             active: None,
             pending: None,
             finishing: Vec::new(),
-            status: LoopStatus {
-                specimen: filling.initial,
-                health: LoopHealth::with_watchdog(watchdog_s),
-                ..LoopStatus::default()
-            },
             last_sample: None,
             estop_rest_pending: None,
             announced_wait: None,
@@ -188,7 +203,11 @@ impl<R: Rig> ControlLoop<R> {
         let scheduled = self.next_tick;
         self.next_tick += self.period;
         let now = Instant::now();
-        if self.next_tick <= now {
+        if self.rig_clock.is_some() && self.next_tick <= now {
+            // The rig's own clock waits for the loop: a tick later than its deadline skips no
+            // rig time, so the next one is due at once (the twin slower than real time).
+            self.next_tick = now;
+        } else if self.next_tick <= now {
             // Deadlines that passed while this tick was late are skipped, not caught up:
             // counted, so a stall shows in the metrics.
             let missed = ((now - self.next_tick).as_secs_f64() / self.period.as_secs_f64()).floor()
@@ -205,6 +224,12 @@ impl<R: Rig> ControlLoop<R> {
     /// One tick: sample, supervise, tick the running run, move the queue, publish.
     async fn tick(&mut self, scheduled: Instant) {
         self.count_tick(scheduled);
+        if let Some(clock) = &self.rig_clock {
+            // Rig time moves one period per tick; the twin simulates its specimen up to it
+            // inside this tick's sample, before anything reads its loads.
+            clock.advance(self.period.as_secs_f64());
+            self.measure_pace();
+        }
         let sample = match self.rig.sample().await {
             Ok(s) => {
                 self.status.last_error = None;
@@ -241,6 +266,24 @@ impl<R: Rig> ControlLoop<R> {
         self.publish_snapshot();
     }
 
+    /// The rig clock's pace: rig time per wall time over windows of about a second, in the
+    /// snapshot and the metrics.
+    fn measure_pace(&mut self) {
+        let (since, ticks) = &mut self.pace_window;
+        *ticks += 1;
+        let wall_s = since.elapsed().as_secs_f64();
+        if wall_s >= 1.0 {
+            let pace = f64::from(*ticks) * self.period.as_secs_f64() / wall_s;
+            self.pace_window = (Instant::now(), 0);
+            self.status.clock.rig_time_per_wall_time = pace;
+            *self
+                .metrics
+                .rig_time_per_wall_time
+                .lock()
+                .unwrap_or_else(|e| e.into_inner()) = Some(pace);
+        }
+    }
+
     /// The tick's lag and the gap since the last one, in the metrics and the loop's health.
     fn count_tick(&mut self, scheduled: Instant) {
         let lag_s = scheduled.elapsed().as_secs_f64();
@@ -254,9 +297,14 @@ impl<R: Rig> ControlLoop<R> {
         self.status.ticks += 1;
         let tick_at = Instant::now();
         if let Some(prev) = self.last_tick_at.replace(tick_at) {
-            self.status
-                .health
-                .record_gap((tick_at - prev).as_secs_f64(), tick_at);
+            // On the rig's own clock no rig time passes between ticks, however long the wall
+            // gap: nothing moves unwatched, so the watchdog counts rig time.
+            let gap_s = if self.rig_clock.is_some() {
+                self.period.as_secs_f64()
+            } else {
+                (tick_at - prev).as_secs_f64()
+            };
+            self.status.health.record_gap(gap_s, tick_at);
         }
     }
 

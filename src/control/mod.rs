@@ -113,7 +113,7 @@ impl ControlHandle {
 }
 
 /// How the control loop runs.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct LoopSettings {
     /// Ticks per second.
     pub rate_hz: f64,
@@ -121,6 +121,11 @@ pub struct LoopSettings {
     pub stream_capacity: usize,
     /// SCHED_FIFO priority of the loop's thread (None: normal scheduling).
     pub realtime_priority: Option<u8>,
+    /// The rig's own clock, which the loop advances by one period at every tick: the twin's,
+    /// whose time is the simulated time (the plates move only as far as the specimen has been
+    /// simulated, so its loads never lag them). The loop then paces itself to real time only
+    /// where the rig is faster. None: the rig reads the wall clock.
+    pub rig_clock: Option<biax_rig::Clock>,
 }
 
 /// A tick that starts later than this fraction of the period after its deadline is counted
@@ -171,6 +176,7 @@ pub fn spawn<R: Rig + 'static>(
         },
         filling,
         settings.rate_hz,
+        settings.rig_clock,
     );
     // The loop gets a thread and a runtime of its own: HTTP handlers and stream clients on the
     // daemon's runtime can never delay a tick by occupying its workers.

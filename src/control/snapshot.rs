@@ -55,6 +55,36 @@ pub struct Snapshot {
     /// The last e-stop did not reach the drives: why (None once an e-stop or a reset has
     /// succeeded). The plates may still be moving: an operator must use the hardware e-stop.
     pub estop_failure: Option<String>,
+    /// The clock the rig runs on, and its pace.
+    pub clock: ClockStatus,
+}
+
+/// Which clock the rig's time is, and how fast it runs against the wall clock.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ClockStatus {
+    /// "wall": rig time is real time; "twin": the twin's own simulated time, advanced one
+    /// control period per tick, never faster than real time.
+    pub kind: ClockKind,
+    /// Rig seconds per wall second over the last second or so (1 on the wall clock; below 1
+    /// while the twin's specimen simulates slower than real time).
+    pub rig_time_per_wall_time: f64,
+}
+
+/// See [`ClockStatus::kind`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockKind {
+    Wall,
+    Twin,
+}
+
+impl Default for ClockStatus {
+    fn default() -> Self {
+        ClockStatus {
+            kind: ClockKind::Wall,
+            rig_time_per_wall_time: 1.0,
+        }
+    }
 }
 
 impl Snapshot {
@@ -71,6 +101,7 @@ impl Snapshot {
             specimen,
             loop_health: LoopHealth::default(),
             estop_failure: None,
+            clock: ClockStatus::default(),
         }
     }
 }
@@ -84,6 +115,7 @@ pub(super) struct LoopStatus {
     pub health: LoopHealth,
     /// Why the last e-stop failed, until an e-stop or a reset succeeds.
     pub estop_failure: Option<String>,
+    pub clock: ClockStatus,
 }
 
 /// The stream's sender, numbering its messages.
@@ -141,6 +173,7 @@ impl<R: Rig> ControlLoop<R> {
             specimen: self.status.specimen.clone(),
             loop_health: self.status.health.clone(),
             estop_failure: self.status.estop_failure.clone(),
+            clock: self.status.clock,
         }
     }
 }

@@ -9,10 +9,14 @@ use biax_rig::description::Backend;
 use crate::common::{self, OPERATOR, VIEWER, call, json, take_control, wait_for_run};
 
 async fn start_twin(tag: &str) -> Daemon {
-    let mut rig = ValidRig::braunschweig();
     // A small slice keeps the test quick; the physics does not depend on the count.
+    start_twin_with(tag, 400).await
+}
+
+async fn start_twin_with(tag: &str, discs: usize) -> Daemon {
+    let mut rig = ValidRig::braunschweig();
     let mut twin = biax_twin::TwinConfig::of(&rig).unwrap();
-    twin.disc_count = 400;
+    twin.disc_count = discs;
     rig.set_section(&twin).unwrap();
     let d = biax::daemon::start(common::config(tag), rig, Backend::Twin)
         .await
@@ -258,6 +262,87 @@ async fn twin_runs_with_radii_r_and_2r_follow_one_curve_against_sigma_over_sigma
             scaled < 0.2 && raw > 1.5 * scaled,
             "E(σ/σ0) differs by {scaled} (median), E(σ) by {raw}"
         );
+    })
+    .await
+    .unwrap();
+    d.shutdown().await.unwrap();
+}
+
+/// The twin's loads never lag its plates in the daemon: a twin run advances on the twin's own
+/// clock (rig time = simulated time), so the shipped protocol's slow approach feels the powder
+/// as the dry run does, instead of closing the box to its limit while the slice's thread fell
+/// behind (the approach once felt ≤ 1.2 N while the box closed from 130 to 70.8 mm). The pace
+/// is on the API and in the metrics.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_twin_runs_on_its_own_clock_so_its_loads_never_lag_the_plates() {
+    // The default slice: the size at which the slice's thread fell behind the plates.
+    let d = start_twin_with("twin-clock", 2000).await;
+    let base = format!("http://{}", d.local_addr);
+    tokio::task::spawn_blocking(move || {
+        let mut p: serde_json::Value = serde_json::from_str(&protocol(None)).unwrap();
+        // The shipped protocol's approach: 0.5 mm/s until 2 N.
+        p["steps"][1]["approach"]["speed_m_per_s"] = 0.0005.into();
+        p["steps"][2]["until"]["stress_pa"] = 3000.0.into();
+        take_control(&base);
+        let (s, b) = call(
+            "POST",
+            &format!("{base}/api/v1/runs"),
+            Some(OPERATOR),
+            Some(&p.to_string()),
+        );
+        assert_eq!(s, 201, "{b}");
+        let id = json(&b)["id"].as_i64().unwrap();
+        let run = wait_for_run(&base, id, 300.0);
+        assert_eq!(run["state"], "done", "{run}");
+        let (_, b) = call(
+            "GET",
+            &format!("{base}/api/v1/runs/{id}/events"),
+            Some(VIEWER),
+            None,
+        );
+        let events = json(&b);
+        let approach = events["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| {
+                e["kind"] == "step_finished"
+                    && e["message"].as_str().unwrap().starts_with("step 1 ")
+            })
+            .unwrap_or_else(|| panic!("no end of the approach: {b}"));
+        let message = approach["message"].as_str().unwrap();
+        assert!(message.contains("contact felt"), "{message}");
+        // Felt where the powder is: the box barely closed (it fills the box at 130 mm).
+        let (_, b) = call(
+            "GET",
+            &format!("{base}/api/v1/runs/{id}/samples?format=json"),
+            Some(VIEWER),
+            None,
+        );
+        let v = json(&b);
+        let t_contact = approach["time_s"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{approach}"));
+        let lx_at_contact = v["samples"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .take_while(|s| s["time_s"].as_f64().unwrap() <= t_contact)
+            .last()
+            .map(|s| s["derived"]["lx_m"].as_f64().unwrap())
+            .unwrap();
+        assert!(
+            lx_at_contact > 0.12,
+            "contact felt only at Lx = {lx_at_contact} m"
+        );
+        // The clock and its pace, on the API and in the metrics.
+        let (_, b) = call("GET", &format!("{base}/api/v1/rig"), Some(VIEWER), None);
+        let rig = json(&b);
+        assert_eq!(rig["clock"]["kind"], "twin", "{b}");
+        let pace = rig["clock"]["rig_time_per_wall_time"].as_f64().unwrap();
+        assert!(pace > 0.0 && pace < 1.1, "rig time per wall time {pace}");
+        let (_, text) = call("GET", &format!("{base}/metrics"), None, None);
+        assert!(text.contains("biax_rig_time_per_wall_time "), "{text}");
     })
     .await
     .unwrap();
