@@ -432,9 +432,15 @@ impl LoadSnapshot {
             LoadCellLocation::Bottom => {
                 let force = sigma_z * lx * ly;
                 let shear_x = bottom.force[0] / width * s0 * lx * ly;
+                // On the plate, whatever the ratio of a burst's moment to its force gives: a
+                // centre of pressure off the plate made moments the rig's geometry cannot (LC1
+                // read 279 N·m, range 50, on a 600-disc slice).
+                let (x_lo, x_hi) = (
+                    g.positions_m[PlateId::XMinus.index()],
+                    g.positions_m[PlateId::XPlus.index()],
+                );
                 let x = if bottom.centre.is_finite() {
-                    g.positions_m[PlateId::XMinus.index()]
-                        + (bottom.centre - left_wall) / width * lx
+                    (x_lo + (bottom.centre - left_wall) / width * lx).clamp(x_lo, x_hi)
                 } else {
                     xc
                 };
@@ -513,5 +519,56 @@ impl SpecimenModel for SliceSpecimen {
 
     fn as_any_mut(&mut self) -> &mut dyn Any {
         self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use biax_rig::geometry::BoxGeometry;
+
+    /// A burst whose moment-to-force ratio puts the bottom's centre of pressure far off the
+    /// plate still reads a centre on the plate: |M| ≤ F × the largest plate coordinate.
+    #[test]
+    fn the_bottom_s_centre_of_pressure_stays_on_the_plate() {
+        let bottom = WallMean {
+            force: [0.0, 1.0],
+            normal: 1.0,
+            moment: 500.0,
+            centre: 500.0,
+        };
+        let snap = LoadSnapshot {
+            means: [
+                WallMean::default(),
+                WallMean::default(),
+                bottom,
+                WallMean::default(),
+            ],
+            height: 50.0,
+            width: 100.0,
+            left_wall: 0.0,
+            top_wall: 50.0,
+            sigma0_pa: 1e5,
+            plane_strain_ratio: 0.3,
+            failed: false,
+        };
+        let positions = [-0.05, 0.05, -0.065, 0.065];
+        let state = BoxState {
+            geometry: BoxGeometry::new(positions, 0.0365),
+            filled_positions_m: positions,
+            locations: &[
+                LoadCellLocation::Bottom,
+                LoadCellLocation::Plate(PlateId::XPlus),
+                LoadCellLocation::Plate(PlateId::YPlus),
+            ],
+            time_s: 0.0,
+        };
+        let w = snap.loads(&state)[0];
+        let x = -w.moment_2_nm / w.normal_force_n;
+        assert!(w.normal_force_n > 0.0);
+        assert!(
+            (-0.05..=0.05).contains(&x),
+            "centre of pressure at x = {x} m"
+        );
     }
 }
