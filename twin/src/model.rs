@@ -28,7 +28,6 @@
 //! the slice to the plate) about the cell centre; shear from the tangential reactions. σy is
 //! modelled: ν (σx + σz) with ν = `plane_strain_ratio`.
 
-use std::any::Any;
 use std::time::Instant;
 
 use biax_dem::wall::Side;
@@ -39,7 +38,7 @@ use crate::config::TwinConfig;
 use crate::prepare::{PreparationReport, PreparedSlice};
 use crate::units::TwinUnits;
 use biax_rig::types::{BoxAxis, LoadCellLocation, PlateId, SpecimenMass, Wrench5};
-use biax_sim::specimen::{BoxState, SpecimenModel};
+use biax_sim::specimen::BoxState;
 
 /// Kinetic energy per disc below which the slice counts as at rest (F_C · r): the scaled
 /// static threshold of the DEM core.
@@ -210,6 +209,11 @@ impl SliceSpecimen {
     /// Counters.
     pub fn stats(&self) -> TwinStats {
         self.stats
+    }
+
+    /// The powder in the box: the slice's solid fraction × the box volume × particle density.
+    pub fn mass(&self) -> SpecimenMass {
+        self.mass
     }
 
     /// The slice's solid fraction now.
@@ -498,27 +502,6 @@ impl SliceSpecimen {
         if let Err(e) = self.update(targets) {
             self.last_error = Some(e);
         }
-    }
-}
-
-impl SpecimenModel for SliceSpecimen {
-    fn wrenches(&mut self, state: &BoxState<'_>) -> [Wrench5; 3] {
-        if self.due(state.time_s) {
-            self.advance(state);
-        }
-        self.snapshot().loads(state)
-    }
-
-    fn specimen_mass(&self) -> Option<SpecimenMass> {
-        Some(self.mass)
-    }
-
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
     }
 }
 

@@ -22,13 +22,12 @@
 //! fraction of the face, so a moment is never larger than the force × half the plate, as on
 //! the rig (see [`crate::loads`]).
 
-use std::any::Any;
 use std::time::Instant;
 
 use biax_dem::sphere::SphereWorld;
 use biax_dem::wall::WallKind;
-use biax_rig::types::{PlateId, SpecimenMass, Wrench5};
-use biax_sim::specimen::{BoxState, SpecimenModel};
+use biax_rig::types::{PlateId, SpecimenMass};
+use biax_sim::specimen::BoxState;
 
 use crate::config::TwinConfig;
 use crate::loads::{CellLoads, FaceLoad};
@@ -163,6 +162,11 @@ impl CellSpecimen {
     /// Counters.
     pub fn stats(&self) -> TwinStats {
         self.stats
+    }
+
+    /// The powder in the box: the cell's solid fraction × the box volume × particle density.
+    pub fn mass(&self) -> SpecimenMass {
+        self.mass
     }
 
     /// The cell's solid fraction now.
@@ -365,27 +369,6 @@ impl CellSpecimen {
         if let Err(e) = self.update(targets) {
             self.last_error = Some(e);
         }
-    }
-}
-
-impl SpecimenModel for CellSpecimen {
-    fn wrenches(&mut self, state: &BoxState<'_>) -> [Wrench5; 3] {
-        if self.due(state.time_s) {
-            self.advance(state);
-        }
-        self.snapshot().wrenches(state)
-    }
-
-    fn specimen_mass(&self) -> Option<SpecimenMass> {
-        Some(self.mass)
-    }
-
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
     }
 }
 

@@ -195,14 +195,80 @@ pub fn dem_laws(config: &TwinConfig) -> (ContactLaw, WallLaw, SolverParams) {
         cohesion_range: config.cohesion_range_radii,
         ..ContactLaw::default()
     };
-    let solver = SolverParams {
+    (contact, WallLaw::default(), solver_params(config))
+}
+
+/// The DEM solver of the twin, slice or cell (one strip: the twin's result must not depend on
+/// the machine).
+pub(crate) fn solver_params(config: &TwinConfig) -> SolverParams {
+    SolverParams {
         time_step: config.time_step_factor,
         max_iterations: config.max_iterations,
         seed: config.seed,
         strips: 1,
         ..SolverParams::default()
-    };
-    (contact, WallLaw::default(), solver)
+    }
+}
+
+/// What a preparation checks before it builds anything: the settings, the particle size (the
+/// units), the box and the density. Returns the units, the box volume (m³) and the solid
+/// fraction the protocol's stated mass asks for, if it states one.
+pub(crate) fn checked_recipe(
+    config: &TwinConfig,
+    recipe: &TwinRecipe,
+) -> Result<(TwinUnits, f64, Option<f64>), String> {
+    if let Some(p) = config.problems().first() {
+        return Err(format!("twin settings: {}: {}", p.key, p.message));
+    }
+    let units = TwinUnits::new(config, recipe.median_diameter_m)?;
+    let [lx, ly, lz] = recipe.box_m;
+    if !(lx > 0.0 && ly > 0.0 && lz > 0.0) {
+        return Err(format!(
+            "twin preparation: the box at filling {lx} × {ly} × {lz} m is not a box"
+        ));
+    }
+    let density = recipe.particle_density_kg_per_m3;
+    if !(density.is_finite() && density > 0.0) {
+        return Err(format!(
+            "twin preparation: particle density {density} kg/m³ must be positive"
+        ));
+    }
+    let box_volume = lx * ly * lz;
+    let stated_phi = recipe
+        .stated_mass_kg
+        .filter(|m| m.is_finite() && *m > 0.0)
+        .map(|m| m / density / box_volume);
+    Ok((units, box_volume, stated_phi))
+}
+
+/// The precompaction stress in DEM units, or why it is no stress.
+pub(crate) fn precompaction_stress(units: &TwinUnits, stress_pa: f64) -> Result<f64, String> {
+    if !(stress_pa.is_finite() && stress_pa > 0.0) {
+        return Err(format!(
+            "twin preparation: precompaction stress {stress_pa} Pa must be positive"
+        ));
+    }
+    Ok(units.to_dem_stress(stress_pa))
+}
+
+/// The precompaction displacement as a fraction of Lz, or why it is not one.
+pub(crate) fn precompaction_fraction(displacement_m: f64, lz: f64) -> Result<f64, String> {
+    if !(displacement_m.is_finite() && displacement_m > 0.0 && displacement_m < lz * 0.9) {
+        return Err(format!(
+            "twin preparation: precompaction displacement {displacement_m} m must be positive and below 90 % of Lz = {lz} m"
+        ));
+    }
+    Ok(displacement_m / lz)
+}
+
+/// The note when the box holds another mass than the protocol states (more than 2 % off).
+pub(crate) fn mass_warning(recipe: &TwinRecipe, mass_kg: f64, phi: f64) -> Option<String> {
+    recipe
+        .stated_mass_kg
+        .filter(|m| *m > 0.0 && (mass_kg / m - 1.0).abs() > 0.02)
+        .map(|m| format!(
+            "the twin's box holds {mass_kg:.4} kg at its solid fraction {phi:.3} (the protocol states {m:.4} kg); void ratios follow the twin's packing"
+        ))
 }
 
 /// The filled, closed slice (no precompaction yet) and what made it. The lid is a fixed wall
@@ -289,29 +355,9 @@ fn fill(
 /// Build the slice for `recipe`.
 pub fn prepare(config: &TwinConfig, recipe: &TwinRecipe) -> Result<PreparedSlice, String> {
     let start = Instant::now();
-    let problems = config.problems();
-    if let Some(p) = problems.first() {
-        return Err(format!("twin settings: {}: {}", p.key, p.message));
-    }
-    let units = TwinUnits::new(config, recipe.median_diameter_m)?;
-    let [lx, ly, lz] = recipe.box_m;
-    if !(lx > 0.0 && ly > 0.0 && lz > 0.0) {
-        return Err(format!(
-            "twin preparation: the box at filling {lx} × {ly} × {lz} m is not a box"
-        ));
-    }
-    if !(recipe.particle_density_kg_per_m3.is_finite() && recipe.particle_density_kg_per_m3 > 0.0) {
-        return Err(format!(
-            "twin preparation: particle density {} kg/m³ must be positive",
-            recipe.particle_density_kg_per_m3
-        ));
-    }
-    let box_volume = lx * ly * lz;
+    let (units, box_volume, stated_phi) = checked_recipe(config, recipe)?;
+    let [lx, _, lz] = recipe.box_m;
     let mut warnings = Vec::new();
-    let stated_phi = recipe
-        .stated_mass_kg
-        .filter(|m| m.is_finite() && *m > 0.0)
-        .map(|m| m / recipe.particle_density_kg_per_m3 / box_volume);
     let (rc, phi_est) = match (config.configuration, config.capture_radius, stated_phi) {
         (TwinConfiguration::Fractal, ..) => (f64::NAN, 0.3),
         (_, Some(rc), _) => (rc, interpolate_phi(rc)),
@@ -344,14 +390,7 @@ pub fn prepare(config: &TwinConfig, recipe: &TwinRecipe) -> Result<PreparedSlice
     world.solver = solver;
     let phi = area(&world);
     let mass_kg = phi * box_volume * recipe.particle_density_kg_per_m3;
-    if let Some(m) = recipe
-        .stated_mass_kg
-        .filter(|m| *m > 0.0 && (mass_kg / m - 1.0).abs() > 0.02)
-    {
-        warnings.push(format!(
-            "the twin's box holds {mass_kg:.4} kg at its solid fraction {phi:.3} (the protocol states {m:.4} kg); void ratios follow the twin's packing"
-        ));
-    }
+    warnings.extend(mass_warning(recipe, mass_kg, phi));
     let report = PreparationReport {
         configuration: description,
         capture_radius: rc.is_finite().then_some(rc),
@@ -394,12 +433,7 @@ fn precompact(
     match recipe.precompaction {
         TwinPrecompaction::None => {}
         TwinPrecompaction::Stress { stress_pa } => {
-            if !(stress_pa.is_finite() && stress_pa > 0.0) {
-                return Err(format!(
-                    "twin preparation: precompaction stress {stress_pa} Pa must be positive"
-                ));
-            }
-            let stress = units.to_dem_stress(stress_pa);
+            let stress = precompaction_stress(units, stress_pa)?;
             let mass = 0.5 * world.box_width().unwrap_or(1.0);
             world.walls[top_index].kind = WallKind::Piston { mass, stress };
             let params = CompactionParams {
@@ -422,13 +456,8 @@ fn precompact(
             }
         }
         TwinPrecompaction::Displacement { displacement_m } => {
-            if !(displacement_m.is_finite() && displacement_m > 0.0 && displacement_m < lz * 0.9) {
-                return Err(format!(
-                    "twin preparation: precompaction displacement {displacement_m} m must be positive and below 90 % of Lz = {lz} m"
-                ));
-            }
             let h = world.box_height().unwrap_or(1.0);
-            let travel = displacement_m / lz * h;
+            let travel = precompaction_fraction(displacement_m, lz)? * h;
             world.walls[top_index].kind = WallKind::Kinematic;
             let steps = (travel / config.wall_step_radii).ceil().max(1.0) as u64;
             let v = -travel / (steps as f64 * world.solver.time_step);

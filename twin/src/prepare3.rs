@@ -32,7 +32,8 @@ use biax_dem::wall::WallKind;
 
 use crate::config::TwinConfig;
 use crate::prepare::{
-    PreparationReport, TwinPrecompaction, TwinRecipe, capture_radius_in, dem_error, interpolate_in,
+    PreparationReport, TwinPrecompaction, TwinRecipe, capture_radius_in, checked_recipe, dem_error,
+    interpolate_in, mass_warning, precompaction_fraction, precompaction_stress, solver_params,
 };
 use crate::units::TwinUnits;
 
@@ -77,14 +78,7 @@ pub fn dem_laws3(config: &TwinConfig) -> (SphereLaw, SphereWallLaw, SolverParams
         cohesion_range: config.cohesion_range_radii,
         ..SphereLaw::default()
     };
-    let solver = SolverParams {
-        time_step: config.time_step_factor,
-        max_iterations: config.max_iterations,
-        seed: config.seed,
-        strips: 1,
-        ..SolverParams::default()
-    };
-    (law, SphereWallLaw::default(), solver)
+    (law, SphereWallLaw::default(), solver_params(config))
 }
 
 /// The cell's lateral extent (radii, x and y) for `n` spheres at solid fraction `phi` in a
@@ -177,28 +171,9 @@ fn wall_indices(world: &SphereWorld) -> Result<[usize; 6], String> {
 /// Build the cell for `recipe`.
 pub fn prepare_cell(config: &TwinConfig, recipe: &TwinRecipe) -> Result<PreparedCell, String> {
     let start = Instant::now();
-    if let Some(p) = config.problems().first() {
-        return Err(format!("twin settings: {}: {}", p.key, p.message));
-    }
-    let units = TwinUnits::new(config, recipe.median_diameter_m)?;
-    let [lx, ly, lz] = recipe.box_m;
-    if !(lx > 0.0 && ly > 0.0 && lz > 0.0) {
-        return Err(format!(
-            "twin preparation: the box at filling {lx} × {ly} × {lz} m is not a box"
-        ));
-    }
+    let (units, box_volume, stated_phi) = checked_recipe(config, recipe)?;
     let density = recipe.particle_density_kg_per_m3;
-    if !(density.is_finite() && density > 0.0) {
-        return Err(format!(
-            "twin preparation: particle density {density} kg/m³ must be positive"
-        ));
-    }
-    let box_volume = lx * ly * lz;
     let mut warnings = Vec::new();
-    let stated_phi = recipe
-        .stated_mass_kg
-        .filter(|m| m.is_finite() && *m > 0.0)
-        .map(|m| m / density / box_volume);
     let rc = match (config.capture_radius, stated_phi) {
         (Some(rc), _) => rc,
         (None, Some(phi)) => {
@@ -230,14 +205,7 @@ pub fn prepare_cell(config: &TwinConfig, recipe: &TwinRecipe) -> Result<Prepared
     world.solver = dem_laws3(config).2;
     let phi = solid_fraction(&world);
     let mass_kg = phi * box_volume * density;
-    if let Some(m) = recipe
-        .stated_mass_kg
-        .filter(|m| *m > 0.0 && (mass_kg / m - 1.0).abs() > 0.02)
-    {
-        warnings.push(format!(
-            "the twin's box holds {mass_kg:.4} kg at its solid fraction {phi:.3} (the protocol states {m:.4} kg); void ratios follow the twin's packing"
-        ));
-    }
+    warnings.extend(mass_warning(recipe, mass_kg, phi));
     let e = |axis| world.extent(axis).unwrap_or(0.0);
     let report = PreparationReport {
         configuration: description,
@@ -280,12 +248,7 @@ fn precompact(
     match recipe.precompaction {
         TwinPrecompaction::None => Ok((0, true)),
         TwinPrecompaction::Stress { stress_pa } => {
-            if !(stress_pa.is_finite() && stress_pa > 0.0) {
-                return Err(format!(
-                    "twin preparation: precompaction stress {stress_pa} Pa must be positive"
-                ));
-            }
-            let stress = units.to_dem_stress(stress_pa);
+            let stress = precompaction_stress(units, stress_pa)?;
             let area = world.extent(0).unwrap_or(1.0) * world.extent(1).unwrap_or(1.0);
             let mass = PISTON_MASS_PER_AREA * area * sphere_mass(1.0);
             world.walls[top].kind = WallKind::Piston { mass, stress };
@@ -308,12 +271,8 @@ fn precompact(
             Ok((res.steps, res.reached_static))
         }
         TwinPrecompaction::Displacement { displacement_m } => {
-            if !(displacement_m.is_finite() && displacement_m > 0.0 && displacement_m < lz * 0.9) {
-                return Err(format!(
-                    "twin preparation: precompaction displacement {displacement_m} m must be positive and below 90 % of Lz = {lz} m"
-                ));
-            }
-            let travel = displacement_m / lz * world.extent(2).unwrap_or(1.0);
+            let travel =
+                precompaction_fraction(displacement_m, lz)? * world.extent(2).unwrap_or(1.0);
             let steps = lower_lid(world, top, travel, config.wall_step_radii)
                 .map_err(dem_error("z precompaction"))?;
             Ok((steps, true))

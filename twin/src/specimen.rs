@@ -135,7 +135,7 @@ impl SpecimenModel for TwinSpecimen {
     }
 
     fn specimen_mass(&self) -> Option<SpecimenMass> {
-        both!(self, s => s.specimen_mass())
+        Some(both!(self, s => s.mass()))
     }
 
     fn as_any(&self) -> &dyn Any {
