@@ -135,7 +135,7 @@ impl<R: Rig> ControlLoop<R> {
                     } else {
                         ClockKind::Wall
                     },
-                    rig_time_per_wall_time: 1.0,
+                    ..ClockStatus::default()
                 },
                 ..LoopStatus::default()
             },

@@ -26,7 +26,7 @@ pub use config::{CohesionModel, TwinConfig, TwinConfiguration};
 pub use model::{SliceSpecimen, TwinStats};
 pub use model3::CellSpecimen;
 pub use prepare::{PreparationReport, TwinPrecompaction, TwinRecipe};
-pub use specimen::{Snapshot, TwinSpecimen};
+pub use specimen::TwinSpecimen;
 pub use threaded::ThreadedTwin;
 pub use units::TwinUnits;
 

@@ -35,9 +35,10 @@ use biax_dem::world::World;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TwinConfig;
+use crate::loads::{CellLoads, FaceLoad};
 use crate::prepare::{PreparationReport, PreparedSlice};
 use crate::units::TwinUnits;
-use biax_rig::types::{BoxAxis, LoadCellLocation, PlateId, SpecimenMass, Wrench5};
+use biax_rig::types::{PlateId, SpecimenMass, Wrench5};
 use biax_sim::specimen::BoxState;
 
 /// Kinetic energy per disc below which the slice counts as at rest (F_C · r): the scaled
@@ -399,87 +400,53 @@ impl LoadSnapshot {
     /// The loads on the three cells, in the box of `state`. A failed DEM reads NaN, which the
     /// supervisor's force limits turn into a fault naming the cell.
     pub fn loads(&self, state: &BoxState<'_>) -> [Wrench5; 3] {
-        if self.failed {
-            return [Wrench5 {
-                normal_force_n: f64::NAN,
-                ..Wrench5::default()
-            }; 3];
-        }
-        let g = &state.geometry;
-        let (lx, ly, lz) = (g.lx_m(), g.ly_m(), g.lz_m);
-        let [xc, yc] = g.centre_m();
-        let width = self.width;
-        let h = self.height;
-        let s0 = self.sigma0_pa;
-        let side = |k: usize| {
-            let m = &self.means[k];
-            let sigma = m.normal / h * s0;
-            let force = sigma * ly * lz;
-            // Shear along the rig's z (DEM y), with the sign of the force on the plate.
-            let shear_z = m.force[1] / h * s0 * ly * lz;
-            // Centre of pressure height above mid-height, scaled from the slice to Lz.
-            let z = if m.centre.is_finite() {
-                (m.centre - self.top_wall + h) / h * lz - lz / 2.0
+        self.face_loads().wrenches(state)
+    }
+
+    /// The slice's reactions as loads on the box's faces (the mapping onto the plates is the
+    /// 3D cell's, [`CellLoads::wrenches`]): a side wall's stress is its force over the slice
+    /// height, the bottom's over its width, both × σ0; the centres of pressure are fractions of
+    /// the slice's height (side walls) and width (bottom), kept on the plate; the slice has no y
+    /// direction, so σy is ν (mean σx + σz) with its centre at the face's.
+    pub fn face_loads(&self) -> CellLoads {
+        let (h, width, s0) = (self.height, self.width, self.sigma0_pa);
+        let fraction = |centre: f64, from: f64, extent: f64| {
+            if centre.is_finite() {
+                ((centre - from) / extent - 0.5).clamp(-0.5, 0.5)
             } else {
                 0.0
-            };
-            let z = z.clamp(-lz / 2.0, lz / 2.0);
-            (sigma, force, shear_z, z)
-        };
-        let (sx_l, ..) = side(LEFT);
-        let (sx_r, ..) = side(RIGHT);
-        let bottom = &self.means[BOTTOM];
-        let sigma_z = bottom.normal / width * s0;
-        let sigma_y = self.plane_strain_ratio * (0.5 * (sx_l + sx_r) + sigma_z);
-        let left_wall = self.left_wall;
-        state.locations.map(|loc| match loc {
-            LoadCellLocation::Bottom => {
-                let force = sigma_z * lx * ly;
-                let shear_x = bottom.force[0] / width * s0 * lx * ly;
-                // On the plate, whatever the ratio of a burst's moment to its force gives: a
-                // centre of pressure off the plate made moments the rig's geometry cannot (LC1
-                // read 279 N·m, range 50, on a 600-disc slice).
-                let (x_lo, x_hi) = (
-                    g.positions_m[PlateId::XMinus.index()],
-                    g.positions_m[PlateId::XPlus.index()],
-                );
-                let x = if bottom.centre.is_finite() {
-                    (x_lo + (bottom.centre - left_wall) / width * lx).clamp(x_lo, x_hi)
-                } else {
-                    xc
-                };
-                Wrench5 {
-                    normal_force_n: force,
-                    shear_force_1_n: shear_x,
-                    shear_force_2_n: 0.0,
-                    moment_1_nm: force * yc,
-                    moment_2_nm: -force * x,
-                }
             }
-            LoadCellLocation::Plate(pl) => match pl.axis() {
-                BoxAxis::X => {
-                    let k = if pl == PlateId::XMinus { LEFT } else { RIGHT };
-                    let (_, force, shear_z, z) = side(k);
-                    Wrench5 {
-                        normal_force_n: force,
-                        shear_force_1_n: 0.0,
-                        shear_force_2_n: shear_z,
-                        moment_1_nm: force * z,
-                        moment_2_nm: -force * yc,
-                    }
-                }
-                BoxAxis::Y => {
-                    let force = sigma_y * lx * lz;
-                    Wrench5 {
-                        normal_force_n: force,
-                        shear_force_1_n: 0.0,
-                        shear_force_2_n: 0.0,
-                        moment_1_nm: 0.0,
-                        moment_2_nm: -force * xc,
-                    }
-                }
-            },
-        })
+        };
+        let side = |k: usize| {
+            let m = &self.means[k];
+            FaceLoad {
+                stress_pa: m.normal / h * s0,
+                // Shear along the rig's z (DEM y), with the sign of the force on the plate.
+                shear_pa: [0.0, m.force[1] / h * s0],
+                centre: [0.0, fraction(m.centre, self.top_wall - h, h)],
+            }
+        };
+        let b = &self.means[BOTTOM];
+        // On the plate, whatever the ratio of a burst's moment to its force gives: a centre of
+        // pressure off the plate made moments the rig's geometry cannot (LC1 read 279 N·m,
+        // range 50, on a 600-disc slice).
+        let bottom = FaceLoad {
+            stress_pa: b.normal / width * s0,
+            shear_pa: [b.force[0] / width * s0, 0.0],
+            centre: [fraction(b.centre, self.left_wall, width), 0.0],
+        };
+        let x = [side(LEFT), side(RIGHT)];
+        let sigma_y = FaceLoad {
+            stress_pa: self.plane_strain_ratio
+                * (0.5 * (x[0].stress_pa + x[1].stress_pa) + bottom.stress_pa),
+            ..FaceLoad::default()
+        };
+        CellLoads {
+            x,
+            y: [sigma_y; 2],
+            bottom,
+            failed: self.failed,
+        }
     }
 }
 
@@ -509,6 +476,7 @@ impl SliceSpecimen {
 mod tests {
     use super::*;
     use biax_rig::geometry::BoxGeometry;
+    use biax_rig::types::LoadCellLocation;
 
     /// A burst whose moment-to-force ratio puts the bottom's centre of pressure far off the
     /// plate still reads a centre on the plate: |M| ≤ F × the largest plate coordinate.

@@ -10,7 +10,7 @@ use biax_rig::types::{SpecimenMass, Wrench5};
 use biax_sim::specimen::{BoxState, SpecimenModel};
 
 use crate::loads::CellLoads;
-use crate::model::{LoadSnapshot, SliceSpecimen, TwinStats};
+use crate::model::{SliceSpecimen, TwinStats};
 use crate::model3::CellSpecimen;
 use crate::prepare::PreparationReport;
 use crate::units::TwinUnits;
@@ -22,25 +22,6 @@ pub enum TwinSpecimen {
     Slice(Box<SliceSpecimen>),
     /// The 3D cell.
     Cell(Box<CellSpecimen>),
-}
-
-/// What the cells need of the last update (cheap to copy: the threaded twin publishes it).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Snapshot {
-    /// The slice's averaged reactions (σy modelled).
-    Slice(LoadSnapshot),
-    /// The cell's face loads.
-    Cell(CellLoads),
-}
-
-impl Snapshot {
-    /// The wrenches on the three cells in the box of `state`.
-    pub fn loads(&self, state: &BoxState<'_>) -> [Wrench5; 3] {
-        match self {
-            Snapshot::Slice(s) => s.loads(state),
-            Snapshot::Cell(c) => c.wrenches(state),
-        }
-    }
 }
 
 macro_rules! both {
@@ -96,11 +77,12 @@ impl TwinSpecimen {
         both!(self, s => s.advance(state))
     }
 
-    /// What the cells read after the last update.
-    pub fn snapshot(&self) -> Snapshot {
+    /// What the cells read after the last update (cheap to copy: the threaded twin publishes
+    /// it): the loads on the box's faces, which either model fills.
+    pub fn snapshot(&self) -> CellLoads {
         match self {
-            TwinSpecimen::Slice(s) => Snapshot::Slice(s.snapshot()),
-            TwinSpecimen::Cell(c) => Snapshot::Cell(c.snapshot()),
+            TwinSpecimen::Slice(s) => s.snapshot().face_loads(),
+            TwinSpecimen::Cell(c) => c.snapshot(),
         }
     }
 
@@ -131,7 +113,7 @@ impl SpecimenModel for TwinSpecimen {
         if self.due(state.time_s) {
             self.advance(state);
         }
-        self.snapshot().loads(state)
+        self.snapshot().wrenches(state)
     }
 
     fn specimen_mass(&self) -> Option<SpecimenMass> {

@@ -8,8 +8,9 @@
 use std::any::Any;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
+use crate::loads::CellLoads;
 use crate::model::TwinStats;
-use crate::specimen::{Snapshot, TwinSpecimen};
+use crate::specimen::TwinSpecimen;
 use biax_rig::geometry::BoxGeometry;
 use biax_rig::types::{LoadCellLocation, SpecimenMass, Wrench5};
 use biax_sim::specimen::{BoxState, SpecimenModel};
@@ -25,7 +26,7 @@ struct Request {
 #[derive(Debug)]
 struct Slot {
     request: Option<Request>,
-    snapshot: Snapshot,
+    snapshot: CellLoads,
     stats: TwinStats,
     error: Option<String>,
     stop: bool,
@@ -137,7 +138,7 @@ impl SpecimenModel for ThreadedTwin {
             slot.snapshot
         };
         self.shared.wake.notify_one();
-        snapshot.loads(state)
+        snapshot.wrenches(state)
     }
 
     fn specimen_mass(&self) -> Option<SpecimenMass> {
